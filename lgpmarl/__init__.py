@@ -1,0 +1,1 @@
+"""lgpmarl: batched multi-agent informative path planning with local Gaussian processes."""
