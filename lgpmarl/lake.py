@@ -6,12 +6,12 @@ Coordinates are (row, col) on the navigation grid, one pixel is about 290 m.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import torch
 
+DATA_DIR = Path(__file__).parent / "data"
 #: Maps shipped with the package, by short name.
 MAPS = {"58x38": "ypacarai_58x38.csv", "150x121": "ypacarai_150x121.csv"}
 
@@ -30,7 +30,7 @@ def read_map(source: str | Path = "58x38") -> np.ndarray:
     ``source`` is a shipped map's name (see ``MAPS``) or a path to a whitespace-separated 0/1 file.
     """
     if str(source) in MAPS:
-        text = resources.files("lgpmarl").joinpath("data", MAPS[str(source)]).read_text()
+        text = (DATA_DIR / MAPS[str(source)]).read_text()
         origin = f"package map {source!r}"
     else:
         path = Path(source)

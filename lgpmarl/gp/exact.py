@@ -1,0 +1,191 @@
+"""Closed-form batched exact GP algebra: the hot path of the local and global GPs.
+
+Same model as ``gp.core.BatchExactGP`` (zero mean, ScaleKernel(RBF), fixed noise, exact marginal
+likelihood, GPyTorch's constraints for the hyper-parameters), computed with one batched Cholesky
+per step and the analytic gradient of the marginal likelihood w.r.t. the kernel matrix,
+dNLL/dK = (K^-1 - alpha alpha^T) / 2. On 2 CPU cores this is ~10x faster than backpropagating
+through GPyTorch's Cholesky for the small (tens of points) GPs used here; ``tests/test_gp.py``
+checks both agree.
+"""
+
+from __future__ import annotations
+
+import torch
+from gpytorch.constraints import GreaterThan, Interval
+
+from lgpmarl.gp.core import PAD_NOISE, KernelConfig
+
+JITTERS = (1e-8, 1e-6, 1e-4)  # relative to the output scale, tried in turn when a Cholesky fails
+
+
+class Hypers:
+    """Raw (unconstrained) lengthscale and output scale of a batch of GPs with their constraints."""
+
+    def __init__(self, n: int, kernel: KernelConfig, device: torch.device, dtype: torch.dtype):
+        self.kernel = kernel
+        self.ls_c = Interval(*kernel.lengthscale_bounds)
+        self.os_c = GreaterThan(kernel.outputscale_min)
+        self.raw = torch.zeros(n, 2, device=device, dtype=dtype)
+        self.reset(torch.ones(n, dtype=torch.bool, device=device))
+
+    def initial(self) -> torch.Tensor:
+        lo, hi = self.kernel.lengthscale_bounds
+        ls = torch.tensor(self.kernel.lengthscale, dtype=self.raw.dtype).clamp(lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
+        os_ = torch.tensor(self.kernel.outputscale, dtype=self.raw.dtype)
+        return torch.stack((self.ls_c.inverse_transform(ls), self.os_c.inverse_transform(os_))).to(self.raw.device)
+
+    def reset(self, which: torch.Tensor) -> None:
+        self.raw[which] = self.initial()
+
+    def constrained(self, raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.ls_c.transform(raw[..., 0]), self.os_c.transform(raw[..., 1])
+
+    @property
+    def lengthscale(self) -> torch.Tensor:
+        return self.constrained(self.raw)[0]
+
+    @property
+    def outputscale(self) -> torch.Tensor:
+        return self.constrained(self.raw)[1]
+
+
+def rbf(x1: torch.Tensor, x2: torch.Tensor, ls: torch.Tensor, os_: torch.Tensor) -> torch.Tensor:
+    """os * exp(-|x1 - x2|^2 / (2 ls^2)) for batches (G, n, 2) x (G, m, 2) -> (G, n, m)."""
+    d2 = ((x1[:, :, None, :] - x2[:, None, :, :]) ** 2).sum(-1)
+    return os_[:, None, None] * torch.exp(-0.5 * d2 / ls[:, None, None] ** 2)
+
+
+def safe_cholesky(k: torch.Tensor, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Batched Cholesky with increasing jitter for the matrices that fail.
+
+    Returns (L, ok) where ok (G,) is False for a matrix that failed even with the largest jitter
+    (its L is then the identity and its GP must fall back to the prior).
+    """
+    eye = torch.eye(k.shape[-1], dtype=k.dtype, device=k.device)
+    chol, info = torch.linalg.cholesky_ex(k)
+    for jitter in JITTERS:
+        bad = info > 0
+        if not bad.any():
+            break
+        retry, info_r = torch.linalg.cholesky_ex(k + (jitter * scale)[:, None, None] * eye)
+        chol = torch.where(bad[:, None, None], retry, chol)
+        info = torch.where(bad, info_r, info)
+    ok = info == 0
+    chol = torch.where(ok[:, None, None], chol, eye)
+    return torch.nan_to_num(chol), ok
+
+
+class _ExactNLL(torch.autograd.Function):
+    """Per-GP negative log marginal likelihood (without the constant) from K and y."""
+
+    @staticmethod
+    def forward(ctx, k: torch.Tensor, y: torch.Tensor, scale: torch.Tensor):  # type: ignore[override]
+        chol, ok = safe_cholesky(k, scale)
+        alpha = torch.cholesky_solve(y[..., None], chol)[..., 0]
+        nll = 0.5 * (y * alpha).sum(-1) + chol.diagonal(dim1=-2, dim2=-1).log().sum(-1)
+        ctx.save_for_backward(chol, alpha, ok)
+        return torch.where(ok, nll, 0.0)
+
+    @staticmethod
+    def backward(ctx, grad):  # type: ignore[override]
+        chol, alpha, ok = ctx.saved_tensors
+        kinv = torch.cholesky_inverse(chol)
+        grad_k = 0.5 * (kinv - alpha[:, :, None] * alpha[:, None, :])
+        grad_k = grad_k * torch.where(ok, grad, 0.0)[:, None, None]
+        return grad_k, None, None
+
+
+def fit(
+    hypers: torch.Tensor, x: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, n_obs: torch.Tensor,
+    h: Hypers, steps: int, lr: float,
+) -> torch.Tensor:
+    """Adam on the raw hyper-parameters (G, 2) of G GPs; returns the new raw values.
+
+    The loss of each GP is its NLL divided by its number of real samples, as GPyTorch's
+    ExactMarginalLogLikelihood does, so both take the same Adam steps.
+    """
+    raw = hypers.detach().clone()
+    if h.kernel.grid > 0:
+        raw = grid_start(raw, x, y, noise, n_obs, h)
+    raw.requires_grad_(True)
+    opt = torch.optim.Adam([raw], lr=lr)
+    eye_noise = torch.diag_embed(noise)
+    for _ in range(steps):
+        opt.zero_grad(set_to_none=False)
+        ls, os_ = h.constrained(raw)
+        k = rbf(x, x, ls, os_) + eye_noise
+        loss = (_ExactNLL.apply(k, y, os_.detach()) / n_obs.clamp_min(1)).sum()
+        loss.backward()
+        opt.step()
+    out = raw.detach()
+    finite = torch.isfinite(out).all(-1, keepdim=True)
+    return torch.where(finite, out, hypers)
+
+
+@torch.no_grad()
+def grid_start(
+    raw: torch.Tensor, x: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, n_obs: torch.Tensor, h: Hypers
+) -> torch.Tensor:
+    """Pick each GP's lengthscale from a log grid (plus its current value) by profile likelihood.
+
+    For a lengthscale l, the output scale that maximises the likelihood is close to
+    s = y^T (R_l + N/s_prev)^-1 y / n (R the unit-scale RBF, N the fixed noise); the grid point
+    with the lowest profile NLL n/2 log s + 1/2 log|R_l + N/s_prev| is kept. One batched Cholesky
+    of (grid+1) x G matrices: it moves a GP across the whole bounded range in one update, where a
+    few gradient steps from l=10 would not.
+    """
+    g, n = x.shape[:2]
+    lo, hi = h.kernel.lengthscale_bounds
+    ls0, os0 = h.constrained(raw)
+    grid = torch.logspace(torch.log10(torch.tensor(lo * 1.01)), torch.log10(torch.tensor(hi * 0.99)),
+                          h.kernel.grid, dtype=raw.dtype, device=raw.device)
+    cand = torch.cat((grid.expand(g, -1), ls0[:, None]), 1)  # (G, C)
+    c = cand.shape[1]
+    rep = lambda t: t.repeat_interleave(c, 0)  # noqa: E731
+    r = rbf(rep(x), rep(x), cand.reshape(-1), torch.ones(g * c, dtype=raw.dtype, device=raw.device))
+    r = r + torch.diag_embed(rep(noise) / rep(os0)[:, None])
+    chol, ok = safe_cholesky(r, torch.ones(g * c, dtype=raw.dtype, device=raw.device))
+    alpha = torch.cholesky_solve(rep(y)[..., None], chol)[..., 0]
+    nobs = rep(n_obs).clamp_min(1).to(raw.dtype)
+    scale = ((rep(y) * alpha).sum(-1) / nobs).clamp_min(h.kernel.outputscale_min * 1.01)
+    nll = 0.5 * nobs * scale.log() + chol.diagonal(dim1=-2, dim2=-1).log().sum(-1)
+    nll = torch.where(ok, nll, torch.inf).reshape(g, c)
+    best = nll.argmin(1)
+    ls = torch.gather(cand, 1, best[:, None])[:, 0]
+    os_ = torch.gather(scale.reshape(g, c), 1, best[:, None])[:, 0]
+    new = torch.stack((h.ls_c.inverse_transform(ls), h.os_c.inverse_transform(os_)), -1)
+    keep = torch.isfinite(new).all(-1, keepdim=True) & (n_obs > 0)[:, None]
+    return torch.where(keep, new, raw)
+
+
+@torch.no_grad()
+def predict(
+    raw: torch.Tensor, x: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, xs: torch.Tensor, h: Hypers
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Posterior mean and std (G, T) at ``xs`` (G, T, 2); a GP whose solve fails gives its prior."""
+    ls, os_ = h.constrained(raw)
+    chol, ok = safe_cholesky(rbf(x, x, ls, os_) + torch.diag_embed(noise), os_)
+    alpha = torch.cholesky_solve(y[..., None], chol)
+    k_star = rbf(x, xs, ls, os_)  # (G, n, T)
+    mean = (k_star * alpha).sum(1)
+    v = torch.linalg.solve_triangular(chol, k_star, upper=False)
+    var = (os_[:, None] - (v * v).sum(1)).clamp_min(1e-12)
+    mean = torch.where(ok[:, None], mean, 0.0)
+    std = torch.where(ok[:, None], var.sqrt(), os_.sqrt()[:, None])
+    return mean, std
+
+
+def pack(observed: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Order each row's observed slots first and cut to the largest count.
+
+    Returns (order, valid): ``order`` (G, n) slot indices (padding repeats the row's first slot,
+    a real point of the same GP), ``valid`` (G, n) which of them are observed.
+    """
+    n = max(int(observed.sum(1).max()), 1)
+    order = torch.argsort((~observed).to(torch.int8), dim=1, stable=True)[:, :n]
+    valid = torch.gather(observed, 1, order)
+    return torch.where(valid, order, order[:, :1]), valid
+
+
+def padded_noise(valid: torch.Tensor, noise: float, dtype: torch.dtype) -> torch.Tensor:
+    return torch.where(valid, noise, PAD_NOISE).to(dtype)

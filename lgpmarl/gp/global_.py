@@ -1,0 +1,62 @@
+"""A global GP per mission over all its samples (the PSO baseline's model and the comparison)."""
+
+from __future__ import annotations
+
+import torch
+
+from lgpmarl.gp import exact
+from lgpmarl.gp.core import KernelConfig
+from lgpmarl.gp.exact import Hypers
+from lgpmarl.gp.local import SampleModel
+from lgpmarl.lake import Lake
+
+#: The global GP of the PSO baseline: C(1.0) * RBF(100, bounds (0.5, 1e4)), noise 1e-3.
+GLOBAL_KERNEL = KernelConfig(lengthscale=100.0, lengthscale_bounds=(0.5, 1e4), noise=1e-3)
+
+
+class GlobalGP(SampleModel):
+    """One exact GP per mission trained on every distinct sample; predicts every water cell.
+
+    Same interface as ``LocalGPs``. Its cost grows cubically with the number of samples.
+    """
+
+    def __init__(self, lake: Lake, batch: int, kernel: KernelConfig = GLOBAL_KERNEL,
+                 dtype: torch.dtype = torch.float64):
+        self._init_store(lake, batch, dtype)
+        self.kernel = kernel
+        self.hypers = Hypers(batch, kernel, lake.device, dtype)
+        self.water_x = lake.water.to(dtype)
+        self.mu = torch.zeros(batch, lake.n_water, device=lake.device)
+        self.sigma = torch.ones(batch, lake.n_water, device=lake.device)
+
+    def reset(self, mask: torch.Tensor | None = None) -> None:
+        mask = self._forget(mask)
+        self.hypers.reset(mask)
+        self.mu = torch.where(mask[:, None], 0.0, self.mu)
+        self.sigma = torch.where(mask[:, None], 1.0, self.sigma)
+
+    def observe(self, cells: torch.Tensor, values: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
+        """Add samples; refit and re-predict the missions that got a new one. Returns (B,) mask."""
+        changed = self.store(cells, values, valid).any(1)
+        missions = changed.nonzero()[:, 0]
+        if missions.numel() == 0:
+            return changed
+        order, valid_slots = exact.pack(self.sampled[missions])
+        x = self.water_x[order]
+        y = torch.where(valid_slots, torch.gather(self.values[missions], 1, order), 0.0)
+        noise = exact.padded_noise(valid_slots, self.kernel.noise, self.dtype)
+        raw = self.hypers.raw[missions]
+        if not self.kernel.warm_start:
+            raw = self.hypers.initial().expand_as(raw)
+        raw = exact.fit(raw, x, y, noise, valid_slots.sum(1), self.hypers, self.kernel.steps, self.kernel.lr)
+        self.hypers.raw[missions] = raw
+        xs = self.water_x.expand(missions.numel(), -1, -1)
+        mean, std = exact.predict(raw, x, y, noise, xs, self.hypers)
+        self.mu = self.mu.index_put((missions,), mean.float())
+        self.sigma = self.sigma.index_put((missions,), std.float())
+        return changed
+
+    @property
+    def lengthscales(self) -> torch.Tensor:
+        """(B, 1) fitted lengthscales."""
+        return self.hypers.lengthscale[:, None]

@@ -1,0 +1,218 @@
+"""Local Gaussian processes: K GPs per mission on fixed centroids, fused into mean and sigma maps.
+
+One ``BatchExactGP`` holds the K local GPs of each of the B missions as a (B*K) batch. The lake is
+a grid and the field is static during a mission, so a sample is identified by its water cell:
+samples live in a (B, n_water) store, and re-visiting a cell is the duplicate removal that the
+method asks for. Each local GP's training slots are the water cells within ``radius`` of its
+centroid (a fixed, padded set, see ``gp.core``), so every update has the same shapes and cost.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from lgpmarl.gp import exact
+from lgpmarl.gp.core import KernelConfig
+from lgpmarl.gp.exact import Hypers
+from lgpmarl.lake import Lake
+
+SPACING = 7
+OFFSET = 3
+RADIUS = math.sqrt(2) * SPACING / 2  # 4.95 px
+
+
+def centroid_grid(lake: Lake, spacing: int = SPACING, offset: int = OFFSET) -> torch.Tensor:
+    """(K, 2) centroids every ``spacing`` px from ``offset``, stopping before dim-offset, on water."""
+    h, w = lake.shape
+    rows = torch.arange(offset, h - offset, spacing)
+    cols = torch.arange(offset, w - offset, spacing)
+    grid = torch.cartesian_prod(rows, cols)
+    keep = lake.nav.cpu()[grid[:, 0], grid[:, 1]]
+    if not keep.any():
+        raise ValueError("no local-GP centroid falls on water; use a smaller spacing")
+    return grid[keep].to(lake.device)
+
+
+def _padded_neighbourhoods(dist: torch.Tensor, radius: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """For each row of ``dist`` (K, n_water): the cells within ``radius``, padded to one length.
+
+    Padding repeats the GP's own nearest cell, so padded inputs stay on a real point of the GP.
+    """
+    inside = dist <= radius
+    width = int(inside.sum(1).max())
+    # Cells inside first (by distance), then the rest; padded slots point at the nearest cell.
+    order = torch.argsort(torch.where(inside, dist, math.inf), dim=1, stable=True)[:, :width]
+    valid = torch.gather(inside, 1, order)
+    cells = torch.where(valid, order, order[:, :1])
+    return cells, valid
+
+
+class SampleModel:
+    """Shared part of the local and global GP models: the (B, n_water) sample store and the maps.
+
+    Subclasses set ``mu`` and ``sigma`` (B, n_water) after every ``observe``.
+    """
+
+    lake: Lake
+    dtype: torch.dtype
+    sampled: torch.Tensor
+    values: torch.Tensor
+    mu: torch.Tensor
+    sigma: torch.Tensor
+
+    def _init_store(self, lake: Lake, batch: int, dtype: torch.dtype) -> None:
+        self.lake, self.batch, self.dtype = lake, batch, dtype
+        self.sampled = torch.zeros(batch, lake.n_water, dtype=torch.bool, device=lake.device)
+        self.values = torch.zeros(batch, lake.n_water, dtype=dtype, device=lake.device)
+
+    def _forget(self, mask: torch.Tensor | None) -> torch.Tensor:
+        mask = torch.ones(self.batch, dtype=torch.bool, device=self.lake.device) if mask is None else mask
+        self.sampled &= ~mask[:, None]
+        self.values.masked_fill_(mask[:, None], 0.0)
+        return mask
+
+    def store(self, cells: torch.Tensor, values: torch.Tensor, valid: torch.Tensor | None) -> torch.Tensor:
+        """Write samples into the (B, n_water) store; return the mask of newly sampled cells."""
+        idx = self.lake.cell_index[cells[..., 0], cells[..., 1]]  # (B, N), -1 on land
+        valid = (idx >= 0) if valid is None else valid & (idx >= 0)
+        idx = idx.clamp_min(0)
+        new = torch.zeros_like(self.sampled).scatter_(1, idx, valid) & ~self.sampled
+        old = torch.gather(self.values, 1, idx)
+        self.values.scatter_(1, idx, torch.where(valid, values.to(self.dtype), old))
+        self.sampled |= new
+        return new
+
+    def maps(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Fused mean and standard deviation maps (B, H, W), 0 on land."""
+        return to_map(self.lake, self.mu), to_map(self.lake, self.sigma)
+
+
+    @property
+    def n_samples(self) -> torch.Tensor:
+        """(B,) number of distinct sampled cells per mission."""
+        return self.sampled.sum(1)
+
+
+class LocalGPs(SampleModel):
+    """The online model of B missions: sample store, K local GPs each, and the fused maps.
+
+    Args:
+        lake: the navigation map.
+        batch: number of missions B.
+        kernel: kernel settings and fit schedule.
+        radius: training radius r; a GP predicts on the water cells within 2r.
+        dtype: floating type of the GP algebra (float64 by default: the kernel is near-noiseless).
+    """
+
+    def __init__(
+        self,
+        lake: Lake,
+        batch: int,
+        kernel: KernelConfig = KernelConfig(),
+        radius: float = RADIUS,
+        spacing: int = SPACING,
+        dtype: torch.dtype = torch.float64,
+    ):
+        self._init_store(lake, batch, dtype)
+        self.kernel = kernel
+        dev = lake.device
+        self.centroids = centroid_grid(lake, spacing)
+        water = lake.water.to(dtype)
+        dist = torch.cdist(self.centroids.to(dtype), water)  # (K, n_water)
+        self.member = dist <= radius  # (K, n_water): cell trains GP k
+        if not self.member.any(0).any():
+            raise ValueError("no water cell lies within the local-GP radius of a centroid")
+        self.train_cells, self.train_valid = _padded_neighbourhoods(dist, radius)
+        self.test_cells, self.test_valid = _padded_neighbourhoods(dist, 2 * radius)
+        weights = torch.softmax(-dist, dim=0)  # exp(-d) fusion, normalised over the K GPs
+        self.test_weight = torch.gather(weights, 1, self.test_cells) * self.test_valid
+        k = self.n_gps
+        self.train_x = water[self.train_cells]  # (K, M, 2)
+        self.test_x = water[self.test_cells]  # (K, T, 2)
+        self.hypers = Hypers(batch * k, kernel, dev, dtype)
+        # Per-GP posterior on its own test cells, cached: only refitted GPs are recomputed.
+        self.gp_mean = torch.zeros(batch * k, self.test_cells.shape[1], dtype=dtype, device=dev)
+        self.gp_std = torch.ones_like(self.gp_mean)
+        self.mu = torch.zeros(batch, lake.n_water, device=dev)
+        self.sigma = torch.ones(batch, lake.n_water, device=dev)
+        self._fuse()
+
+    @property
+    def n_gps(self) -> int:
+        return self.centroids.shape[0]
+
+    def reset(self, mask: torch.Tensor | None = None) -> None:
+        """Forget the samples and hyper-parameters of the missions in ``mask`` (B,) (all if None)."""
+        mask = self._forget(mask)
+        per_gp = mask.repeat_interleave(self.n_gps)
+        self.hypers.reset(per_gp)
+        self.gp_mean.masked_fill_(per_gp[:, None], 0.0)
+        self.gp_std.masked_fill_(per_gp[:, None], 1.0)
+        self._fuse()
+
+    def observe(
+        self, cells: torch.Tensor, values: torch.Tensor, valid: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Add samples and update the model; return the (B, K) mask of GPs that were refitted.
+
+        Args:
+            cells: (B, N, 2) long (row, col) of the samples.
+            values: (B, N) measured values.
+            valid: (B, N) bool, which samples to use (default all); samples off the water are ignored.
+        """
+        new = self.store(cells, values, valid)
+        changed = (new.to(self.dtype) @ self.member.T.to(self.dtype)) > 0  # (B, K)
+        self.update(changed.reshape(-1).nonzero()[:, 0])
+        self._fuse()
+        return changed
+
+    def update(self, gps: torch.Tensor) -> None:
+        """Refit and re-predict the local GPs with flat indices ``gps`` (into B*K)."""
+        if gps.numel() == 0:
+            return
+        mission, k = gps // self.n_gps, gps % self.n_gps
+        cells = self.train_cells[k]  # (G, M)
+        observed = self.sampled[mission[:, None], cells] & self.train_valid[k]
+        order, valid = exact.pack(observed)
+        cells = torch.gather(cells, 1, order)
+        x = torch.gather(self.train_x[k], 1, order[..., None].expand(-1, -1, 2))
+        y = torch.where(valid, self.values[mission[:, None], cells], 0.0)
+        noise = exact.padded_noise(valid, self.kernel.noise, self.dtype)
+        n_obs = valid.sum(1)
+        raw = self.hypers.raw[gps]
+        if not self.kernel.warm_start:
+            raw = self.hypers.initial().expand_as(raw)
+        raw = exact.fit(raw, x, y, noise, n_obs, self.hypers, self.kernel.steps, self.kernel.lr)
+        self.hypers.raw[gps] = raw
+        mean, std = exact.predict(raw, x, y, noise, self.test_x[k], self.hypers)
+        empty = (n_obs == 0)[:, None]
+        self.gp_mean[gps] = torch.where(empty, 0.0, mean)
+        self.gp_std[gps] = torch.where(empty, 1.0, std)
+
+    def _fuse(self) -> None:
+        """exp(-d)-weighted fusion of the cached per-GP posteriors into (B, n_water) maps."""
+        b = self.batch
+        w = self.test_weight.to(self.dtype)
+        mean = self.gp_mean.reshape(b, self.n_gps, -1)
+        std = self.gp_std.reshape(b, self.n_gps, -1)
+        flat = self.test_cells.reshape(1, -1).expand(b, -1)
+        mu = torch.zeros(b, self.lake.n_water, dtype=self.dtype, device=self.lake.device)
+        mu.scatter_add_(1, flat, (w * mean).reshape(b, -1))
+        sigma = torch.ones_like(mu).scatter_add_(1, flat, (w * (std - 1.0)).reshape(b, -1))
+        self.mu, self.sigma = mu.float(), sigma.float().clamp_min(0)
+
+    @property
+    def lengthscales(self) -> torch.Tensor:
+        """(B, K) fitted lengthscales."""
+        return self.hypers.lengthscale.reshape(self.batch, self.n_gps)
+
+
+def to_map(lake: Lake, values: torch.Tensor) -> torch.Tensor:
+    """Scatter per-water-cell values (B, n_water) onto (B, H, W) maps, 0 on land."""
+    h, w = lake.shape
+    out = torch.zeros(values.shape[0], h * w, dtype=values.dtype, device=values.device)
+    flat = lake.water[:, 0] * w + lake.water[:, 1]
+    out[:, flat] = values
+    return out.reshape(-1, h, w)
