@@ -49,10 +49,14 @@ class Hypers:
         return self.constrained(self.raw)[1]
 
 
-def rbf(x1: torch.Tensor, x2: torch.Tensor, ls: torch.Tensor, os_: torch.Tensor) -> torch.Tensor:
-    """os * exp(-|x1 - x2|^2 / (2 ls^2)) for batches (G, n, 2) x (G, m, 2) -> (G, n, m)."""
-    d2 = ((x1[:, :, None, :] - x2[:, None, :, :]) ** 2).sum(-1)
-    return os_[:, None, None] * torch.exp(-0.5 * d2 / ls[:, None, None] ** 2)
+def sq_dist(x1: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
+    """Squared distances (..., n, m) between point sets (..., n, 2) and (..., m, 2)."""
+    return ((x1[..., :, None, :] - x2[..., None, :, :]) ** 2).sum(-1)
+
+
+def rbf(d2: torch.Tensor, ls: torch.Tensor, os_: torch.Tensor) -> torch.Tensor:
+    """os * exp(-d2 / (2 ls^2)) from squared distances (G, n, m); ls, os (G,)."""
+    return os_[:, None, None] * torch.exp(d2 * (-0.5 / ls[:, None, None] ** 2))
 
 
 def safe_cholesky(k: torch.Tensor, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -96,7 +100,7 @@ class _ExactNLL(torch.autograd.Function):
 
 
 def fit(
-    hypers: torch.Tensor, x: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, n_obs: torch.Tensor,
+    hypers: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, n_obs: torch.Tensor,
     h: Hypers, steps: int, lr: float,
 ) -> torch.Tensor:
     """Adam on the raw hyper-parameters (G, 2) of G GPs; returns the new raw values.
@@ -106,14 +110,14 @@ def fit(
     """
     raw = hypers.detach().clone()
     if h.kernel.grid > 0:
-        raw = grid_start(raw, x, y, noise, n_obs, h)
+        raw = grid_start(raw, d2, y, noise, n_obs, h)
     raw.requires_grad_(True)
     opt = torch.optim.Adam([raw], lr=lr)
     eye_noise = torch.diag_embed(noise)
     for _ in range(steps):
         opt.zero_grad(set_to_none=False)
         ls, os_ = h.constrained(raw)
-        k = rbf(x, x, ls, os_) + eye_noise
+        k = rbf(d2, ls, os_) + eye_noise
         loss = (_ExactNLL.apply(k, y, os_.detach()) / n_obs.clamp_min(1)).sum()
         loss.backward()
         opt.step()
@@ -124,7 +128,7 @@ def fit(
 
 @torch.no_grad()
 def grid_start(
-    raw: torch.Tensor, x: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, n_obs: torch.Tensor, h: Hypers
+    raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, n_obs: torch.Tensor, h: Hypers
 ) -> torch.Tensor:
     """Pick each GP's lengthscale from a log grid (plus its current value) by profile likelihood.
 
@@ -134,7 +138,7 @@ def grid_start(
     of (grid+1) x G matrices: it moves a GP across the whole bounded range in one update, where a
     few gradient steps from l=10 would not.
     """
-    g, n = x.shape[:2]
+    g = d2.shape[0]
     lo, hi = h.kernel.lengthscale_bounds
     ls0, os0 = h.constrained(raw)
     grid = torch.logspace(torch.log10(torch.tensor(lo * 1.01)), torch.log10(torch.tensor(hi * 0.99)),
@@ -142,7 +146,7 @@ def grid_start(
     cand = torch.cat((grid.expand(g, -1), ls0[:, None]), 1)  # (G, C)
     c = cand.shape[1]
     rep = lambda t: t.repeat_interleave(c, 0)  # noqa: E731
-    r = rbf(rep(x), rep(x), cand.reshape(-1), torch.ones(g * c, dtype=raw.dtype, device=raw.device))
+    r = torch.exp(rep(d2) * (-0.5 / cand.reshape(-1, 1, 1) ** 2))
     r = r + torch.diag_embed(rep(noise) / rep(os0)[:, None])
     chol, ok = safe_cholesky(r, torch.ones(g * c, dtype=raw.dtype, device=raw.device))
     alpha = torch.cholesky_solve(rep(y)[..., None], chol)[..., 0]
@@ -160,13 +164,17 @@ def grid_start(
 
 @torch.no_grad()
 def predict(
-    raw: torch.Tensor, x: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, xs: torch.Tensor, h: Hypers
+    raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, d2_star: torch.Tensor, h: Hypers
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Posterior mean and std (G, T) at ``xs`` (G, T, 2); a GP whose solve fails gives its prior."""
+    """Posterior mean and std (G, T) at the test points; a GP whose solve fails gives its prior.
+
+    Args:
+        d2: (G, n, n) squared distances between training inputs; d2_star: (G, n, T) to the tests.
+    """
     ls, os_ = h.constrained(raw)
-    chol, ok = safe_cholesky(rbf(x, x, ls, os_) + torch.diag_embed(noise), os_)
+    chol, ok = safe_cholesky(rbf(d2, ls, os_) + torch.diag_embed(noise), os_)
     alpha = torch.cholesky_solve(y[..., None], chol)
-    k_star = rbf(x, xs, ls, os_)  # (G, n, T)
+    k_star = rbf(d2_star, ls, os_)  # (G, n, T)
     mean = (k_star * alpha).sum(1)
     v = torch.linalg.solve_triangular(chol, k_star, upper=False)
     var = (os_[:, None] - (v * v).sum(1)).clamp_min(1e-12)

@@ -25,7 +25,8 @@ class GlobalGP(SampleModel):
         self._init_store(lake, batch, dtype)
         self.kernel = kernel
         self.hypers = Hypers(batch, kernel, lake.device, dtype)
-        self.water_x = lake.water.to(dtype)
+        water = lake.water.to(dtype)
+        self.d2 = exact.sq_dist(water, water)  # (n_water, n_water), gathered per update
         self.mu = torch.zeros(batch, lake.n_water, device=lake.device)
         self.sigma = torch.ones(batch, lake.n_water, device=lake.device)
 
@@ -42,16 +43,15 @@ class GlobalGP(SampleModel):
         if missions.numel() == 0:
             return changed
         order, valid_slots = exact.pack(self.sampled[missions])
-        x = self.water_x[order]
+        d2 = self.d2[order[:, :, None], order[:, None, :]]
         y = torch.where(valid_slots, torch.gather(self.values[missions], 1, order), 0.0)
         noise = exact.padded_noise(valid_slots, self.kernel.noise, self.dtype)
         raw = self.hypers.raw[missions]
         if not self.kernel.warm_start:
             raw = self.hypers.initial().expand_as(raw)
-        raw = exact.fit(raw, x, y, noise, valid_slots.sum(1), self.hypers, self.kernel.steps, self.kernel.lr)
+        raw = exact.fit(raw, d2, y, noise, valid_slots.sum(1), self.hypers, self.kernel.steps, self.kernel.lr)
         self.hypers.raw[missions] = raw
-        xs = self.water_x.expand(missions.numel(), -1, -1)
-        mean, std = exact.predict(raw, x, y, noise, xs, self.hypers)
+        mean, std = exact.predict(raw, d2, y, noise, self.d2[order], self.hypers)
         self.mu = self.mu.index_put((missions,), mean.float())
         self.sigma = self.sigma.index_put((missions,), std.float())
         return changed

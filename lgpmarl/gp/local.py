@@ -74,13 +74,21 @@ class SampleModel:
         return mask
 
     def store(self, cells: torch.Tensor, values: torch.Tensor, valid: torch.Tensor | None) -> torch.Tensor:
-        """Write samples into the (B, n_water) store; return the mask of newly sampled cells."""
+        """Write samples into the (B, n_water) store; return the mask of newly sampled cells.
+
+        Samples on land, masked out by ``valid`` or with a non-finite value are ignored.
+        """
         idx = self.lake.cell_index[cells[..., 0], cells[..., 1]]  # (B, N), -1 on land
-        valid = (idx >= 0) if valid is None else valid & (idx >= 0)
-        idx = idx.clamp_min(0)
-        new = torch.zeros_like(self.sampled).scatter_(1, idx, valid) & ~self.sampled
-        old = torch.gather(self.values, 1, idx)
-        self.values.scatter_(1, idx, torch.where(valid, values.to(self.dtype), old))
+        values = values.to(self.dtype)
+        usable = (idx >= 0) & torch.isfinite(values)
+        valid = usable if valid is None else valid & usable
+        # Ignored samples are written to a spare last column, so they never overwrite a real
+        # sample of the same call at the same cell (or at cell 0, where land used to be clamped).
+        idx = torch.where(valid, idx, self.lake.n_water)
+        spare = torch.zeros(self.batch, 1, dtype=self.dtype, device=idx.device)
+        hit = torch.zeros(self.batch, self.lake.n_water + 1, dtype=torch.bool, device=idx.device)
+        new = hit.scatter_(1, idx, True)[:, :-1] & ~self.sampled
+        self.values.copy_(torch.cat((self.values, spare), 1).scatter_(1, idx, values)[:, :-1])
         self.sampled |= new
         return new
 
@@ -129,8 +137,10 @@ class LocalGPs(SampleModel):
         weights = torch.softmax(-dist, dim=0)  # exp(-d) fusion, normalised over the K GPs
         self.test_weight = torch.gather(weights, 1, self.test_cells) * self.test_valid
         k = self.n_gps
-        self.train_x = water[self.train_cells]  # (K, M, 2)
-        self.test_x = water[self.test_cells]  # (K, T, 2)
+        train_x, test_x = water[self.train_cells], water[self.test_cells]  # (K, M, 2), (K, T, 2)
+        # The geometry of every GP is fixed: distances are computed once and gathered per update.
+        self.d2_train = exact.sq_dist(train_x, train_x)  # (K, M, M)
+        self.d2_test = exact.sq_dist(train_x, test_x)  # (K, M, T)
         self.hypers = Hypers(batch * k, kernel, dev, dtype)
         # Per-GP posterior on its own test cells, cached: only refitted GPs are recomputed.
         self.gp_mean = torch.zeros(batch * k, self.test_cells.shape[1], dtype=dtype, device=dev)
@@ -177,16 +187,17 @@ class LocalGPs(SampleModel):
         observed = self.sampled[mission[:, None], cells] & self.train_valid[k]
         order, valid = exact.pack(observed)
         cells = torch.gather(cells, 1, order)
-        x = torch.gather(self.train_x[k], 1, order[..., None].expand(-1, -1, 2))
+        d2 = self.d2_train[k[:, None, None], order[:, :, None], order[:, None, :]]
+        d2_star = self.d2_test[k[:, None], order]  # (G, n, T)
         y = torch.where(valid, self.values[mission[:, None], cells], 0.0)
         noise = exact.padded_noise(valid, self.kernel.noise, self.dtype)
         n_obs = valid.sum(1)
         raw = self.hypers.raw[gps]
         if not self.kernel.warm_start:
             raw = self.hypers.initial().expand_as(raw)
-        raw = exact.fit(raw, x, y, noise, n_obs, self.hypers, self.kernel.steps, self.kernel.lr)
+        raw = exact.fit(raw, d2, y, noise, n_obs, self.hypers, self.kernel.steps, self.kernel.lr)
         self.hypers.raw[gps] = raw
-        mean, std = exact.predict(raw, x, y, noise, self.test_x[k], self.hypers)
+        mean, std = exact.predict(raw, d2, y, noise, d2_star, self.hypers)
         empty = (n_obs == 0)[:, None]
         self.gp_mean[gps] = torch.where(empty, 0.0, mean)
         self.gp_std[gps] = torch.where(empty, 1.0, std)

@@ -1,0 +1,110 @@
+"""SafeConsensus: the censoring that keeps every vehicle off land and off each other's cells.
+
+It is a torchrl ``Transform`` used as the last module of the policy, so the action it writes is
+the one the environment executes and the one the Collector stores.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import Transform
+from torchrl.envs.utils import ExplorationType, exploration_type
+
+from lgpmarl.env import move_targets
+
+VALUE_KEY = ("agents", "action_value")
+ACTION_KEY = ("agents", "action")
+MASK_KEY = ("agents", "action_mask")
+POSITION_KEY = ("agents", "position")
+
+
+def safe_consensus(values: torch.Tensor, positions: torch.Tensor, water_mask: torch.Tensor) -> torch.Tensor:
+    """Censored joint action (B, N) from action values (B, N, 8).
+
+    Agents decide in descending order of their max value; each takes its best move that stays on
+    water and whose target no earlier agent claimed, then claims that target. Vectorised over
+    missions; the loop over agents is the sequential part the method demands. An agent with no
+    admissible move keeps its best water move (the environment rejects it and counts it).
+    """
+    b, n, _ = values.shape
+    order = values.amax(-1).argsort(dim=1, descending=True)  # (B, N)
+    targets = move_targets(positions)  # (B, N, 8, 2)
+    rows = torch.arange(b, device=values.device)
+    claimed = torch.zeros(b, n, 2, dtype=positions.dtype, device=values.device)
+    action = torch.zeros(b, n, dtype=torch.long, device=values.device)
+    low = torch.finfo(values.dtype).min
+    for rank in range(n):
+        agent = order[:, rank]
+        tgt = targets[rows, agent]  # (B, 8, 2)
+        free = water_mask[rows, agent]
+        if rank > 0:
+            hit = (tgt[:, :, None, :] == claimed[:, None, :rank, :]).all(-1).any(-1)  # (B, 8)
+            free = free & ~hit
+        v = values[rows, agent]
+        fallback = torch.where(water_mask[rows, agent], v, low).argmax(-1)
+        choice = torch.where(free.any(-1), torch.where(free, v, low).argmax(-1), fallback)
+        action[rows, agent] = choice
+        claimed[:, rank] = tgt[rows, choice]
+    return action
+
+
+class SafeConsensus(Transform):
+    """Write ``("agents", "action")`` from ``("agents", "action_value")`` by safe consensus.
+
+    Reads the values, the fleet's positions and the per-agent water masks from the tensordict.
+    """
+
+    def __init__(self):
+        super().__init__(in_keys=[VALUE_KEY, POSITION_KEY, MASK_KEY], out_keys=[ACTION_KEY])
+
+    def _call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        values = tensordict.get(VALUE_KEY)
+        lead = values.shape[:-2]
+        flat = lambda t: t.reshape(-1, *t.shape[len(lead):])  # noqa: E731  (missions, N, ...)
+        action = safe_consensus(flat(values), flat(tensordict.get(POSITION_KEY)), flat(tensordict.get(MASK_KEY)))
+        tensordict.set(ACTION_KEY, action.reshape(*lead, -1))
+        return tensordict
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return tensordict_reset
+
+
+class RandomValues(TensorDictModuleBase):
+    """Epsilon exploration on action values: each agent's values become U(0, 1) with prob. eps.
+
+    Epsilon falls linearly from ``eps_init`` to ``eps_end`` over ``annealing_frames`` frames
+    (``step(frames)`` advances it). Greedy (no noise) under ``ExplorationType.DETERMINISTIC``.
+    """
+
+    def __init__(self, eps_init: float = 1.0, eps_end: float = 0.05, annealing_frames: int = 1,
+                 generator: torch.Generator | None = None):
+        super().__init__()
+        if not 0 <= eps_end <= eps_init <= 1:
+            raise ValueError(f"need 0 <= eps_end <= eps_init <= 1, got {eps_init}, {eps_end}")
+        self.in_keys, self.out_keys = [VALUE_KEY], [VALUE_KEY]
+        self.eps_init, self.eps_end, self.annealing_frames = eps_init, eps_end, max(1, annealing_frames)
+        self.register_buffer("frames", torch.zeros((), dtype=torch.long))
+        self.generator = generator
+
+    @property
+    def eps(self) -> float:
+        frac = min(1.0, self.frames.item() / self.annealing_frames)
+        return self.eps_init + frac * (self.eps_end - self.eps_init)
+
+    def step(self, frames: int = 1) -> None:
+        self.frames += frames
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if exploration_type() in (ExplorationType.DETERMINISTIC, ExplorationType.MODE):
+            return tensordict
+        values = tensordict.get(VALUE_KEY)
+        dev = values.device
+        u = torch.rand(values.shape, generator=self.generator, device="cpu").to(dev)
+        pick = torch.rand(values.shape[:-1], generator=self.generator, device="cpu").to(dev) < self.eps
+        tensordict.set(VALUE_KEY, torch.where(pick[..., None], u, values))
+        return tensordict

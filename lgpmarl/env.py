@@ -1,0 +1,318 @@
+"""IPPEnv: B informative-path-planning missions of N vehicles on the lake, as one TorchRL env.
+
+Per-agent data lives under ``("agents", ...)`` with batch size (B, N); mission-level data (done
+flags, the model's error, the model maps used for compact replay) lives at the root with batch
+size (B,). The model of every mission is a batched ``LocalGPs`` updated in one call per step.
+"""
+
+from __future__ import annotations
+
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from lgpmarl.fields import BENCHMARKS, make_fields
+from lgpmarl.gp import GlobalGP, KernelConfig, LocalGPs
+from lgpmarl.gp.local import RADIUS
+from lgpmarl.lake import Lake, make_lake
+
+#: The 8 moves (d_row, d_col) of 2 px: 0 south, then counter-clockwise as in the paper.
+MOVES = torch.tensor([(2, 0), (2, 2), (0, 2), (-2, 2), (-2, 0), (-2, -2), (0, -2), (2, -2)])
+REWARDS = ("mu", "sigma")
+N_CHANNELS = 5
+
+
+def move_targets(positions: torch.Tensor) -> torch.Tensor:
+    """(..., 2) positions -> (..., 8, 2) cells reached by each move."""
+    return positions[..., None, :] + MOVES.to(positions.device)
+
+
+def on_water(lake: Lake, cells: torch.Tensor) -> torch.Tensor:
+    """Bool mask of ``cells`` (..., 2) inside the map and on water."""
+    h, w = lake.shape
+    inside = (cells[..., 0] >= 0) & (cells[..., 0] < h) & (cells[..., 1] >= 0) & (cells[..., 1] < w)
+    r, c = cells[..., 0].clamp(0, h - 1), cells[..., 1].clamp(0, w - 1)
+    return inside & lake.nav[r, c]
+
+
+def build_observation(
+    lake: Lake, mu: torch.Tensor, sigma: torch.Tensor, positions: torch.Tensor, agent: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Egocentric observations from per-water-cell model values.
+
+    Args:
+        mu, sigma: (M, n_water) model mean and std of M missions (any float type).
+        positions: (M, N, 2) long positions of the fleet.
+        agent: (M,) index of the observing agent; None gives every agent, (M, N, 5, H, W).
+
+    Returns:
+        (M, 5, H, W) or (M, N, 5, H, W) float32: clip(mu, 0, 1), sigma, the other agents, the
+        agent itself, the navigation map.
+    """
+    m, n = positions.shape[:2]
+    h, w = lake.shape
+    dev = positions.device
+    flat = lake.water[:, 0] * w + lake.water[:, 1]
+    maps = torch.zeros(m, 2, h * w, device=dev)
+    maps[:, 0, flat] = mu.float().clamp(0, 1)
+    maps[:, 1, flat] = sigma.float()
+    occupancy = torch.zeros(m, n, h * w, device=dev)
+    occupancy.scatter_(2, (positions[..., 0] * w + positions[..., 1])[..., None], 1.0)
+    fleet = occupancy.sum(1, keepdim=True)  # (M, 1, HW)
+    nav = lake.nav.float().reshape(1, 1, h * w)
+    if agent is None:
+        own = occupancy  # (M, N, HW)
+        shared = maps[:, None].expand(m, n, 2, h * w)
+        obs = torch.cat((shared, (fleet - own)[:, :, None], own[:, :, None], nav.expand(m, n, 1, h * w)), 2)
+        return obs.reshape(m, n, N_CHANNELS, h, w)
+    own = occupancy[torch.arange(m, device=dev), agent][:, None]  # (M, 1, HW)
+    obs = torch.cat((maps, fleet - own, own, nav.expand(m, 1, h * w)), 1)
+    return obs.reshape(m, N_CHANNELS, h, w)
+
+
+class IPPEnv(EnvBase):
+    """Batched multi-agent water-monitoring missions (the paper's problem).
+
+    Args:
+        benchmark: ground truth, "wqp" (Shekel) or "algae".
+        agents: fleet size N (>= 1); agent i deploys in zone i mod Z, distinct cells per zone.
+        num_envs: number of missions B stepped at once.
+        reward: "mu" (change of the mean) or "sigma" (change of the uncertainty).
+        lake: the map (default: the 58x38 Ypacarai map).
+        max_steps: steps per mission (distance budget 100 px / 2 px per step).
+        max_collisions: end a mission after more than this many rejected moves (None: never).
+        kernel: local-GP kernel and fit settings.
+        model: "local" (the method) or "global" (one GP per mission, the PSO baseline's).
+        device, seed: torch device and the seed of the missions.
+    """
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        benchmark: str = "algae",
+        agents: int = 3,
+        num_envs: int = 1,
+        reward: str = "mu",
+        lake: Lake | None = None,
+        max_steps: int = 50,
+        max_collisions: int | None = None,
+        kernel: KernelConfig | None = None,
+        model: str = "local",
+        device: torch.device | str = "cpu",
+        seed: int = 0,
+    ):
+        if benchmark not in BENCHMARKS:
+            raise ValueError(f"benchmark must be one of {BENCHMARKS}, got {benchmark!r}")
+        if reward not in REWARDS:
+            raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
+        if not isinstance(agents, int) or agents < 1:
+            raise ValueError(f"agents must be an integer >= 1, got {agents!r}")
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        if model not in ("local", "global"):
+            raise ValueError(f"model must be 'local' or 'global', got {model!r}")
+        device = torch.device(device)
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.lake = (lake or make_lake()).to(device)
+        zones = self.lake.zones.shape[0]
+        if agents > 9 * zones:
+            raise ValueError(f"agents must be <= {9 * zones} (9 cells per deployment zone), got {agents}")
+        self.benchmark, self.n_agents, self.reward_kind = benchmark, agents, reward
+        self.max_steps, self.max_collisions = max_steps, max_collisions
+        self.model_kind = model
+        kernel = kernel or KernelConfig()
+        b = num_envs
+        self.model = (LocalGPs(self.lake, b, kernel) if model == "local" else GlobalGP(self.lake, b))
+        self.rng = torch.Generator()
+        self._set_seed(seed)
+        h, w = self.lake.shape
+        n = agents
+        self.positions = torch.zeros(b, n, 2, dtype=torch.long, device=device)
+        self.fields = torch.zeros(b, h, w, device=device)
+        self.truth = torch.zeros(b, self.lake.n_water, device=device)  # the field on water cells
+        self.steps = torch.zeros(b, dtype=torch.long, device=device)
+        self.distance = torch.zeros(b, n, device=device)
+        self.collisions = torch.zeros(b, n, dtype=torch.long, device=device)
+        self._make_specs()
+        # Influence areas: water cells within r of an agent's cell, via a (H, W, n_water) lookup.
+        d = torch.cdist(self.lake.water.float(), self.lake.water.float())
+        self._influence = d <= RADIUS  # (n_water, n_water)
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        b, n, (h, w), dev = self.batch_size[0], self.n_agents, self.lake.shape, self.device
+        nw = self.lake.n_water
+        agents_obs = Composite(
+            observation=Bounded(0.0, 1.0, (b, n, N_CHANNELS, h, w), dtype=torch.float32, device=dev),
+            action_mask=Binary(n=8, shape=(b, n, 8), dtype=torch.bool, device=dev),
+            position=Bounded(0, max(h, w) - 1, (b, n, 2), dtype=torch.long, device=dev),
+            distance=Unbounded((b, n, 1), device=dev),
+            collisions=Unbounded((b, n, 1), dtype=torch.long, device=dev),
+            shape=(b, n),
+        )
+        self.observation_spec = Composite(
+            agents=agents_obs,
+            model_mu=Unbounded((b, nw), device=dev),
+            model_sigma=Unbounded((b, nw), device=dev),
+            nsor=Unbounded((b, 1), device=dev),
+            shape=(b,),
+        )
+        self.action_spec = Composite(
+            agents=Composite(action=Categorical(8, shape=(b, n), device=dev), shape=(b, n)), shape=(b,)
+        )
+        self.reward_spec = Composite(
+            agents=Composite(reward=Unbounded((b, n, 1), device=dev), shape=(b, n)), shape=(b,)
+        )
+        flag = Categorical(2, shape=(b, 1), dtype=torch.bool, device=dev)
+        self.done_spec = Composite(done=flag.clone(), terminated=flag.clone(), truncated=flag.clone(), shape=(b,))
+
+    @property
+    def reward_keys(self):  # noqa: D102
+        return [("agents", "reward")]
+
+    # ------------------------------------------------------------------ seeding
+    def _set_seed(self, seed: int | None) -> None:
+        self.rng.manual_seed(int(seed) if seed is not None else torch.seed() % 2**63)
+
+    # ------------------------------------------------------------------ reset
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        b, dev = self.batch_size[0], self.device
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        mask = torch.ones(b, dtype=torch.bool, device=dev) if mask is None else mask.reshape(b).to(dev)
+        idx = mask.nonzero()[:, 0]
+        if idx.numel() > 0:
+            k = idx.numel()
+            fields = make_fields(self.benchmark, self.lake, k, self.rng).to(dev)
+            self.fields[idx] = fields
+            self.truth[idx] = fields[:, self.lake.water[:, 0], self.lake.water[:, 1]]
+            self.positions[idx] = self._start_cells(k)
+            self.steps[idx] = 0
+            self.distance[idx] = 0.0
+            self.collisions[idx] = 0
+            self.model.reset(mask)
+            self.model.observe(self.positions, self._sample(self.positions), mask[:, None].expand(-1, self.n_agents))
+        false = torch.zeros(b, 1, dtype=torch.bool, device=dev)
+        out = self._observe()
+        out.update({"done": false, "terminated": false.clone(), "truncated": false.clone()})
+        return out
+
+    def _start_cells(self, k: int) -> torch.Tensor:
+        """Start cells of k missions: agent i in zone i mod Z, distinct cells within a zone."""
+        zones = self.lake.zones  # (Z, 9, 2)
+        z = zones.shape[0]
+        order = torch.argsort(torch.rand(k, z, 9, generator=self.rng), dim=-1).to(self.device)
+        agent = torch.arange(self.n_agents, device=self.device)
+        zone, slot = agent % z, agent // z
+        cell = order[:, zone, slot]  # (k, N): distinct within a zone because slots differ
+        return zones[zone[None].expand(k, -1), cell]
+
+    def _sample(self, positions: torch.Tensor) -> torch.Tensor:
+        b = torch.arange(positions.shape[0], device=self.device)[:, None]
+        return self.fields[b, positions[..., 0], positions[..., 1]]
+
+    # ------------------------------------------------------------------ step
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(("agents", "action")).long().reshape(self.batch_size[0], self.n_agents)
+        old_mu, old_sigma = self.model.mu.clone(), self.model.sigma.clone()
+        new_pos, valid = self.resolve_moves(self.positions, action)
+        step_len = MOVES.to(self.device)[action].float().norm(dim=-1)
+        self.distance += torch.where(valid, step_len, 0.0)
+        self.collisions += (~valid).long()
+        self.positions = new_pos
+        self.steps += 1
+        self.model.observe(new_pos, self._sample(new_pos))
+        delta = (self.model.mu - old_mu) if self.reward_kind == "mu" else (self.model.sigma - old_sigma)
+        reward = self.compute_reward(delta.abs(), new_pos, valid)
+
+        truncated = (self.steps >= self.max_steps)[:, None]
+        terminated = torch.zeros_like(truncated)
+        if self.max_collisions is not None:
+            terminated = (self.collisions.sum(1) > self.max_collisions)[:, None]
+        out = self._observe()
+        out.set(("agents", "reward"), reward[..., None])
+        # The budget ends the mission: nothing is gained after it, so it is a terminal state.
+        terminated = terminated | truncated
+        out.update({"done": terminated.clone(), "terminated": terminated, "truncated": truncated})
+        return out
+
+    def resolve_moves(self, positions: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Apply moves; a move off the water or onto another vehicle's final cell is rejected.
+
+        Returns the new positions (B, N, 2) and which moves were executed (B, N). Rejected agents
+        stay, which can block another agent's target in turn, so conflicts are resolved until
+        stable (at most N rounds).
+        """
+        target = positions + MOVES.to(self.device)[action]
+        valid = on_water(self.lake, target)
+        for _ in range(self.n_agents):
+            final = torch.where(valid[..., None], target, positions)
+            same = (final[:, :, None, :] == final[:, None, :, :]).all(-1)  # (B, N, N)
+            same &= ~torch.eye(self.n_agents, dtype=torch.bool, device=self.device)
+            clash = same.any(-1) & valid
+            if not clash.any():
+                break
+            valid = valid & ~clash
+        return torch.where(valid[..., None], target, positions), valid
+
+    def compute_reward(self, delta: torch.Tensor, positions: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """r_j = sum_{x in I_j} |delta(x)| / rho(x) - #(other agents within 2 px); -1 on a collision.
+
+        Args:
+            delta: (B, n_water) absolute change of the model map.
+            positions: (B, N, 2) positions after the move.
+            valid: (B, N) executed moves.
+        """
+        cell = self.lake.cell_index[positions[..., 0], positions[..., 1]]  # (B, N)
+        influence = self._influence[cell].float()  # (B, N, n_water)
+        rho = influence.sum(1, keepdim=True).clamp_min(1.0)
+        gain = (influence * delta[:, None, :] / rho).sum(-1)
+        dist = torch.cdist(positions.float(), positions.float())
+        close = (dist <= 2.0).sum(-1) - 1  # other agents within 2 px
+        reward = gain - close.float()
+        return torch.where(valid, reward, -1.0)
+
+    # ------------------------------------------------------------------ observations
+    def _observe(self) -> TensorDict:
+        b, n = self.batch_size[0], self.n_agents
+        targets = move_targets(self.positions)
+        obs = build_observation(self.lake, self.model.mu, self.model.sigma, self.positions)
+        agents = TensorDict(
+            observation=obs,
+            action_mask=on_water(self.lake, targets),
+            position=self.positions.clone(),
+            distance=self.distance[..., None].clone(),
+            collisions=self.collisions[..., None].clone(),
+            batch_size=(b, n),
+            device=self.device,
+        )
+        return TensorDict(
+            agents=agents, model_mu=self.model.mu.clone(), model_sigma=self.model.sigma.clone(),
+            nsor=self.nsor()[:, None], batch_size=(b,), device=self.device,
+        )
+
+    def nsor(self) -> torch.Tensor:
+        """(B,) normalised sum of absolute errors of the current model over the water."""
+        return (self.model.mu - self.truth).abs().sum(1) / self.truth.sum(1).clamp_min(1e-12)
+
+
+def make_env(
+    benchmark: str = "algae",
+    agents: int = 3,
+    num_envs: int = 16,
+    reward: str = "mu",
+    device: str | torch.device = "cpu",
+    seed: int = 0,
+    map_name: str = "58x38",
+    **kwargs,
+) -> IPPEnv:
+    """Build a batched ``IPPEnv`` without Hydra, e.g. ``make_env("algae", agents=3, num_envs=16)``."""
+    return IPPEnv(benchmark=benchmark, agents=agents, num_envs=num_envs, reward=reward,
+                  lake=make_lake(map_name), device=device, seed=seed, **kwargs)
+
+
+__all__ = ["IPPEnv", "make_env", "MOVES", "build_observation", "move_targets", "on_water"]
