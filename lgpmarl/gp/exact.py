@@ -99,6 +99,7 @@ class _ExactNLL(torch.autograd.Function):
         return grad_k, None, None
 
 
+@torch.enable_grad()  # collectors and rollouts run under no_grad; the fit needs its own gradients
 def fit(
     hypers: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, n_obs: torch.Tensor,
     h: Hypers, steps: int, lr: float,

@@ -1,0 +1,10 @@
+# @package _global_
+# A useful run in ~10-15 minutes on a 2-core CPU.
+experiment:
+  name: quick
+  episodes: 1200
+  eval_every: 200
+  eval_episodes: 50
+algo:
+  learning_starts: 50
+  tau: 0.005

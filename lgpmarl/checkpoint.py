@@ -1,0 +1,63 @@
+"""Atomic checkpoints with clear errors for corrupt or mismatched files."""
+
+from __future__ import annotations
+
+import os
+import pickle
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+FORMAT = "lgpmarl-checkpoint-v1"
+#: Config keys that must match for a checkpoint to be resumed.
+MUST_MATCH = ("model",)
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that is missing, unreadable or does not fit the run."""
+
+
+def save(path: str | Path, state: dict[str, Any]) -> Path:
+    """Write ``state`` to ``path`` atomically (temp file, fsync, rename): a kill never leaves half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with open(tmp, "wb") as fh:
+        torch.save({"format": FORMAT, **state}, fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def resolve(path: str | Path, name: str = "last.pt") -> Path:
+    """A checkpoint file from a file path or a run directory (``<run>/checkpoints/<name>``)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "checkpoints" / name if (path / "checkpoints").is_dir() else path / name
+    if not path.is_file():
+        raise CheckpointError(f"no checkpoint at {path}")
+    return path
+
+
+def load(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Read a checkpoint; a truncated, corrupt or foreign file raises ``CheckpointError``."""
+    path = resolve(path)
+    try:
+        state = torch.load(path, map_location=map_location, weights_only=False)
+    except (pickle.UnpicklingError, EOFError, RuntimeError, zipfile.BadZipFile, ValueError, OSError) as err:
+        raise CheckpointError(f"checkpoint {path} is corrupt or unreadable: {err}") from None
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not an lgpmarl checkpoint (format {FORMAT!r} expected)")
+    return state
+
+
+def check_compatible(saved_cfg: dict, cfg: dict, keys: tuple[str, ...] = MUST_MATCH) -> None:
+    """Raise if the run's config differs from the checkpoint's on a key that shapes the state."""
+    for key in keys:
+        if saved_cfg.get(key) != cfg.get(key):
+            raise CheckpointError(
+                f"checkpoint was trained with {key}={saved_cfg.get(key)!r}, this run has {key}={cfg.get(key)!r}"
+            )

@@ -1,0 +1,190 @@
+"""Typed schemas of every config group, registered in Hydra's ConfigStore.
+
+OmegaConf checks types and unknown keys when the YAML files are merged onto these schemas;
+``validate`` turns the merged config into dataclasses, whose ``__post_init__`` checks ranges, so
+a bad value stops the run at start-up with a message that names the key.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, is_dataclass
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
+
+
+class ConfigError(ValueError):
+    """A configuration value that is out of range; the message names the key."""
+
+
+def _check(ok: bool, key: str, value: Any, expected: str) -> None:
+    if not ok:
+        raise ConfigError(f"config key '{key}' = {value!r} is invalid: expected {expected}")
+
+
+@dataclass
+class BenchmarkConfig:
+    name: str = "algae"  # ground truth: "algae" (drifting blooms) or "wqp" (Shekel peaks)
+    map: str = "58x38"  # navigation map: a shipped map name or a path to a 0/1 csv
+    max_steps: int = 50  # steps per mission: distance budget 100 px / 2 px per step
+
+    def __post_init__(self) -> None:
+        _check(self.name in ("algae", "wqp"), "benchmark.name", self.name, "'algae' or 'wqp'")
+        _check(self.max_steps >= 1, "benchmark.max_steps", self.max_steps, ">= 1")
+
+
+@dataclass
+class RewardConfig:
+    kind: str = "mu"  # "mu": change of the model mean; "sigma": change of its uncertainty
+
+    def __post_init__(self) -> None:
+        _check(self.kind in ("mu", "sigma"), "reward.kind", self.kind, "'mu' or 'sigma'")
+
+
+@dataclass
+class GPConfig:
+    lengthscale: float = 10.0  # initial RBF lengthscale (px)
+    lengthscale_min: float = 0.5  # lengthscale bounds (px)
+    lengthscale_max: float = 10.0
+    noise: float = 1e-5  # fixed observation noise variance
+    grid: int = 8  # log-spaced lengthscales tried at each fit (profile likelihood start)
+    steps: int = 3  # Adam steps per fit after the grid start
+    lr: float = 0.25  # Adam learning rate (unconstrained parameters)
+
+    def __post_init__(self) -> None:
+        _check(0 < self.lengthscale_min < self.lengthscale_max, "gp.lengthscale_min/max",
+               (self.lengthscale_min, self.lengthscale_max), "0 < min < max")
+        _check(self.lengthscale_min <= self.lengthscale <= self.lengthscale_max, "gp.lengthscale",
+               self.lengthscale, "within the bounds")
+        _check(self.noise > 0, "gp.noise", self.noise, "> 0")
+        _check(self.grid >= 0, "gp.grid", self.grid, ">= 0")
+        _check(self.steps >= 0, "gp.steps", self.steps, ">= 0")
+        _check(self.lr > 0, "gp.lr", self.lr, "> 0")
+
+
+@dataclass
+class ModelConfig:
+    name: str = "lean"  # label of the network preset
+    convs: list[list[int]] = field(default_factory=lambda: [[16, 5, 1], [32, 3, 2], [32, 3, 2]])  # (out, kernel, stride)
+    hidden: list[int] = field(default_factory=lambda: [256, 256, 256])  # fully connected widths
+    head: int = 64  # width of the value and advantage heads
+
+    def __post_init__(self) -> None:
+        _check(len(self.convs) >= 1 and all(len(c) == 3 and min(c) >= 1 for c in self.convs),
+               "model.convs", self.convs, "a list of [out_channels, kernel, stride] with values >= 1")
+        _check(len(self.hidden) >= 1 and min(self.hidden) >= 1, "model.hidden", self.hidden, "widths >= 1")
+        _check(self.head >= 1, "model.head", self.head, ">= 1")
+
+
+@dataclass
+class AlgoConfig:
+    num_envs: int = 16  # missions stepped at once by the collector
+    lr: float = 1e-4  # Adam learning rate
+    gamma: float = 0.99  # discount
+    batch_size: int = 64  # transitions per gradient step
+    buffer_size: int = 500_000  # per-agent transitions kept in the replay buffer
+    alpha: float = 0.2  # prioritisation exponent
+    beta: float = 0.4  # initial importance-sampling exponent, annealed to 1
+    beta_fraction: float = 0.9  # fraction of training over which beta reaches 1
+    priority_eps: float = 1e-6  # added to |td error| for the priorities
+    eps_init: float = 1.0  # epsilon-greedy schedule (random action values)
+    eps_end: float = 0.05
+    eps_fraction: float = 0.5  # fraction of training over which epsilon falls
+    learning_starts: int = 100  # episodes collected before the first gradient step
+    train_every: int = 10  # one gradient step per this many mission-steps
+    tau: float = 0.001  # soft target update rate
+    grad_clip: float = 10.0  # max gradient norm
+    double_dqn: bool = True  # double DQN targets
+    loss: str = "l2"  # TD loss: "l2" or "smooth_l1"
+
+    def __post_init__(self) -> None:
+        for key in ("num_envs", "batch_size", "buffer_size", "train_every"):
+            _check(getattr(self, key) >= 1, f"algo.{key}", getattr(self, key), ">= 1")
+        _check(self.lr > 0, "algo.lr", self.lr, "> 0")
+        _check(0 <= self.gamma <= 1, "algo.gamma", self.gamma, "in [0, 1]")
+        _check(self.alpha >= 0, "algo.alpha", self.alpha, ">= 0")
+        _check(0 <= self.beta <= 1, "algo.beta", self.beta, "in [0, 1]")
+        _check(0 < self.beta_fraction <= 1, "algo.beta_fraction", self.beta_fraction, "in (0, 1]")
+        _check(self.priority_eps > 0, "algo.priority_eps", self.priority_eps, "> 0")
+        _check(0 <= self.eps_end <= self.eps_init <= 1, "algo.eps_init/eps_end",
+               (self.eps_init, self.eps_end), "0 <= eps_end <= eps_init <= 1")
+        _check(0 < self.eps_fraction <= 1, "algo.eps_fraction", self.eps_fraction, "in (0, 1]")
+        _check(self.learning_starts >= 0, "algo.learning_starts", self.learning_starts, ">= 0")
+        _check(0 < self.tau <= 1, "algo.tau", self.tau, "in (0, 1]")
+        _check(self.grad_clip > 0, "algo.grad_clip", self.grad_clip, "> 0")
+        _check(self.loss in ("l2", "smooth_l1"), "algo.loss", self.loss, "'l2' or 'smooth_l1'")
+
+
+@dataclass
+class LoggerConfig:
+    backend: str = "wandb"  # "wandb" or "csv"
+    mode: str = "offline"  # wandb mode: "offline" (default, `wandb sync` uploads later), "online", "disabled"
+    project: str = "lgpmarl"  # wandb project
+    group: str | None = None  # wandb group (default: the sweep's name, so dashboards compare its runs)
+    progress: bool = True  # progress bar with ETA on the console
+
+    def __post_init__(self) -> None:
+        _check(self.backend in ("wandb", "csv"), "logger.backend", self.backend, "'wandb' or 'csv'")
+        _check(self.mode in ("offline", "online", "disabled"), "logger.mode", self.mode,
+               "'offline', 'online' or 'disabled'")
+
+
+@dataclass
+class ExperimentConfig:
+    name: str = "default"  # preset label
+    episodes: int = 10_000  # training missions
+    eval_every: int = 200  # evaluate every this many training missions
+    eval_episodes: int = 50  # held-out missions per evaluation
+
+    def __post_init__(self) -> None:
+        _check(self.episodes >= 1, "experiment.episodes", self.episodes, ">= 1")
+        _check(self.eval_every >= 1, "experiment.eval_every", self.eval_every, ">= 1")
+        _check(self.eval_episodes >= 1, "experiment.eval_episodes", self.eval_episodes, ">= 1")
+
+
+@dataclass
+class TrainConfig:
+    agents: int = 3  # fleet size N
+    seed: int = 0  # seed of the training missions, networks and exploration
+    device: str = "auto"  # "auto" (cuda when present), "cpu", "cuda", "cuda:1", ...
+    resume: str | None = None  # run directory (or checkpoint file) to continue from
+    save_buffer: bool = False  # also checkpoint the replay buffer (large), for exact resumes
+    benchmark: BenchmarkConfig = field(default_factory=BenchmarkConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    gp: GPConfig = field(default_factory=GPConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
+
+    def __post_init__(self) -> None:
+        _check(isinstance(self.agents, int) and 1 <= self.agents <= 27, "agents", self.agents,
+               "an integer in [1, 27] (9 cells per deployment zone)")
+        _check(self.device == "auto" or self.device.split(":")[0] in ("cpu", "cuda"), "device",
+               self.device, "'auto', 'cpu' or 'cuda[:i]'")
+
+
+def register() -> None:
+    """Register the schemas so conf/*.yaml is merged onto them."""
+    cs = ConfigStore.instance()
+    cs.store(name="train_schema", node=TrainConfig)
+    for group, node in (("benchmark", BenchmarkConfig), ("reward", RewardConfig), ("model", ModelConfig),
+                        ("algo", AlgoConfig), ("logger", LoggerConfig), ("experiment", ExperimentConfig)):
+        cs.store(group=group, name=f"{group}_schema", node=node)
+
+
+def validate(cfg: DictConfig, schema: type = TrainConfig) -> Any:
+    """Return the config as checked dataclasses; range errors become ``ConfigError``."""
+    try:
+        obj = OmegaConf.to_object(cfg)
+    except ConfigError:
+        raise
+    except Exception as err:  # OmegaConf wraps errors raised in __post_init__
+        cause = err.__cause__ or err
+        if isinstance(cause, ConfigError):
+            raise cause from None
+        raise ConfigError(str(err)) from None
+    if not isinstance(obj, schema):
+        obj = schema(**{f.name: getattr(obj, f.name, f.default) for f in fields(schema)}) if is_dataclass(obj) else obj
+    return obj

@@ -1,0 +1,70 @@
+"""Run logging: wandb (offline by default) or CSV, with figures, behind one small interface."""
+
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+class RunLogger:
+    """Scalars under train/, eval/, time/ and figures, to wandb or to ``<run_dir>/csv``.
+
+    Figures are always also saved as PNG under ``<run_dir>/figures``.
+    """
+
+    def __init__(self, run_dir: str | Path, backend: str = "wandb", mode: str = "offline",
+                 project: str = "lgpmarl", group: str | None = None, name: str | None = None,
+                 config: dict[str, Any] | None = None, resume_id: str | None = None):
+        self.run_dir = Path(run_dir)
+        self.backend = backend
+        self.figures = self.run_dir / "figures"
+        self.figures.mkdir(parents=True, exist_ok=True)
+        self.run = None
+        self.run_id = resume_id
+        if backend == "wandb":
+            import wandb
+
+            os.environ.setdefault("WANDB_SILENT", "true")
+            self.run = wandb.init(project=project, group=group, name=name, dir=str(self.run_dir), mode=mode,
+                                  config=config, id=resume_id, resume="allow" if resume_id else None,
+                                  settings=wandb.Settings(console="off", x_disable_stats=True))
+            self.run_id = self.run.id
+        else:
+            (self.run_dir / "csv").mkdir(parents=True, exist_ok=True)
+            self.csv_path = self.run_dir / "csv" / "scalars.csv"
+            new = not self.csv_path.exists()
+            self._fh = open(self.csv_path, "a", newline="")
+            self._csv = csv.writer(self._fh)
+            if new:
+                self._csv.writerow(["step", "key", "value"])
+
+    def log(self, scalars: dict[str, float], step: int) -> None:
+        if self.run is not None:
+            self.run.log(dict(scalars), step=step)
+        else:
+            for k, v in scalars.items():
+                self._csv.writerow([step, k, float(v)])
+            self._fh.flush()
+
+    def log_figure(self, key: str, fig: plt.Figure, step: int) -> Path:
+        path = self.figures / f"{key.replace('/', '_')}_{step:09d}.png"
+        fig.savefig(path, dpi=80, bbox_inches="tight")
+        if self.run is not None:
+            import wandb
+
+            self.run.log({key: wandb.Image(str(path))}, step=step)
+        plt.close(fig)
+        return path
+
+    def close(self) -> None:
+        if self.run is not None:
+            self.run.finish()
+        else:
+            self._fh.close()

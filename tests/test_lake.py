@@ -1,0 +1,144 @@
+"""The navigation maps, the water-cell index, the deployment zones and the map errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from lgpmarl.lake import MapError, make_lake, read_map, validate_map
+
+
+def test_shipped_58x38(lake):
+    """The reference map: 58x38, 827 water cells, three 3x3 zones on the water."""
+    assert lake.shape == (58, 38)
+    assert lake.nav.dtype == torch.bool
+    assert lake.n_water == 827 == int(lake.nav.sum())
+    assert lake.zones.shape == (3, 9, 2)
+    assert lake.nav[lake.zones[..., 0], lake.zones[..., 1]].all()
+    # Each zone is the 3x3 block around the paper's centres.
+    centres = lake.zones[:, 4].tolist()
+    assert centres == [[17, 9], [22, 8], [28, 9]]
+
+
+def test_shipped_150x121():
+    """The fine map loads with its rescaled zones on the water."""
+    big = make_lake("150x121")
+    assert big.shape == (150, 121)
+    assert big.n_water == 6636
+    assert big.zones.shape == (3, 9, 2)
+    assert big.nav[big.zones[..., 0], big.zones[..., 1]].all()
+
+
+def test_cell_index_round_trip(lake):
+    """cell_index maps every water cell to its row in ``water`` and land to -1."""
+    idx = lake.cell_index[lake.water[:, 0], lake.water[:, 1]]
+    assert torch.equal(idx, torch.arange(lake.n_water))
+    assert torch.equal(lake.cell_index >= 0, lake.nav)
+    assert int((lake.cell_index == -1).sum()) == 58 * 38 - 827
+    # Row-major order, no duplicates.
+    flat = lake.water[:, 0] * 38 + lake.water[:, 1]
+    assert torch.all(flat[1:] > flat[:-1])
+
+
+def test_array_and_file_sources_agree(lake, tmp_path):
+    """A map given as an array or as a file builds the same lake as the shipped name."""
+    grid = lake.nav.numpy().astype(int)
+    path = tmp_path / "map.txt"
+    np.savetxt(path, grid, fmt="%d")
+    for source in (grid, path, str(path)):
+        other = make_lake(source)
+        assert torch.equal(other.nav, lake.nav)
+        assert torch.equal(other.zones, lake.zones)
+
+
+def _small_map(h: int = 6, w: int = 6) -> np.ndarray:
+    grid = np.zeros((h, w))
+    grid[1:-1, 1:-1] = 1
+    return grid
+
+
+def test_custom_zone():
+    """An explicit zone fully on water is accepted."""
+    small = make_lake(_small_map(), zones=((2, 2),))
+    assert small.zones.shape == (1, 9, 2)
+    assert small.n_water == 16
+
+
+@pytest.mark.parametrize(
+    "grid, match",
+    [
+        (np.ones((4, 4, 2)), "2-D"),
+        (np.where(_small_map() > 0, 2.0, 0.0), r"0 \(land\) or 1 \(water\); found 2"),
+        (np.zeros((6, 6)), "no water"),
+        (np.ones((2, 6)), "too small"),
+    ],
+    ids=["3d", "value-2", "no-water", "too-small"],
+)
+def test_bad_arrays(grid, match):
+    """Bad arrays raise MapError with a message naming the problem."""
+    with pytest.raises(MapError, match=match):
+        make_lake(grid, zones=((2, 2),))
+    with pytest.raises(MapError, match=match):
+        validate_map(torch.as_tensor(grid))
+
+
+def test_map_error_is_value_error():
+    """MapError can be caught as a ValueError."""
+    assert issubclass(MapError, ValueError)
+
+
+@pytest.mark.parametrize("zones", [((0, 0),), ((1, 1),), ((2, 2), (100, 100))], ids=["corner", "shore", "outside"])
+def test_zone_on_land(zones):
+    """A zone that is not all water names the zone and the map size."""
+    with pytest.raises(MapError, match=r"deployment zone \d+ centred at .* is not all water on a 6x6 map"):
+        make_lake(_small_map(), zones=zones)
+
+
+def test_zone_on_land_shipped_map():
+    """zones=((0,0),) on the shipped map is rejected."""
+    with pytest.raises(MapError, match=r"zone 1 centred at \(0, 0\)"):
+        make_lake("58x38", zones=((0, 0),))
+
+
+def test_no_zones():
+    with pytest.raises(MapError, match="at least one deployment zone"):
+        make_lake(_small_map(), zones=())
+
+
+def test_ragged_file(tmp_path):
+    """Rows of different lengths are reported with the file name and the widths."""
+    path = tmp_path / "ragged.txt"
+    path.write_text("0 0 0 0\n0 1 1 0\n0 1 1\n0 0 0 0\n")
+    with pytest.raises(MapError, match=r"ragged\.txt: rows have different lengths \[3, 4\]"):
+        read_map(path)
+
+
+def test_non_numeric_file(tmp_path):
+    path = tmp_path / "letters.txt"
+    path.write_text("0 0 0 0\n0 1 x 0\n0 1 1 0\n0 0 0 0\n")
+    with pytest.raises(MapError, match=r"letters\.txt: non-numeric entry"):
+        make_lake(path)
+
+
+def test_bad_value_in_file(tmp_path):
+    """A value other than 0/1 in a file is reported with its position."""
+    path = tmp_path / "two.txt"
+    path.write_text("0 0 0 0\n0 1 2 0\n0 1 1 0\n0 0 0 0\n")
+    with pytest.raises(MapError, match=r"found 2\.0 at \(1, 2\)"):
+        read_map(path)
+
+
+def test_empty_file(tmp_path):
+    path = tmp_path / "empty.txt"
+    path.write_text("\n\n")
+    with pytest.raises(MapError, match="empty"):
+        read_map(path)
+
+
+def test_missing_file(tmp_path):
+    """A name that is neither shipped nor a file lists the shipped maps."""
+    with pytest.raises(MapError, match=r"neither a shipped map \['150x121', '58x38'\] nor a file"):
+        make_lake(tmp_path / "nope.csv")
+    with pytest.raises(MapError, match="neither a shipped map"):
+        make_lake("100x100")
