@@ -153,6 +153,7 @@ class IPPEnv(EnvBase):
             position=Bounded(0, max(h, w) - 1, (b, n, 2), dtype=torch.long, device=dev),
             distance=Unbounded((b, n, 1), device=dev),
             collisions=Unbounded((b, n, 1), dtype=torch.long, device=dev),
+            measurement=Unbounded((b, n, 1), device=dev),
             shape=(b, n),
         )
         self.observation_spec = Composite(
@@ -160,6 +161,7 @@ class IPPEnv(EnvBase):
             model_mu=Unbounded((b, nw), device=dev),
             model_sigma=Unbounded((b, nw), device=dev),
             nsor=Unbounded((b, 1), device=dev),
+            step=Bounded(0, self.max_steps, (b, 1), dtype=torch.long, device=dev),
             shape=(b,),
         )
         self.action_spec = Composite(
@@ -287,12 +289,13 @@ class IPPEnv(EnvBase):
             position=self.positions.clone(),
             distance=self.distance[..., None].clone(),
             collisions=self.collisions[..., None].clone(),
+            measurement=self._sample(self.positions)[..., None],
             batch_size=(b, n),
             device=self.device,
         )
         return TensorDict(
             agents=agents, model_mu=self.model.mu.clone(), model_sigma=self.model.sigma.clone(),
-            nsor=self.nsor()[:, None], batch_size=(b,), device=self.device,
+            nsor=self.nsor()[:, None], step=self.steps[:, None].clone(), batch_size=(b,), device=self.device,
         )
 
     def nsor(self) -> torch.Tensor:

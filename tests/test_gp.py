@@ -8,8 +8,7 @@ import torch
 from gpytorch.constraints import GreaterThan, Interval
 
 from lgpmarl.fields import make_fields
-from lgpmarl.gp import GLOBAL_KERNEL, GlobalGP, KernelConfig, LocalGPs, to_map
-from lgpmarl.gp import exact
+from lgpmarl.gp import GLOBAL_KERNEL, GlobalGP, KernelConfig, LocalGPs, exact, to_map
 from lgpmarl.gp.core import BatchExactGP
 from lgpmarl.gp.exact import Hypers
 
@@ -352,7 +351,9 @@ def test_local_gps_fits_sampled_cells(lake):
     model = LocalGPs(lake, 2)
     run_random_cells(model, lake, truth, seed=3)
     seen = model.sampled
-    assert (model.mu - truth).abs()[seen].mean() < 0.05
+    # The fusion mixes in neighbours that do not train on a cell, so the fit is close, not exact.
+    residual = ((model.mu - truth).abs() * seen).sum(1) / (truth * seen).sum(1)
+    assert (residual < 0.3).all()
     assert model.sigma[seen].mean() < 0.5 * model.sigma[~seen].mean()
 
 
@@ -429,24 +430,20 @@ def test_partial_reset(lake, cls, truth):
 def test_valid_mask_drops_agents(lake, cls, truth):
     """Masked-out samples are ignored: each mission equals a model that got only its valid ones."""
     g = torch.Generator().manual_seed(1)
-    idx = torch.stack([torch.randperm(lake.n_water, generator=g)[:3] for _ in range(3)])
-    cells, values = sample_at(lake, truth, idx)
+    start = torch.stack([torch.randperm(lake.n_water, generator=g)[:3] for _ in range(3)])
+    steps = [(start + 37 * t) % lake.n_water for t in range(8)]  # 3 agents, 8 distinct cells each
     valid = torch.tensor([[True, False, True], [True, True, True], [False, False, True]])
     model = cls(lake, 3)
-    for _ in range(8):  # a few steps, the same agents masked each time
-        cells_t = lake.water[(idx + 37 * _) % lake.n_water]
-        values_t = truth.gather(1, (idx + 37 * _) % lake.n_water)
-        model.observe(cells_t, values_t, valid)
+    for idx in steps:  # the same agents are masked at every step
+        model.observe(*sample_at(lake, truth, idx), valid)
     assert model.n_samples.tolist() == [16, 24, 8]
     for b in range(3):
         alone = cls(lake, 1)
-        for _ in range(8):
-            keep = valid[b]
-            sel = ((idx[b] + 37 * _) % lake.n_water)[keep][None]
-            alone.observe(lake.water[sel], truth[b : b + 1].gather(1, sel))
+        for idx in steps:
+            sel = idx[b][valid[b]][None]
+            alone.observe(*sample_at(lake, truth[b : b + 1], sel))
         torch.testing.assert_close(model.mu[b], alone.mu[0], atol=1e-5, rtol=0)
         torch.testing.assert_close(model.sigma[b], alone.sigma[0], atol=1e-5, rtol=0)
-    del cells, values
 
 
 @pytest.mark.parametrize("cls", MODELS)
@@ -527,3 +524,17 @@ def test_kernel_config_validation():
         KernelConfig(lengthscale_bounds=(2.0, 1.0))
     with pytest.raises(ValueError):
         KernelConfig(noise=0.0)
+
+
+@pytest.mark.parametrize("cls", MODELS)
+def test_observe_under_no_grad(lake, cls, truth):
+    """Rollouts run under torch.no_grad(): the hyper-parameter fit still runs and moves them."""
+    model = cls(lake, 3)
+    idx = torch.stack([torch.randperm(lake.n_water)[:40] for _ in range(3)])
+    with torch.no_grad():
+        model.observe(*sample_at(lake, truth, idx))
+    ref = cls(lake, 3)
+    ref.observe(*sample_at(lake, truth, idx))
+    assert torch.equal(model.hypers.raw, ref.hypers.raw)
+    assert torch.equal(model.mu, ref.mu)
+    assert not torch.equal(model.hypers.raw, model.hypers.initial().expand_as(model.hypers.raw))

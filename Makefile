@@ -1,0 +1,42 @@
+# lgpmarl: `make train` (the main job) and `make test` each install what they need first.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: install test test-slow lint train sweep evaluate bench compare-gp paper-grid clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --upgrade pip
+	$(PY) -m pip install -e '.[test]'
+	touch $(STAMP)
+
+test: install  ## the test suite (< 15 min on 2 cores)
+	$(PY) -m pytest -q
+
+test-slow: install  ## the learning check: trains experiment=quick, then compares with the baselines
+	$(PY) -m pytest -q -m slow
+
+lint: install
+	$(VENV)/bin/ruff check lgpmarl tests train.py evaluate.py
+
+train: install  ## the main job: a quick training run of 3 agents with the mu reward
+	$(PY) train.py agents=3 reward=mu experiment=quick
+
+sweep: install  ## fleet sizes x rewards x benchmarks, two runs at a time
+	$(PY) train.py -m hydra/launcher=joblib_local agents=1,2,3 reward=mu,sigma benchmark=wqp,algae
+
+evaluate: install  ## baselines on held-out missions (add checkpoint=<run dir> for the DQN policy)
+	$(PY) evaluate.py
+
+bench: install  ## throughput benchmarks -> bench/results.json
+	$(PY) -m lgpmarl.bench
+
+compare-gp: install  ## local vs global GP (and kNN, tree) on the same samples -> bench/gp_compare/
+	$(PY) -m lgpmarl.gp.compare
+
+clean:
+	rm -rf outputs multirun .pytest_cache
