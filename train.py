@@ -50,18 +50,20 @@ def make_envs(cfg: config.TrainConfig, device: torch.device) -> tuple[IPPEnv, IP
 
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(raw_cfg: DictConfig) -> float:
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    # Resume first, so a bad checkpoint fails before any work; the run keeps its own config.
+    state = None
+    if raw_cfg.resume:
+        ckpt = checkpoint.resolve(raw_cfg.resume)
+        state = checkpoint.load(ckpt)
+        raw_cfg = config.resumed_config(state["config"], list(HydraConfig.get().overrides.task))
+        run_dir = ckpt.parent.parent if ckpt.parent.name == "checkpoints" else ckpt.parent
     cfg: config.TrainConfig = config.validate(raw_cfg)
     cfg_dict = OmegaConf.to_container(raw_cfg, resolve=True)
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    if state is not None:
+        checkpoint.check_compatible(state["config"], cfg_dict)
     device = pick_device(cfg.device)
     torch.manual_seed(cfg.seed)
-
-    # Resume first, so a bad checkpoint fails before any work.
-    state = None
-    if cfg.resume:
-        state = checkpoint.load(checkpoint.resolve(cfg.resume), map_location=device)
-        checkpoint.check_compatible(state["config"], cfg_dict)
-        run_dir = checkpoint.resolve(cfg.resume).parent.parent
     ckpt_dir = run_dir / "checkpoints"
 
     train_env, eval_env = make_envs(cfg, device)
@@ -80,6 +82,7 @@ def main(raw_cfg: DictConfig) -> float:
     optim = torch.optim.Adam(loss_module.parameters(), lr=cfg.algo.lr)
     counters = {"frames": 0, "episodes": 0, "updates": 0, "best_nsor": float("inf")}
     if state is not None:
+        state = checkpoint.to_device(state, device)
         loss_module.load_state_dict(state["loss"])
         optim.load_state_dict(state["optim"])
         exploration.load_state_dict(state["exploration"])
@@ -163,6 +166,9 @@ def main(raw_cfg: DictConfig) -> float:
         logger.log(scalars, counters["frames"])
         save("last.pt")
         progress.update(b, scalars)
+        if cfg.experiment.stop_after and counters["episodes"] >= cfg.experiment.stop_after:
+            print(f"stopping after {counters['episodes']} missions; continue with resume={run_dir}")
+            break
         t_start = time.perf_counter()
 
     collector.shutdown()

@@ -61,3 +61,16 @@ def check_compatible(saved_cfg: dict, cfg: dict, keys: tuple[str, ...] = MUST_MA
             raise CheckpointError(
                 f"checkpoint was trained with {key}={saved_cfg.get(key)!r}, this run has {key}={cfg.get(key)!r}"
             )
+
+
+def to_device(state: dict[str, Any], device: torch.device) -> dict[str, Any]:
+    """Move the network and optimiser tensors of a loaded checkpoint to ``device`` (RNG states stay)."""
+    def move(x):
+        if isinstance(x, torch.Tensor):
+            return x.to(device)
+        if isinstance(x, dict):
+            return {k: move(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [move(v) for v in x]
+        return x
+    return {k: (move(v) if k in ("loss", "net", "optim", "exploration") else v) for k, v in state.items()}

@@ -136,11 +136,13 @@ class ExperimentConfig:
     episodes: int = 10_000  # training missions
     eval_every: int = 200  # evaluate every this many training missions
     eval_episodes: int = 50  # held-out missions per evaluation
+    stop_after: int | None = None  # end this session after this many missions; resume=<run dir> continues
 
     def __post_init__(self) -> None:
         _check(self.episodes >= 1, "experiment.episodes", self.episodes, ">= 1")
         _check(self.eval_every >= 1, "experiment.eval_every", self.eval_every, ">= 1")
         _check(self.eval_episodes >= 1, "experiment.eval_episodes", self.eval_episodes, ">= 1")
+        _check(self.stop_after is None or self.stop_after >= 1, "experiment.stop_after", self.stop_after, ">= 1")
 
 
 @dataclass
@@ -188,3 +190,25 @@ def validate(cfg: DictConfig, schema: type = TrainConfig) -> Any:
     if not isinstance(obj, schema):
         obj = schema(**{f.name: getattr(obj, f.name, f.default) for f in fields(schema)}) if is_dataclass(obj) else obj
     return obj
+
+
+GROUPS = ("benchmark", "reward", "model", "algo", "logger", "experiment")
+
+
+def resumed_config(saved: dict, overrides: list[str]) -> DictConfig:
+    """The saved run's config with the command line's key overrides applied on top.
+
+    ``python train.py resume=<run dir>`` continues with the run's own settings; key overrides such
+    as ``experiment.episodes=20000`` extend or adjust it. Switching a group (``reward=sigma``) would
+    make a different run, so it is refused.
+    """
+    cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), saved)
+    cfg.experiment.stop_after = None  # a session limit belongs to the session that set it
+    for item in overrides:
+        key = item.split("=", 1)[0].lstrip("+~")
+        if key in GROUPS:
+            raise ConfigError(f"config group '{key}' cannot be changed when resuming a run")
+        if key == "resume":
+            continue
+        cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist([item.lstrip("+")]))
+    return cfg

@@ -8,6 +8,7 @@ from torchrl.collectors import Collector
 from torchrl.modules import QValueModule
 from torchrl.objectives import DQNLoss, SoftUpdate
 
+from lgpmarl import checkpoint
 from lgpmarl.config import AlgoConfig, ModelConfig
 from lgpmarl.consensus import RandomValues, SafeConsensus
 from lgpmarl.env import IPPEnv
@@ -65,3 +66,21 @@ def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int)
     frames_per_batch = env.batch_size[0] * env.max_steps
     return Collector(env, policy, frames_per_batch=frames_per_batch, total_frames=total_frames,
                      device=env.device, auto_register_policy_transforms=False)
+
+
+def load_policy(path, env: IPPEnv) -> tuple[TensorDictSequential, dict]:
+    """Greedy fleet policy from a checkpoint (file or run dir) for ``env``, any fleet size.
+
+    The network is egocentric and shared, so a policy trained with N agents runs with any other N.
+    Returns the policy and the checkpoint's config.
+    """
+    state = checkpoint.load(path, map_location=env.device)
+    cfg = state["config"]
+    model = ModelConfig(**cfg["model"])
+    net = make_qnet(env, model)
+    try:
+        net.load_state_dict(state["net"])
+    except RuntimeError as err:
+        raise checkpoint.CheckpointError(f"checkpoint {path} does not fit this environment: {err}") from None
+    net.eval()
+    return make_fleet_policy(net), cfg

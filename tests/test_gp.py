@@ -151,8 +151,8 @@ def test_fit_matches_gpytorch_adam():
             loss.backward()
             opt.step()
         ref_ls, ref_os = model.hypers()
-        assert ls[i].item() == pytest.approx(ref_ls, rel=1e-3)
-        assert os_[i].item() == pytest.approx(ref_os, rel=1e-3)
+        assert ls[i].item() == pytest.approx(ref_ls, rel=1e-5)
+        assert os_[i].item() == pytest.approx(ref_os, rel=1e-5)
     # Not trivial: the hyper-parameters moved.
     assert ((ls - ls0).abs() > 0.05).all() or ((os_ - os0).abs() > 0.05).all()
 

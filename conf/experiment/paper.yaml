@@ -5,3 +5,4 @@ experiment:
   episodes: 10000
   eval_every: 200
   eval_episodes: 50
+  stop_after: null  # end the session early (time-boxed jobs); resume continues

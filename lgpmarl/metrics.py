@@ -1,0 +1,97 @@
+"""Mission metrics of a field model against the ground truth, batched over missions.
+
+All inputs are per water cell: truth f, model mean mu and std sigma, each (B, n_water) on
+``lake.water``. Peaks are found on the (H, W) grid (``lgpmarl.gp.to_map``), land excluded.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from lgpmarl.gp import to_map
+from lgpmarl.lake import Lake
+
+#: Fractions of the distance budget at which the paper reports its metrics.
+CHECKPOINTS = {"33%": 0.33, "66%": 0.66, "100%": 1.0}
+PEAK_WINDOW = 5
+PEAK_PROMINENCE = 0.1
+METRIC_KEYS = ("sor", "nsor", "peak_error_mean", "peak_error_max", "sigma_mean")
+
+
+def sor(truth: torch.Tensor, mu: torch.Tensor) -> torch.Tensor:
+    """(B,) sum of absolute errors over the water cells."""
+    return (mu - truth).abs().sum(-1)
+
+
+def nsor(truth: torch.Tensor, mu: torch.Tensor) -> torch.Tensor:
+    """(B,) SoR normalised by the field's total, sum |mu - f| / sum f."""
+    return sor(truth, mu) / truth.sum(-1).clamp_min(1e-12)
+
+
+def find_peaks(
+    lake: Lake, truth: torch.Tensor, window: int = PEAK_WINDOW, prominence: float = PEAK_PROMINENCE
+) -> torch.Tensor:
+    """(B, n_water) bool: the peaks of each field.
+
+    A water cell is a peak when it equals the maximum of its ``window`` x ``window`` neighbourhood
+    and that neighbourhood's max - min exceeds ``prominence``, both over the water cells of the
+    neighbourhood only. A field without such a cell gets its global argmax as its only peak.
+    """
+    nav = lake.nav
+    pad = window // 2
+    field = to_map(lake, truth.float())[:, None]  # (B, 1, H, W)
+    hi = F.max_pool2d(torch.where(nav, field, -torch.inf), window, stride=1, padding=pad)
+    lo = -F.max_pool2d(torch.where(nav, -field, -torch.inf), window, stride=1, padding=pad)
+    peak = nav & (field == hi) & (hi - lo > prominence)  # (B, 1, H, W)
+    peak = peak[:, 0, lake.water[:, 0], lake.water[:, 1]]  # (B, n_water)
+    fallback = F.one_hot(truth.argmax(-1), truth.shape[-1]).bool()
+    return torch.where(peak.any(-1, keepdim=True), peak, fallback)
+
+
+def peak_errors(lake: Lake, truth: torch.Tensor, mu: torch.Tensor, **kwargs) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B,) mean and (B,) max of |mu - f| over the peaks of f (see ``find_peaks``)."""
+    peaks = find_peaks(lake, truth, **kwargs)
+    err = (mu - truth).abs()
+    mean = (err * peaks).sum(-1) / peaks.sum(-1).clamp_min(1)
+    top = torch.where(peaks, err, -torch.inf).amax(-1)
+    return mean, top
+
+
+def mission_metrics(lake: Lake, truth: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Metrics of B missions: sor, nsor, peak_error_mean, peak_error_max, sigma_mean, each (B,)."""
+    truth, mu, sigma = truth.float(), mu.float(), sigma.float()
+    mean, top = peak_errors(lake, truth, mu)
+    return {
+        "sor": sor(truth, mu),
+        "nsor": nsor(truth, mu),
+        "peak_error_mean": mean,
+        "peak_error_max": top,
+        "sigma_mean": sigma.mean(-1),
+    }
+
+
+def budget_checkpoints(max_steps: int) -> dict[str, int]:
+    """Step indices of the 33 %, 66 % and 100 % checkpoints of a mission of ``max_steps`` steps."""
+    if max_steps < 1:
+        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+    return {name: min(max_steps, max(1, round(frac * max_steps))) for name, frac in CHECKPOINTS.items()}
+
+
+def checkpoint_metrics(lake: Lake, truth: torch.Tensor, rollout, max_steps: int | None = None) -> dict[str, dict[str, torch.Tensor]]:
+    """Metrics at every budget checkpoint of a (B, T) rollout of ``IPPEnv`` with T = max_steps.
+
+    ``truth`` (B, n_water) must be the ground truth of the rollout's missions: ``env.truth`` right
+    after ``env.rollout(env.max_steps, ...)`` is (TorchRL does not auto-reset after the last
+    step), after a longer rollout it is not. The model after step k is
+    ``rollout["next", "model_mu"][:, k - 1]``.
+    """
+    nxt = rollout.get("next")
+    t = nxt.get("model_mu").shape[1]
+    steps = budget_checkpoints(max_steps or t)
+    return {name: mission_metrics(lake, truth, nxt.get("model_mu")[:, k - 1], nxt.get("model_sigma")[:, k - 1])
+            for name, k in steps.items()}
+
+
+__all__ = ["sor", "nsor", "find_peaks", "peak_errors", "mission_metrics", "budget_checkpoints",
+           "checkpoint_metrics", "CHECKPOINTS", "METRIC_KEYS"]
