@@ -18,8 +18,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from lgpmarl import checkpoint, config, dqn
 from lgpmarl.env import IPPEnv
-from lgpmarl.evaluation import TRAIN_EVAL_SEED, paths, rollout, summarise
-from lgpmarl.gp import KernelConfig
+from lgpmarl.evaluation import TRAIN_EVAL_SEED, final_maps, paths, run_missions, summarise
+from lgpmarl.gp import KernelConfig, to_map
 from lgpmarl.lake import make_lake
 from lgpmarl.logger import RunLogger
 from lgpmarl.plots import mission_figure
@@ -154,11 +154,12 @@ def main(raw_cfg: DictConfig) -> float:
             scalars["train/loss"] = torch.stack(losses).mean().item()
         if counters["episodes"] // cfg.experiment.eval_every > (counters["episodes"] - b) // cfg.experiment.eval_every \
                 or counters["frames"] >= total_frames:
-            td = rollout(eval_env, greedy, TRAIN_EVAL_SEED + cfg.seed)
-            result = summarise(td)
+            missions = run_missions(eval_env, greedy, TRAIN_EVAL_SEED + cfg.seed)
+            result = summarise(missions.td)
             scalars.update({f"eval/{k}": v for k, v in result.items()})
-            fig = mission_figure(eval_env.fields[0], eval_env.model.maps()[0][0], eval_env.model.maps()[1][0],
-                                 paths(td), eval_env.lake.nav, f"{counters['episodes']} missions: nSoR {result['nsor']:.3f}")
+            mu, sigma = (to_map(eval_env.lake, m[:1])[0] for m in final_maps(missions.td))
+            fig = mission_figure(missions.fields[0], mu, sigma, paths(missions.td), eval_env.lake.nav,
+                                 f"{counters['episodes']} missions: nSoR {result['nsor']:.3f}")
             logger.log_figure("eval/mission", fig, counters["frames"])
             if result["nsor"] < counters["best_nsor"]:
                 counters["best_nsor"] = result["nsor"]

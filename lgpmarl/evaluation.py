@@ -1,24 +1,53 @@
-"""Rollouts of a fleet policy over held-out missions, and their summary figures."""
+"""Paired evaluation of fleet policies on held-out missions: rollouts, metrics, tables, statistics."""
 
 from __future__ import annotations
 
+import csv
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from lgpmarl.env import IPPEnv
 
-#: Seed offsets of the mission streams, so the streams never coincide with the training seed's.
+#: Seed offsets of the mission streams, so they never coincide with a training seed's stream.
 TRAIN_EVAL_SEED = 1_000_003  # periodic evaluation during training
 TEST_SEED = 2_000_003  # evaluate.py
+CHECKPOINTS = {"33%": 0.33, "66%": 0.66, "100%": 1.0}  # fractions of the distance budget
+METRICS = ("nsor", "sor", "peak_error_mean", "peak_error_max", "sigma_mean")
+
+
+@dataclass
+class Missions:
+    """A greedy rollout of B missions with the ground truths it ran on."""
+
+    td: TensorDictBase  # (B, T) rollout
+    fields: torch.Tensor  # (B, H, W)
+    truth: torch.Tensor  # (B, n_water)
 
 
 @torch.no_grad()
-def rollout(env: IPPEnv, policy, seed: int) -> TensorDictBase:
-    """One greedy mission per env slot, from the missions that ``seed`` draws: (B, T) tensordict."""
+def run_missions(env: IPPEnv, policy, seed: int) -> Missions:
+    """One greedy mission per env slot, from the missions that ``seed`` draws.
+
+    The missions depend only on ``seed`` (fields first, then start cells, from the env's
+    generator), never on the policy: every planner run with the same seed sees the same missions.
+    """
     env.set_seed(seed)
+    td0 = env.reset()
+    fields, truth = env.fields.clone(), env.truth.clone()
     with set_exploration_type(ExplorationType.DETERMINISTIC):
-        return env.rollout(env.max_steps, policy, break_when_any_done=False)
+        td = env.rollout(env.max_steps, policy, auto_reset=False, tensordict=td0, break_when_any_done=False)
+    return Missions(td, fields, truth)
+
+
+def rollout(env: IPPEnv, policy, seed: int) -> TensorDictBase:
+    return run_missions(env, policy, seed).td
 
 
 def summarise(td: TensorDictBase) -> dict[str, float]:
@@ -35,3 +64,141 @@ def paths(td: TensorDictBase, mission: int = 0) -> torch.Tensor:
     """(T+1, N, 2) positions of one mission, start included."""
     start = td.get(("agents", "position"))[mission, :1]
     return torch.cat((start, td.get(("next", "agents", "position"))[mission]), 0)
+
+
+def final_maps(td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, n_water) model mean and sigma at the end of each mission."""
+    return td.get(("next", "model_mu"))[:, -1], td.get(("next", "model_sigma"))[:, -1]
+
+
+def step_metrics(env: IPPEnv, missions: Missions) -> dict[str, torch.Tensor]:
+    """Every metric at every step, start included: name -> (B, T+1)."""
+    from lgpmarl.metrics import mission_metrics
+
+    td = missions.td
+    mu = torch.cat((td.get("model_mu")[:, :1], td.get(("next", "model_mu"))), 1)
+    sigma = torch.cat((td.get("model_sigma")[:, :1], td.get(("next", "model_sigma"))), 1)
+    b, t1 = mu.shape[:2]
+    truth = missions.truth[:, None].expand(b, t1, -1).reshape(b * t1, -1)
+    out = mission_metrics(env.lake, truth, mu.reshape(b * t1, -1), sigma.reshape(b * t1, -1))
+    return {k: v.reshape(b, t1).cpu() for k, v in out.items()}
+
+
+def budget_index(max_steps: int, fraction: float) -> int:
+    """Step index (start = 0) at which ``fraction`` of the distance budget is spent."""
+    return max(1, min(max_steps, round(fraction * max_steps)))
+
+
+# ---------------------------------------------------------------------------------------- results
+@dataclass
+class PlannerResult:
+    """Per-mission, per-step metrics of one planner over all evaluated missions."""
+
+    label: str
+    metrics: dict[str, np.ndarray]  # name -> (M, T+1)
+    collisions: np.ndarray  # (M,) rejected moves per mission
+    example: dict  # one mission's fields / paths / maps for the figures
+
+    def at(self, name: str, fraction: float) -> np.ndarray:
+        t = budget_index(self.metrics[name].shape[1] - 1, fraction)
+        return self.metrics[name][:, t]
+
+
+def write_step_csv(results: list[PlannerResult], path: Path, max_steps: int) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["planner", "mission", "step", "budget_fraction", *METRICS])
+        for r in results:
+            m, t1 = r.metrics["nsor"].shape
+            for i in range(m):
+                for t in range(t1):
+                    w.writerow([r.label, i, t, round(t / max_steps, 4),
+                                *(f"{r.metrics[k][i, t]:.6g}" for k in METRICS)])
+
+
+def summary(results: list[PlannerResult]) -> dict:
+    """planner -> budget point -> metric -> {mean, std}; plus rejected moves."""
+    out = {}
+    for r in results:
+        entry = {point: {k: {"mean": float(r.at(k, f).mean()), "std": float(r.at(k, f).std())} for k in METRICS}
+                 for point, f in CHECKPOINTS.items()}
+        entry["missions"] = int(r.metrics["nsor"].shape[0])
+        entry["collisions_total"] = int(r.collisions.sum())
+        out[r.label] = entry
+    return out
+
+
+def wilcoxon_tests(results: list[PlannerResult], metric: str = "nsor") -> dict:
+    """Wilcoxon signed-rank p-values (paired by mission) between the best planner and each other."""
+    from scipy.stats import wilcoxon
+
+    finals = {r.label: r.at(metric, 1.0) for r in results}
+    best = min(finals, key=lambda k: finals[k].mean())
+    tests = {}
+    for label, values in finals.items():
+        if label == best:
+            continue
+        diff = finals[best] - values
+        p = float("nan") if np.allclose(diff, 0) else float(wilcoxon(finals[best], values).pvalue)
+        tests[label] = {"p_value": p, "best_mean": float(finals[best].mean()), "other_mean": float(values.mean())}
+    return {"metric": f"{metric} at 100%", "best": best, "against": tests}
+
+
+def table_markdown(results: list[PlannerResult], title: str = "") -> str:
+    """The paper's comparison layout: nSoR at 33/66/100 % of the budget plus peak error and sigma."""
+    cols = [("nsor", "33%"), ("nsor", "66%"), ("nsor", "100%"), ("peak_error_mean", "100%"),
+            ("peak_error_max", "100%"), ("sigma_mean", "100%")]
+    heads = ["nSoR 33 %", "nSoR 66 %", "nSoR 100 %", "peak err. mean", "peak err. max", "mean sigma"]
+    means = {r.label: [r.at(k, CHECKPOINTS[p]).mean() for k, p in cols] for r in results}
+    stds = {r.label: [r.at(k, CHECKPOINTS[p]).std() for k, p in cols] for r in results}
+    best = [min(means[label][j] for label in means) for j in range(len(cols))]
+    lines = ([f"**{title}**", ""] if title else []) + ["| planner | " + " | ".join(heads) + " |",
+                                                       "|---|" + "---|" * len(heads)]
+    for label in means:
+        cells = []
+        for j in range(len(cols)):
+            text = f"{means[label][j]:.3f} ± {stds[label][j]:.3f}"
+            cells.append(f"**{text}**" if math.isclose(means[label][j], best[j]) else text)
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake, title: str = "") -> dict:
+    """Write the CSV, summary.json, table.md, the Wilcoxon tests and the figures to ``out``."""
+    from lgpmarl import plots
+
+    out.mkdir(parents=True, exist_ok=True)
+    write_step_csv(results, out / "metrics.csv", max_steps)
+    summ = {"planners": summary(results), "wilcoxon": wilcoxon_tests(results)}
+    (out / "summary.json").write_text(json.dumps(summ, indent=2))
+    table = table_markdown(results, title)
+    tests = summ["wilcoxon"]
+    table += f"\nWilcoxon signed-rank, final nSoR, best = {tests['best']}:\n\n"
+    for label, t in tests["against"].items():
+        table += f"- vs {label}: p = {t['p_value']:.3g}\n"
+    (out / "table.md").write_text(table)
+    plots.error_vs_distance(results, out / "error_vs_distance.png", max_steps)
+    plots.final_error_boxes(results, out / "final_error_box.png")
+    plots.paths_per_planner(results, lake, out / "paths.png")
+    plots.local_gp_panels(results[0].example, lake, out / "local_gp.png")
+    return summ
+
+
+def evaluate_policy(env: IPPEnv, policy, label: str, episodes: int, seed: int) -> PlannerResult:
+    """Run ``episodes`` missions in batches of the env's size; batch i uses seed ``seed + i``."""
+    b = env.batch_size[0]
+    metrics: dict[str, list[torch.Tensor]] = {}
+    collisions, example = [], None
+    for i in range(math.ceil(episodes / b)):
+        missions = run_missions(env, policy, seed + i)
+        take = min(b, episodes - i * b)
+        for k, v in step_metrics(env, missions).items():
+            metrics.setdefault(k, []).append(v[:take])
+        collisions.append(missions.td.get(("next", "agents", "collisions"))[:take, -1].sum((-1, -2)).cpu())
+        if example is None:
+            mu, sigma = final_maps(missions.td)
+            example = {"field": missions.fields[0].cpu(), "paths": paths(missions.td).cpu(),
+                       "mu": mu[0].cpu(), "sigma": sigma[0].cpu(), "label": label,
+                       "start": missions.td.get(("agents", "position"))[:, 0].cpu()}
+    return PlannerResult(label, {k: torch.cat(v).numpy() for k, v in metrics.items()},
+                         torch.cat(collisions).numpy(), example)

@@ -32,3 +32,69 @@ def mission_figure(field: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor, p
     if title:
         fig.suptitle(title, fontsize=10)
     return fig
+
+
+def error_vs_distance(results, path, max_steps: int, metric: str = "nsor") -> None:
+    """Mean error against the fraction of the distance budget, with a std band per planner."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for i, r in enumerate(results):
+        m = r.metrics[metric]
+        x = np.arange(m.shape[1]) / max_steps * 100
+        mean, std = m.mean(0), m.std(0)
+        ax.plot(x, mean, label=r.label, color=f"C{i}")
+        ax.fill_between(x, mean - std, mean + std, color=f"C{i}", alpha=0.15)
+    ax.set_xlabel("distance budget spent (%)")
+    ax.set_ylabel("nSoR" if metric == "nsor" else metric)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+    plt.close(fig)
+
+
+def final_error_boxes(results, path, metric: str = "nsor") -> None:
+    fig, ax = plt.subplots(figsize=(1.6 * len(results) + 2, 4))
+    ax.boxplot([r.metrics[metric][:, -1] for r in results], showfliers=True)
+    ax.set_xticks(range(1, len(results) + 1), [r.label for r in results], rotation=20)
+    ax.set_ylabel("final nSoR" if metric == "nsor" else metric)
+    ax.grid(alpha=0.3, axis="y")
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+    plt.close(fig)
+
+
+def paths_per_planner(results, lake, path) -> None:
+    """The first mission's paths of every planner over the (shared) ground truth."""
+    fig, axes = plt.subplots(1, len(results), figsize=(3 * len(results), 4.2), squeeze=False)
+    for ax, r in zip(axes[0], results, strict=True):
+        ex = r.example
+        ax.imshow(_masked(ex["field"], lake.nav), cmap="viridis", vmin=0, vmax=1)
+        p = ex["paths"].numpy()
+        for i in range(p.shape[1]):
+            ax.plot(p[:, i, 1], p[:, i, 0], "-", lw=1.5, color=f"C{i + 1}")
+            ax.plot(p[0, i, 1], p[0, i, 0], "o", ms=4, color=f"C{i + 1}")
+        ax.set_title(r.label, fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+    plt.close(fig)
+
+
+def local_gp_panels(example: dict, lake, path) -> None:
+    """The local GPs' zones over the ground truth, and the fused mean and sigma of one mission."""
+    from lgpmarl.gp import to_map
+    from lgpmarl.gp.local import RADIUS, centroid_grid
+
+    fig, axes = plt.subplots(1, 3, figsize=(9, 4.2))
+    axes[0].imshow(_masked(example["field"], lake.nav), cmap="viridis", vmin=0, vmax=1)
+    for c in centroid_grid(lake.to("cpu")).numpy():
+        axes[0].add_patch(plt.Circle((c[1], c[0]), RADIUS, fill=False, color="w", lw=0.8))
+        axes[0].plot(c[1], c[0], "+", color="w", ms=4)
+    mu = to_map(lake, example["mu"][None].to(lake.device))[0]
+    sigma = to_map(lake, example["sigma"][None].to(lake.device))[0]
+    for ax, img, name in zip(axes, (None, mu, sigma), ("local GP zones", "fused mean", "fused sigma"), strict=True):
+        if img is not None:
+            ax.imshow(_masked(img, lake.nav), cmap="viridis", vmin=0, vmax=1)
+        ax.set_title(f"{name} ({example['label']})" if img is None else name, fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+    plt.close(fig)

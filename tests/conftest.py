@@ -32,6 +32,17 @@ def _seed() -> None:
     torch.manual_seed(0)
 
 
+@pytest.fixture(scope="module")
+def one_thread():
+    """Run a module on one intra-op thread, restoring the setting afterwards. Opt in with
+    ``pytestmark = pytest.mark.usefixtures("one_thread")``: the tensors of the lake, field and
+    GP tests are small, and a second thread only adds overhead (4x slower on a busy 2-core box)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="session")
 def lake() -> Lake:
     """The shipped 58x38 Ypacarai map on the CPU."""

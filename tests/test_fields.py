@@ -8,6 +8,7 @@ import torch
 from lgpmarl.fields import BENCHMARKS, make_fields
 from lgpmarl.lake import make_lake
 
+pytestmark = pytest.mark.usefixtures("one_thread")
 B = 6
 
 

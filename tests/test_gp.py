@@ -14,6 +14,7 @@ from lgpmarl.gp.exact import Hypers
 
 F64 = torch.float64
 DEVICES = ["cpu", pytest.param("cuda", marks=pytest.mark.cuda)]
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 # --------------------------------------------------------------------------------------------
 # Helpers: a ragged batch of small GPs, packed like LocalGPs.update does, and GPyTorch models.

@@ -1,8 +1,10 @@
 """Baseline planners (LMPP, RWPP, EG-PSO): safety, coverage, model improvement, state re-initialisation.
 
-The full-mission checks use cheap local GPs (no hyper-parameter fit) where the model does not
-matter (safety, coverage), so they stay fast; the PSO's own check uses the global GP it is meant
-for. Rollouts are cached per (benchmark, fleet size, planner) and shared between tests.
+Safety and coverage do not depend on the field model, and the GP update is what makes a mission
+slow, so the 18 full missions of the (benchmark, fleet size, planner) matrix run on a stand-in
+model (``NearestSample``: nearest-sample mean, distance-based sigma) behind the same interface;
+they are cached and shared between tests. The PSO's model-improvement check runs on the global
+GP it is meant for, the re-initialisation check on (cheap) local GPs.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from tensordict import TensorDict
 from lgpmarl.consensus import ACTION_KEY, VALUE_KEY
 from lgpmarl.env import MOVES, IPPEnv, on_water
 from lgpmarl.gp import KernelConfig
+from lgpmarl.gp.local import SampleModel
 from lgpmarl.lake import make_lake
 from lgpmarl.metrics import checkpoint_metrics
 from lgpmarl.planners import PLANNERS, make_planner
@@ -30,16 +33,50 @@ BENCHMARKS = ("wqp", "algae")
 NUM_ENVS = 4
 
 
+class NearestSample(SampleModel):
+    """Cheap stand-in for the GP models: mu = the nearest sample's value, sigma = 1 - exp(-d^2 / 2l^2)
+    with d the distance to the nearest sample. Same interface as ``LocalGPs`` / ``GlobalGP``."""
+
+    def __init__(self, lake, batch: int, lengthscale: float = 5.0):
+        self._init_store(lake, batch, torch.float32)
+        self.water = lake.water.float()
+        self.two_l2 = 2 * lengthscale**2
+        self.d2 = torch.full((batch, lake.n_water), torch.inf, device=lake.device)
+        self.mu = torch.zeros(batch, lake.n_water, device=lake.device)
+        self.sigma = torch.ones(batch, lake.n_water, device=lake.device)
+
+    def reset(self, mask=None) -> None:
+        mask = self._forget(mask)
+        self.d2 = torch.where(mask[:, None], torch.inf, self.d2)
+        self.mu = torch.where(mask[:, None], 0.0, self.mu)
+        self.sigma = torch.where(mask[:, None], 1.0, self.sigma)
+
+    def observe(self, cells, values, valid=None) -> torch.Tensor:
+        changed = self.store(cells, values, valid)
+        valid = torch.ones_like(changed[:, : cells.shape[1]]) if valid is None else valid
+        for i in range(cells.shape[1]):  # nearest-sample update, one vehicle at a time
+            d2 = (self.water - cells[:, i, None].float()).square().sum(-1)  # (B, n_water)
+            closer = valid[:, i, None] & (d2 < self.d2)
+            self.d2 = torch.where(closer, d2, self.d2)
+            self.mu = torch.where(closer, values[:, i, None].float(), self.mu)
+        self.sigma = 1 - torch.exp(-self.d2 / self.two_l2)
+        return changed.any(1)
+
+
 def make_env(benchmark: str, agents: int, model: str = "local", seed: int = 0, **kwargs) -> IPPEnv:
-    kernel = CHEAP if model == "local" else None
-    return IPPEnv(benchmark, agents=agents, num_envs=kwargs.pop("num_envs", NUM_ENVS), kernel=kernel,
-                  model=model, seed=seed, **kwargs)
+    """IPPEnv with cheap local GPs, the global GP, or (model="stub") the ``NearestSample`` model."""
+    kernel = CHEAP if model in ("local", "stub") else None
+    env = IPPEnv(benchmark, agents=agents, num_envs=kwargs.pop("num_envs", NUM_ENVS), kernel=kernel,
+                 model="global" if model == "global" else "local", seed=seed, **kwargs)
+    if model == "stub":
+        env.model = NearestSample(env.lake, env.batch_size[0])
+    return env
 
 
 @lru_cache(maxsize=None)
 def mission(benchmark: str, agents: int, planner: str):
     """One full mission of NUM_ENVS envs; the same missions (env seed) for every planner."""
-    env = make_env(benchmark, agents, seed=10 * agents + len(benchmark))
+    env = make_env(benchmark, agents, model="stub", seed=10 * agents + len(benchmark))
     policy = make_planner(planner, env, seed=agents)
     with torch.no_grad():
         td = env.rollout(env.max_steps, policy, break_when_any_done=False)

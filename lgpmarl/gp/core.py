@@ -32,6 +32,7 @@ class KernelConfig:
     lr: float = 0.25  # Adam learning rate of the hyper-parameter fit (raw, unconstrained space)
     steps: int = 3  # Adam steps per update, after the grid start
     grid: int = 8  # log-spaced lengthscales tried before the Adam steps (0: gradient steps only)
+    optimizer: str = "adam"  # "adam": a few steps per update; "lbfgs": to convergence (the reference fit)
     warm_start: bool = True  # start each fit from the last hyper-parameters (else from the initial ones)
 
     def __post_init__(self) -> None:
@@ -42,6 +43,8 @@ class KernelConfig:
             raise ValueError(f"initial lengthscale {self.lengthscale} is outside its bounds {self.lengthscale_bounds}")
         if self.noise <= 0 or self.outputscale <= 0 or self.steps < 0 or self.grid < 0 or self.lr <= 0:
             raise ValueError("noise, outputscale and lr must be > 0 and steps >= 0")
+        if self.optimizer not in ("adam", "lbfgs"):
+            raise ValueError(f"optimizer must be 'adam' or 'lbfgs', got {self.optimizer!r}")
 
 
 class BatchExactGP(gpytorch.models.ExactGP):
@@ -145,3 +148,8 @@ class BatchExactGP(gpytorch.models.ExactGP):
             mean = torch.zeros(x.shape[:-1], dtype=x.dtype, device=x.device)
             var = self.outputscale[:, None].expand_as(mean)
         return mean, var.clamp_min(0).sqrt()
+
+
+#: The public implementation's fit: every touched GP re-optimised from its initial
+#: hyper-parameters to convergence with L-BFGS at every step (the benchmark's reference mode).
+REFERENCE_KERNEL = KernelConfig(optimizer="lbfgs", steps=100, grid=0, warm_start=False)

@@ -113,15 +113,25 @@ def fit(
     if h.kernel.grid > 0:
         raw = grid_start(raw, d2, y, noise, n_obs, h)
     raw.requires_grad_(True)
-    opt = torch.optim.Adam([raw], lr=lr)
     eye_noise = torch.diag_embed(noise)
-    for _ in range(steps):
+
+    def closure() -> torch.Tensor:
         opt.zero_grad(set_to_none=False)
         ls, os_ = h.constrained(raw)
         k = rbf(d2, ls, os_) + eye_noise
         loss = (_ExactNLL.apply(k, y, os_.detach()) / n_obs.clamp_min(1)).sum()
         loss.backward()
-        opt.step()
+        return loss
+
+    if h.kernel.optimizer == "lbfgs":  # the reference fit: to convergence, like scikit-learn's
+        opt = torch.optim.LBFGS([raw], lr=1.0, max_iter=max(steps, 1), tolerance_grad=1e-6,
+                                tolerance_change=1e-9, line_search_fn="strong_wolfe")
+        opt.step(closure)
+    else:
+        opt = torch.optim.Adam([raw], lr=lr)
+        for _ in range(steps):
+            closure()
+            opt.step()
     out = raw.detach()
     finite = torch.isfinite(out).all(-1, keepdim=True)
     return torch.where(finite, out, hypers)

@@ -173,7 +173,7 @@ class LocalGPs(SampleModel):
             valid: (B, N) bool, which samples to use (default all); samples off the water are ignored.
         """
         new = self.store(cells, values, valid)
-        changed = (new.to(self.dtype) @ self.member.T.to(self.dtype)) > 0  # (B, K)
+        changed = (new.to(self.dtype) @ self.member.T.to(self.dtype)) > 0  # (B, K): GPs with a new sample
         self.update(changed.reshape(-1).nonzero()[:, 0])
         self._fuse()
         return changed
@@ -213,6 +213,10 @@ class LocalGPs(SampleModel):
         mu.scatter_add_(1, flat, (w * mean).reshape(b, -1))
         sigma = torch.ones_like(mu).scatter_add_(1, flat, (w * (std - 1.0)).reshape(b, -1))
         self.mu, self.sigma = mu.float(), sigma.float().clamp_min(0)
+
+    def member_counts(self) -> torch.Tensor:
+        """(B, K) number of distinct samples each local GP is trained on."""
+        return (self.sampled.to(self.dtype) @ self.member.T.to(self.dtype)).round().long()
 
     @property
     def lengthscales(self) -> torch.Tensor:
