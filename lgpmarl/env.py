@@ -14,7 +14,7 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from lgpmarl.fields import BENCHMARKS, make_fields
-from lgpmarl.gp import GlobalGP, KernelConfig, LocalGPs
+from lgpmarl.gp import GLOBAL_KERNEL, GlobalGP, KernelConfig, LocalGPs
 from lgpmarl.gp.local import RADIUS
 from lgpmarl.lake import Lake, make_lake
 
@@ -57,7 +57,7 @@ def build_observation(
     flat = lake.water[:, 0] * w + lake.water[:, 1]
     maps = torch.zeros(m, 2, h * w, device=dev)
     maps[:, 0, flat] = mu.float().clamp(0, 1)
-    maps[:, 1, flat] = sigma.float()
+    maps[:, 1, flat] = sigma.float().clamp(0, 1)  # a fitted output scale > 1 can push sigma above 1
     occupancy = torch.zeros(m, n, h * w, device=dev)
     occupancy.scatter_(2, (positions[..., 0] * w + positions[..., 1])[..., None], 1.0)
     fleet = occupancy.sum(1, keepdim=True)  # (M, 1, HW)
@@ -83,7 +83,7 @@ class IPPEnv(EnvBase):
         lake: the map (default: the 58x38 Ypacarai map).
         max_steps: steps per mission (distance budget 100 px / 2 px per step).
         max_collisions: end a mission after more than this many rejected moves (None: never).
-        kernel: local-GP kernel and fit settings.
+        kernel: GP kernel and fit settings (default: the paper's local or global GP kernel).
         model: "local" (the method) or "global" (one GP per mission, the PSO baseline's).
         device, seed: torch device and the seed of the missions.
     """
@@ -125,9 +125,11 @@ class IPPEnv(EnvBase):
         self.benchmark, self.n_agents, self.reward_kind = benchmark, agents, reward
         self.max_steps, self.max_collisions = max_steps, max_collisions
         self.model_kind = model
-        kernel = kernel or KernelConfig()
         b = num_envs
-        self.model = (LocalGPs(self.lake, b, kernel) if model == "local" else GlobalGP(self.lake, b))
+        if model == "local":
+            self.model = LocalGPs(self.lake, b, kernel or KernelConfig())
+        else:
+            self.model = GlobalGP(self.lake, b, kernel or GLOBAL_KERNEL)
         self.rng = torch.Generator()
         self._set_seed(seed)
         h, w = self.lake.shape

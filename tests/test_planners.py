@@ -1,16 +1,15 @@
 """Baseline planners (LMPP, RWPP, EG-PSO): safety, coverage, model improvement, state re-initialisation.
 
-Safety and coverage do not depend on the field model, and the GP update is what makes a mission
-slow, so the 18 full missions of the (benchmark, fleet size, planner) matrix run on a stand-in
-model (``NearestSample``: nearest-sample mean, distance-based sigma) behind the same interface;
-they are cached and shared between tests. The PSO's model-improvement check runs on the global
-GP it is meant for, the re-initialisation check on (cheap) local GPs.
+Safety and coverage do not depend on the field model, so the 18 full missions of the
+(benchmark, fleet size, planner) matrix run on local GPs without hyper-parameter fits; they are
+cached and shared between tests. The PSO's model-improvement check runs on the global GP it is
+meant for.
 """
 
 from __future__ import annotations
 
 import itertools
-from functools import lru_cache
+from functools import cache
 from types import SimpleNamespace
 
 import pytest
@@ -20,7 +19,6 @@ from tensordict import TensorDict
 from lgpmarl.consensus import ACTION_KEY, VALUE_KEY
 from lgpmarl.env import MOVES, IPPEnv, on_water
 from lgpmarl.gp import KernelConfig
-from lgpmarl.gp.local import SampleModel
 from lgpmarl.lake import make_lake
 from lgpmarl.metrics import checkpoint_metrics
 from lgpmarl.planners import PLANNERS, make_planner
@@ -28,55 +26,25 @@ from lgpmarl.planners.lawnmower import LawnMower
 from lgpmarl.planners.pso import EGPSO
 from lgpmarl.planners.wanderer import RandomWanderer
 
-CHEAP = KernelConfig(steps=0, grid=0)
+CHEAP = KernelConfig(steps=0, grid=0)  # safety and coverage do not depend on the fit
 BENCHMARKS = ("wqp", "algae")
 NUM_ENVS = 4
 
-
-class NearestSample(SampleModel):
-    """Cheap stand-in for the GP models: mu = the nearest sample's value, sigma = 1 - exp(-d^2 / 2l^2)
-    with d the distance to the nearest sample. Same interface as ``LocalGPs`` / ``GlobalGP``."""
-
-    def __init__(self, lake, batch: int, lengthscale: float = 5.0):
-        self._init_store(lake, batch, torch.float32)
-        self.water = lake.water.float()
-        self.two_l2 = 2 * lengthscale**2
-        self.d2 = torch.full((batch, lake.n_water), torch.inf, device=lake.device)
-        self.mu = torch.zeros(batch, lake.n_water, device=lake.device)
-        self.sigma = torch.ones(batch, lake.n_water, device=lake.device)
-
-    def reset(self, mask=None) -> None:
-        mask = self._forget(mask)
-        self.d2 = torch.where(mask[:, None], torch.inf, self.d2)
-        self.mu = torch.where(mask[:, None], 0.0, self.mu)
-        self.sigma = torch.where(mask[:, None], 1.0, self.sigma)
-
-    def observe(self, cells, values, valid=None) -> torch.Tensor:
-        changed = self.store(cells, values, valid)
-        valid = torch.ones_like(changed[:, : cells.shape[1]]) if valid is None else valid
-        for i in range(cells.shape[1]):  # nearest-sample update, one vehicle at a time
-            d2 = (self.water - cells[:, i, None].float()).square().sum(-1)  # (B, n_water)
-            closer = valid[:, i, None] & (d2 < self.d2)
-            self.d2 = torch.where(closer, d2, self.d2)
-            self.mu = torch.where(closer, values[:, i, None].float(), self.mu)
-        self.sigma = 1 - torch.exp(-self.d2 / self.two_l2)
-        return changed.any(1)
+# Small tensors: a second intra-op thread only adds contention (7x slower on a busy 2-core box).
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def make_env(benchmark: str, agents: int, model: str = "local", seed: int = 0, **kwargs) -> IPPEnv:
-    """IPPEnv with cheap local GPs, the global GP, or (model="stub") the ``NearestSample`` model."""
-    kernel = CHEAP if model in ("local", "stub") else None
-    env = IPPEnv(benchmark, agents=agents, num_envs=kwargs.pop("num_envs", NUM_ENVS), kernel=kernel,
-                 model="global" if model == "global" else "local", seed=seed, **kwargs)
-    if model == "stub":
-        env.model = NearestSample(env.lake, env.batch_size[0])
-    return env
+    """IPPEnv with cheap local GPs (no hyper-parameter fit) or the PSO's global GP."""
+    kernel = CHEAP if model == "local" else None
+    return IPPEnv(benchmark, agents=agents, num_envs=kwargs.pop("num_envs", NUM_ENVS), kernel=kernel,
+                  model=model, seed=seed, **kwargs)
 
 
-@lru_cache(maxsize=None)
+@cache
 def mission(benchmark: str, agents: int, planner: str):
     """One full mission of NUM_ENVS envs; the same missions (env seed) for every planner."""
-    env = make_env(benchmark, agents, model="stub", seed=10 * agents + len(benchmark))
+    env = make_env(benchmark, agents, seed=10 * agents + len(benchmark))
     policy = make_planner(planner, env, seed=agents)
     with torch.no_grad():
         td = env.rollout(env.max_steps, policy, break_when_any_done=False)
@@ -182,6 +150,16 @@ def test_state_reinitialises_on_new_mission(planner: str) -> None:
                 assert torch.gather(mask, -1, state["heading"][..., None]).all()
 
 
+@pytest.mark.parametrize("planner", PLANNERS)
+def test_same_seed_same_missions_same_paths(planner: str) -> None:
+    runs = []
+    for _ in range(2):
+        env = make_env("wqp", 2, num_envs=2, seed=7, max_steps=8)
+        with torch.no_grad():
+            runs.append(env.rollout(env.max_steps, make_planner(planner, env, seed=3), break_when_any_done=False))
+    assert torch.equal(runs[0].get(ACTION_KEY), runs[1].get(ACTION_KEY))
+
+
 # ---------------------------------------------------------------------------- decision rules
 def fake_env(agents: int = 1):
     return SimpleNamespace(n_agents=agents, lake=make_lake())
@@ -212,26 +190,35 @@ def test_lawn_mower_turn_sequence() -> None:
     mower = LawnMower(fake_env(), seed=0, sidesteps=2)
     pos = torch.tensor([[[20, 10]]])
     mower(state_td(open_mask(), pos, 0))  # initialises the state
-    mower.heading[:] = 0  # south; side = west
-    mower.side[:] = 6
-    mower.turn[:] = 0
-    best = lambda td: td.get(VALUE_KEY).argmax(-1).item()  # noqa: E731
-    assert best(mower(state_td(open_mask(), pos, 1))) == 0  # open: keep going south
-    assert best(mower(state_td(open_mask(closed=(0,)), pos, 2))) == 6  # blocked: side
-    assert best(mower(state_td(open_mask(), pos, 3))) == 6  # second sidestep
+
+    def set_state(heading, side, turn):
+        mower.heading[:], mower.side[:], mower.turn[:] = heading, side, turn
+
+    def best(closed=(), step=1):
+        return mower(state_td(open_mask(closed=closed), pos, step)).get(VALUE_KEY).argmax(-1).item()
+
+    set_state(0, 6, 0)  # south, sweeping west
+    assert best() == 0  # open: keep going south
+    assert best(closed=(0,)) == 6  # blocked: side
+    assert best() == 6  # second sidestep
     assert mower.heading.item() == 4  # then reversed
-    assert best(mower(state_td(open_mask(), pos, 4))) == 4  # back north on the next line
+    assert best() == 4  # back north on the next line
     # North blocked: the side stays west (6), not the reverse's perpendicular.
-    assert best(mower(state_td(open_mask(closed=(4,)), pos, 5))) == 6
-    # Side blocked mid-turn: the turn ends and the mower runs along its reversed heading.
-    assert best(mower(state_td(open_mask(closed=(6,)), pos, 6))) == 0
+    assert best(closed=(4,)) == 6 and mower.side.item() == 6
+    # West blocked mid-turn, diagonals open: the diagonal away from the wall is a sidestep too.
+    assert best(closed=(6,)) == 7 and mower.heading.item() == 0
+    # No side move at all mid-turn: the turn ends, the side flips, the mower runs back.
+    set_state(4, 6, 1)
+    assert best(closed=(5, 6, 7)) == 0
+    assert (mower.heading.item(), mower.side.item(), mower.turn.item()) == (0, 2, 0)
     # Blocked ahead and at the side, side diagonals open: closest to the side, away from the wall.
-    mower.heading[:], mower.side[:], mower.turn[:] = 0, 6, 0
-    assert best(mower(state_td(open_mask(closed=(0, 6, 7)), pos, 7))) == 5
-    # The whole side half-plane closed (the lake's edge): the side flips to east.
-    mower.heading[:], mower.side[:], mower.turn[:] = 0, 6, 0
-    assert best(mower(state_td(open_mask(closed=(0, 5, 6, 7)), pos, 8))) == 2
-    assert mower.side.item() == 2
+    set_state(0, 6, 0)
+    assert best(closed=(0, 6, 7)) == 5 and mower.turn.item() == 1
+    # Blocked with the whole side half-plane closed (the lake's edge): the side flips to east
+    # and the turn is half as wide (one move here), so the heading reverses at once.
+    set_state(0, 6, 0)
+    assert best(closed=(0, 5, 6, 7)) == 2
+    assert (mower.heading.item(), mower.side.item(), mower.turn.item()) == (4, 2, 0)
 
 
 def test_lawn_mower_preferences_ordered_by_angle() -> None:

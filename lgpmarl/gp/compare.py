@@ -71,19 +71,24 @@ class SklearnModel:
             self.mu[m] = torch.from_numpy(model.predict(x_all)).float()
 
 
-def run(missions: int, benchmark: str, agents: int, steps: int, seed: int, out: Path) -> dict:
-    torch.set_num_threads(max(1, torch.get_num_threads()))
+ALL_MODELS = ("local GP", "global GP", "kNN (k=5)", "tree (depth 10)")
+
+
+def run(missions: int, benchmark: str, agents: int, steps: int, seed: int, out: Path,
+        models: tuple[str, ...] = ALL_MODELS) -> dict:
     lake = make_lake()
     fields = make_fields(benchmark, lake, missions, seed)
     truth = fields[:, lake.water[:, 0], lake.water[:, 1]]
     paths = bounce_paths(lake, missions, agents, steps, seed + 1)
     rows = torch.arange(missions)[:, None]
-    models = {
-        "local GP": LocalGPs(lake, missions),
-        "global GP": GlobalGP(lake, missions),
-        "kNN (k=5)": SklearnModel(lake, missions, lambda n: KNeighborsRegressor(n_neighbors=min(5, n), weights="distance")),
-        "tree (depth 10)": SklearnModel(lake, missions, lambda n: DecisionTreeRegressor(max_depth=10, random_state=0)),
+    makers = {
+        "local GP": lambda: LocalGPs(lake, missions),
+        "global GP": lambda: GlobalGP(lake, missions),
+        "kNN (k=5)": lambda: SklearnModel(lake, missions, lambda n: KNeighborsRegressor(n_neighbors=min(5, n))),
+        "tree (depth 10)": lambda: SklearnModel(
+            lake, missions, lambda n: DecisionTreeRegressor(max_depth=10, random_state=0)),
     }
+    models = {name: makers[name]() for name in models}
     records = []
     for name, model in models.items():
         elapsed = 0.0

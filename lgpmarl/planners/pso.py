@@ -19,9 +19,9 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
+from lgpmarl.consensus import POSITION_KEY
 from lgpmarl.env import MOVES
 from lgpmarl.planners import MEASUREMENT_KEY, Planner
-from lgpmarl.consensus import POSITION_KEY
 
 #: (w, c1, c2, c3, c4) of the paper's EG-PSO.
 COEFFICIENTS = (1.0, 2.0187, 0.0, 3.2697, 0.0)

@@ -1,0 +1,184 @@
+"""Throughput benchmarks: `make bench` (or `python -m lgpmarl.bench`) -> bench/results.json + a table.
+
+Measures, in one run so the ratios are fair on a shared machine:
+  1. environment steps per second (one step of one mission = 1), 3 agents, 58x38 map, local GP
+     update included, for several batch sizes B;
+  2. the reference mode: one mission at a time, every touched local GP refitted from its initial
+     hyper-parameters to convergence with L-BFGS at every step (the public implementation's way);
+  3. the accuracy price: final nSoR of the fast model and of the reference fit on the same paths;
+  4. local vs global GP: accumulated update time against the number of samples;
+  5. the training loop (collection + learning) in frames per second at the default config, and
+     the projected hours of `experiment=paper`;
+  6. replay memory: bytes per per-agent transition and resident memory at 500 000 transitions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import platform
+import subprocess
+import sys
+import time
+from datetime import date
+from pathlib import Path
+
+import psutil
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+
+from lgpmarl.consensus import RandomValues, SafeConsensus
+from lgpmarl.env import IPPEnv
+from lgpmarl.fields import make_fields
+from lgpmarl.gp import LocalGPs
+from lgpmarl.gp.compare import bounce_paths
+from lgpmarl.gp.core import REFERENCE_KERNEL
+from lgpmarl.lake import make_lake
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def random_policy(seed: int = 0) -> TensorDictSequential:
+    zeros = TensorDictModule(lambda obs: torch.zeros(*obs.shape[:-3], 8, device=obs.device),
+                             in_keys=[("agents", "observation")], out_keys=[("agents", "action_value")])
+    return TensorDictSequential(zeros, RandomValues(1.0, 1.0, 1, torch.Generator().manual_seed(seed)),
+                                SafeConsensus())
+
+
+def sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def env_steps_per_second(batch: int, device: torch.device, steps: int = 50, kernel=None) -> float:
+    """Mission-steps per second of full missions (reset excluded) with random safe actions."""
+    env = IPPEnv("algae", agents=3, num_envs=batch, device=device, seed=0, max_steps=steps,
+                 **({"kernel": kernel} if kernel else {}))
+    policy = random_policy()
+    env.rollout(2, policy, break_when_any_done=False)  # warm-up
+    td = env.reset()
+    sync(device)
+    t0 = time.perf_counter()
+    env.rollout(steps, policy, auto_reset=False, tensordict=td, break_when_any_done=False)
+    sync(device)
+    return batch * steps / (time.perf_counter() - t0)
+
+
+def reference_steps_per_second(missions: int = 2, steps: int = 50) -> float:
+    """One mission at a time on the CPU, every touched local GP refitted with L-BFGS to convergence."""
+    rates = [env_steps_per_second(1, torch.device("cpu"), steps, REFERENCE_KERNEL) for _ in range(missions)]
+    return sum(rates) / len(rates)
+
+
+def accuracy_price(missions: int = 16, steps: int = 50) -> dict:
+    """Final nSoR of the fast model and of the reference fit on the same fields and paths."""
+    lake = make_lake()
+    fields = make_fields("algae", lake, missions, 0)
+    truth = fields[:, lake.water[:, 0], lake.water[:, 1]]
+    paths = bounce_paths(lake, missions, 3, steps, 1)
+    rows = torch.arange(missions)[:, None]
+    out = {}
+    for name, kernel in (("fast", None), ("reference", REFERENCE_KERNEL)):
+        gp = LocalGPs(lake, missions, **({"kernel": kernel} if kernel else {}))
+        for cells in paths:
+            gp.observe(cells, fields[rows, cells[..., 0], cells[..., 1]])
+        out[name] = float(((gp.mu - truth).abs().sum(1) / truth.sum(1)).mean())
+    out["relative_difference"] = (out["fast"] - out["reference"]) / out["reference"]
+    return out
+
+
+def gp_scaling(missions: int, steps: int) -> dict:
+    from lgpmarl.gp.compare import run
+
+    s = run(missions, "algae", 3, steps, 0, ROOT / "bench" / "gp_compare", models=("local GP", "global GP"))
+    return {k: s[k] for k in ("time_ratio_global_over_local_at_150", "time_growth_exponent",
+                              "sor_ratio_local_over_global_from_40", "final_nsor")}
+
+
+def training_fps(device: str, episodes: int = 48) -> dict:
+    """Frames/s of train.py at the default config (learning on from the start), via the real CLI."""
+    out = ROOT / "bench" / "train_run"
+    cmd = [sys.executable, str(ROOT / "train.py"), "logger=csv", "logger.progress=false", f"device={device}",
+           f"experiment.episodes={episodes}", f"experiment.eval_every={episodes}", "experiment.eval_episodes=4",
+           "algo.learning_starts=16", f"hydra.run.dir={out}"]
+    subprocess.run(["rm", "-rf", str(out)], check=True)
+    subprocess.run(cmd, check=True, capture_output=True, cwd=ROOT)
+    rows = [line.split(",") for line in (out / "csv" / "scalars.csv").read_text().splitlines()[1:]]
+    fps = [float(v) for _, k, v in rows if k == "time/frames_per_s"]
+    updates = [float(v) for _, k, v in rows if k == "train/updates"]
+    learning = fps[1:] if len(fps) > 1 else fps  # the first batch collects without learning
+    rate = sum(learning) / len(learning)
+    paper_frames = 10_000 * 50
+    return {"frames_per_s": rate, "updates": updates[-1], "seconds_per_1000_missions": 1000 * 50 / rate,
+            "projected_paper_hours": paper_frames / rate / 3600}
+
+
+def replay_memory(capacity: int = 500_000) -> dict:
+    """Fill a FleetReplay with ``capacity`` transitions (copies of one real batch) and measure RSS."""
+    from lgpmarl.config import AlgoConfig
+    from lgpmarl.dqn import make_replay
+
+    env = IPPEnv("algae", agents=3, num_envs=16, seed=0)
+    batch = env.rollout(50, random_policy(), break_when_any_done=False)
+    gc.collect()
+    rss0 = psutil.Process().memory_info().rss
+    replay = make_replay(env, AlgoConfig(buffer_size=capacity))
+    while len(replay) < capacity:
+        replay.extend(batch)
+    gc.collect()
+    rss1 = psutil.Process().memory_info().rss
+    t0 = time.perf_counter()
+    for _ in range(20):
+        replay.sample()
+    return {"transitions": len(replay), "bytes_per_transition": replay.bytes_per_transition(),
+            "resident_increase_gb": (rss1 - rss0) / 1e9, "sample_ms": (time.perf_counter() - t0) / 20 * 1e3}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64, 256, 1024])
+    p.add_argument("--gp-missions", type=int, default=10)
+    p.add_argument("--gp-steps", type=int, default=100)
+    p.add_argument("--skip-training", action="store_true")
+    p.add_argument("--out", type=Path, default=ROOT / "bench" / "results.json")
+    a = p.parse_args()
+    torch.manual_seed(0)
+    results: dict = {"date": str(date.today()), "machine": {
+        "cpu": platform.processor() or platform.machine(), "cores": psutil.cpu_count(),
+        "torch_threads": torch.get_num_threads(), "torch": torch.__version__,
+        "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else None}}
+    devices = [torch.device("cpu")] + ([torch.device("cuda")] if torch.cuda.is_available() else [])
+
+    for dev in devices:
+        rates = {}
+        for b in a.batches if dev.type == "cpu" else a.batches + [4096]:
+            try:
+                rates[b] = env_steps_per_second(b, dev)
+            except (RuntimeError, MemoryError) as err:  # out of memory: the largest B that fits is the last one
+                print(f"B={b} on {dev}: {type(err).__name__}, stopping here")
+                break
+            print(f"env {dev.type} B={b:5d}: {rates[b]:9.0f} steps/s")
+        results[f"env_steps_per_s_{dev.type}"] = rates
+    ref = reference_steps_per_second()
+    results["reference_steps_per_s"] = ref
+    best = max(results["env_steps_per_s_cpu"].values())
+    results["speedup_cpu_vs_reference"] = best / ref
+    print(f"reference mode: {ref:.1f} steps/s; batched CPU best {best:.0f} -> {best / ref:.0f}x")
+    results["accuracy_price"] = accuracy_price()
+    print("accuracy price:", results["accuracy_price"])
+    results["local_vs_global_gp"] = gp_scaling(a.gp_missions, a.gp_steps)
+    print("local vs global GP:", results["local_vs_global_gp"])
+    if not a.skip_training:
+        for dev in devices:
+            results[f"training_{dev.type}"] = training_fps(dev.type)
+            print(f"training {dev.type}:", results[f"training_{dev.type}"])
+    results["replay"] = replay_memory()
+    print("replay:", results["replay"])
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(json.dumps(results, indent=2, default=str))
+    print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    main()
