@@ -28,14 +28,6 @@ from lgpmarl.progress import Progress
 config.register()
 
 
-def pick_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise config.ConfigError(f"config key 'device' = {name!r}: CUDA is not available here")
-    return torch.device(name)
-
-
 def make_envs(cfg: config.TrainConfig, device: torch.device) -> tuple[IPPEnv, IPPEnv]:
     lake = make_lake(cfg.benchmark.map, device=device)
     g = cfg.gp
@@ -62,7 +54,7 @@ def main(raw_cfg: DictConfig) -> float:
     cfg_dict = OmegaConf.to_container(raw_cfg, resolve=True)
     if state is not None:
         checkpoint.check_compatible(state["config"], cfg_dict)
-    device = pick_device(cfg.device)
+    device = config.resolve_device(cfg.device)
     torch.manual_seed(cfg.seed)
     ckpt_dir = run_dir / "checkpoints"
 

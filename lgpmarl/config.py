@@ -231,6 +231,17 @@ class EvalConfig:
         return [str(c) for c in self.checkpoint] if isinstance(self.checkpoint, list | tuple) else [str(self.checkpoint)]
 
 
+def resolve_device(name: str):
+    """'auto' -> cuda when available, else cpu; a CUDA device on a machine without one is an error."""
+    import torch
+
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"config key 'device' = {name!r}: CUDA is not available here")
+    return torch.device(name)
+
+
 GROUPS = ("benchmark", "reward", "model", "algo", "logger", "experiment")
 
 

@@ -7,7 +7,6 @@ size (B,). The model of every mission is a batched ``LocalGPs`` updated in one c
 
 from __future__ import annotations
 
-
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded

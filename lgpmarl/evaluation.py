@@ -202,3 +202,46 @@ def evaluate_policy(env: IPPEnv, policy, label: str, episodes: int, seed: int) -
                        "start": missions.td.get(("agents", "position"))[:, 0].cpu()}
     return PlannerResult(label, {k: torch.cat(v).numpy() for k, v in metrics.items()},
                          torch.cat(collisions).numpy(), example)
+
+
+PLANNER_LABELS = {"lmpp": "LMPP", "rwpp": "RWPP", "pso": "EG-PSO"}
+
+
+def evaluate(cfg) -> dict:
+    """Evaluate every planner (and every checkpoint) of an ``EvalConfig``; write ``cfg.out``.
+
+    Checkpoints are loaded before any rollout, so a missing or incompatible one fails at once.
+    """
+    from lgpmarl.config import resolve_device
+    from lgpmarl.dqn import load_policy
+    from lgpmarl.lake import make_lake
+    from lgpmarl.planners import make_planner
+
+    device = resolve_device(cfg.device)
+    lake = make_lake(cfg.map, device=device)
+
+    def env_for(model: str) -> IPPEnv:
+        return IPPEnv(benchmark=cfg.benchmark, agents=cfg.agents, num_envs=min(cfg.num_envs, cfg.episodes),
+                      reward=cfg.reward, lake=lake, max_steps=cfg.max_steps, model=model, device=device,
+                      seed=TEST_SEED + cfg.seed)
+
+    local_env = env_for("local")
+    policies = {}
+    if "dqn" in cfg.planners:
+        for path in cfg.checkpoints:
+            policy, _ = load_policy(path, local_env)
+            label = "D-DQL" if len(cfg.checkpoints) == 1 else f"D-DQL ({Path(path).name})"
+            policies[label] = (policy, local_env)
+    for p in cfg.planners:
+        if p != "dqn":
+            env = env_for("global") if p == "pso" else local_env
+            policies[PLANNER_LABELS[p]] = (make_planner(p, env, seed=cfg.seed), env)
+
+    results = []
+    for label, (policy, env) in policies.items():
+        print(f"evaluating {label} on {cfg.episodes} {cfg.benchmark} missions with {cfg.agents} agent(s)")
+        results.append(evaluate_policy(env, policy, label, cfg.episodes, TEST_SEED + cfg.seed))
+    title = f"{cfg.benchmark}, {cfg.agents} agent(s), {cfg.episodes} missions"
+    summ = write_outputs(results, Path(cfg.out), cfg.max_steps, lake.to("cpu"), title)
+    print((Path(cfg.out) / "table.md").read_text())
+    return summ

@@ -30,8 +30,9 @@ PAPER_NET = NetConfig(convs=((64, 3, 1), (32, 3, 1), (16, 3, 1)), hidden=(512, 2
 class DuelingQNet(nn.Module):
     """Q(s, .) = V(s) + A(s, .) - mean A(s, .) from (..., C, H, W) observations."""
 
-    def __init__(self, in_shape: tuple[int, int, int], n_actions: int, cfg: NetConfig = NetConfig()):
+    def __init__(self, in_shape: tuple[int, int, int], n_actions: int, cfg: NetConfig | None = None):
         super().__init__()
+        cfg = cfg or NetConfig()
         layers: list[nn.Module] = []
         channels = in_shape[0]
         for out, kernel, stride in cfg.convs:

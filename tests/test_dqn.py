@@ -56,12 +56,13 @@ def test_loss_updates_priorities_and_target_moves():
     replay.update_priority(batch)
     prio_after = torch.tensor([sampler._sum_tree[int(i)] for i in idx])
     assert not torch.allclose(prio_before, prio_after)
-    moved = [(a - b).abs().max() for a, b in zip(before_target.values(True, True),
-                                                 loss_module.target_value_network_params.values(True, True))]
+    after_target = loss_module.target_value_network_params
+    moved = [(a - b).abs().max()
+             for a, b in zip(before_target.values(True, True), after_target.values(True, True), strict=True)]
     assert max(moved) > 0, "the target network never moved"
     online = loss_module.value_network_params
-    gap = max((a - b).abs().max() for a, b in zip(online.values(True, True),
-                                                  loss_module.target_value_network_params.values(True, True)))
+    gap = max((a - b).abs().max()
+              for a, b in zip(online.values(True, True), after_target.values(True, True), strict=True))
     assert gap > 0  # soft update: the target trails the online network
 
 

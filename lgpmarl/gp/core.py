@@ -150,6 +150,9 @@ class BatchExactGP(gpytorch.models.ExactGP):
         return mean, var.clamp_min(0).sqrt()
 
 
+#: The method's local-GP kernel and the fast fit schedule.
+DEFAULT_KERNEL = KernelConfig()
+
 #: The public implementation's fit: every touched GP re-optimised from its initial
 #: hyper-parameters to convergence with L-BFGS at every step (the benchmark's reference mode).
 REFERENCE_KERNEL = KernelConfig(optimizer="lbfgs", steps=100, grid=0, warm_start=False)

@@ -14,7 +14,7 @@ import math
 import torch
 
 from lgpmarl.gp import exact
-from lgpmarl.gp.core import KernelConfig
+from lgpmarl.gp.core import DEFAULT_KERNEL, KernelConfig
 from lgpmarl.gp.exact import Hypers
 from lgpmarl.lake import Lake
 
@@ -118,7 +118,7 @@ class LocalGPs(SampleModel):
         self,
         lake: Lake,
         batch: int,
-        kernel: KernelConfig = KernelConfig(),
+        kernel: KernelConfig = DEFAULT_KERNEL,
         radius: float = RADIUS,
         spacing: int = SPACING,
         dtype: torch.dtype = torch.float64,

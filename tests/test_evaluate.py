@@ -1,0 +1,63 @@
+"""evaluate.py end to end, pairing of missions across planners, and bad input."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from lgpmarl.env import IPPEnv
+from lgpmarl.evaluation import TEST_SEED, run_missions
+from lgpmarl.planners import make_planner
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def evaluate(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "evaluate.py"), *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=600, env=dict(os.environ, HYDRA_FULL_ERROR="1"))
+
+
+def test_every_planner_gets_the_same_missions():
+    fields, starts = [], []
+    for name, model in (("lmpp", "local"), ("rwpp", "local"), ("pso", "global")):
+        env = IPPEnv("wqp", agents=2, num_envs=3, max_steps=4, model=model, seed=TEST_SEED)
+        m = run_missions(env, make_planner(name, env, seed=0), TEST_SEED + 5)
+        fields.append(m.fields)
+        starts.append(m.td["agents", "position"][:, 0])
+    for f, s in zip(fields[1:], starts[1:], strict=True):
+        assert torch.equal(f, fields[0]) and torch.equal(s, starts[0])
+
+
+def test_evaluate_end_to_end_writes_every_file(tmp_path):
+    out = tmp_path / "res"
+    proc = evaluate("benchmark=wqp", "agents=2", "planners=[lmpp,rwpp,pso]", "episodes=6", "num_envs=3",
+                    "max_steps=6", f"out={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for name in ("metrics.csv", "summary.json", "table.md", "error_vs_distance.png", "final_error_box.png",
+                 "paths.png", "local_gp.png"):
+        assert (out / name).is_file(), name
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["planners"]) == {"LMPP", "RWPP", "EG-PSO"}
+    assert summary["planners"]["LMPP"]["missions"] == 6
+    assert summary["planners"]["LMPP"]["collisions_total"] == 0
+    assert set(summary["wilcoxon"]["against"]) | {summary["wilcoxon"]["best"]} == {"LMPP", "RWPP", "EG-PSO"}
+    rows = (out / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 1 + 3 * 6 * 7  # header + planners x missions x (steps + start)
+    assert "**" in (out / "table.md").read_text()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["planners=[dqn]", "checkpoint=/nowhere"], "no checkpoint"),
+    (["planners=[dqn]"], "checkpoint"),
+    (["planners=[astar]"], "planners"),
+    (["episodes=0"], "episodes"),
+])
+def test_bad_input_fails_before_any_work(tmp_path, args, message):
+    proc = evaluate(*args, f"out={tmp_path / 'res'}", cwd=tmp_path)
+    assert proc.returncode != 0
+    assert message in proc.stderr + proc.stdout
+    assert not (tmp_path / "res" / "metrics.csv").exists()
