@@ -19,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from lgpmarl import checkpoint, config, dqn
 from lgpmarl.env import IPPEnv
 from lgpmarl.evaluation import TRAIN_EVAL_SEED, final_maps, paths, run_missions, summarise
-from lgpmarl.gp import KernelConfig, to_map
+from lgpmarl.gp import to_map
 from lgpmarl.lake import make_lake
 from lgpmarl.logger import RunLogger
 from lgpmarl.plots import mission_figure
@@ -30,11 +30,8 @@ config.register()
 
 def make_envs(cfg: config.TrainConfig, device: torch.device) -> tuple[IPPEnv, IPPEnv]:
     lake = make_lake(cfg.benchmark.map, device=device)
-    g = cfg.gp
-    kernel = KernelConfig(lengthscale=g.lengthscale, lengthscale_bounds=(g.lengthscale_min, g.lengthscale_max),
-                          noise=g.noise, grid=g.grid, steps=g.steps, lr=g.lr)
     common = dict(benchmark=cfg.benchmark.name, agents=cfg.agents, reward=cfg.reward.kind, lake=lake,
-                  max_steps=cfg.benchmark.max_steps, kernel=kernel, device=device)
+                  max_steps=cfg.benchmark.max_steps, kernel=config.kernel_config(cfg.gp), device=device)
     train_env = IPPEnv(num_envs=cfg.algo.num_envs, seed=cfg.seed, **common)
     eval_env = IPPEnv(num_envs=cfg.experiment.eval_episodes, seed=TRAIN_EVAL_SEED + cfg.seed, **common)
     return train_env, eval_env
@@ -60,6 +57,12 @@ def main(raw_cfg: DictConfig) -> float:
 
     train_env, eval_env = make_envs(cfg, device)
     b, steps = cfg.algo.num_envs, cfg.benchmark.max_steps
+    per_batch = b * steps * cfg.agents  # per-agent transitions collected per batch
+    if cfg.algo.buffer_size < per_batch:
+        raise config.ConfigError(f"config key 'algo.buffer_size' = {cfg.algo.buffer_size} is invalid: expected "
+                                 f">= one collected batch (num_envs x max_steps x agents = {per_batch})")
+    # Learning waits for learning_starts missions in the buffer (also after a resume without it).
+    warm_transitions = min(cfg.algo.buffer_size, cfg.algo.learning_starts * steps * cfg.agents)
     total_episodes = -(-cfg.experiment.episodes // b) * b  # whole batches of missions
     total_frames = total_episodes * steps  # one frame = one mission-step
 
@@ -105,19 +108,22 @@ def main(raw_cfg: DictConfig) -> float:
             "run_id": logger.run_id, **extra,
         })
 
+    session_episodes = 0
     t_start = time.perf_counter()
     for data in collector:
         t_collected = time.perf_counter()
         n_frames = data.numel()
         counters["frames"] += n_frames
-        counters["episodes"] += int(data.get(("next", "done")).sum())
+        new_episodes = int(data.get(("next", "done")).sum())
+        counters["episodes"] += new_episodes
+        session_episodes += new_episodes
         replay.extend(data)
         exploration.step(n_frames)
         replay.beta = cfg.algo.beta + (1 - cfg.algo.beta) * min(
             1.0, counters["frames"] / (cfg.algo.beta_fraction * total_frames))
 
         losses = []
-        if counters["episodes"] >= cfg.algo.learning_starts:
+        if counters["episodes"] >= cfg.algo.learning_starts and len(replay) >= warm_transitions:
             for _ in range(n_frames // cfg.algo.train_every):
                 batch = replay.sample()
                 loss = loss_module(batch)["loss"]
@@ -159,7 +165,7 @@ def main(raw_cfg: DictConfig) -> float:
         logger.log(scalars, counters["frames"])
         save("last.pt")
         progress.update(b, scalars)
-        if cfg.experiment.stop_after and counters["episodes"] >= cfg.experiment.stop_after:
+        if cfg.experiment.stop_after and session_episodes >= cfg.experiment.stop_after:
             print(f"stopping after {counters['episodes']} missions; continue with resume={run_dir}")
             break
         t_start = time.perf_counter()

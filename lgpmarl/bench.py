@@ -138,7 +138,7 @@ def replay_memory(capacity: int = 500_000) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64, 256, 1024])
-    p.add_argument("--gp-missions", type=int, default=10)
+    p.add_argument("--gp-missions", type=int, default=4)
     p.add_argument("--gp-steps", type=int, default=100)
     p.add_argument("--skip-training", action="store_true")
     p.add_argument("--out", type=Path, default=ROOT / "bench" / "results.json")

@@ -93,7 +93,7 @@ class AlgoConfig:
     eps_fraction: float = 0.5  # fraction of training over which epsilon falls
     learning_starts: int = 100  # episodes collected before the first gradient step
     train_every: int = 10  # one gradient step per this many mission-steps
-    tau: float = 0.001  # soft target update rate
+    tau: float = 0.001  # soft target update rate per mission-step (1-(1-tau)^train_every per gradient step)
     grad_clip: float = 10.0  # max gradient norm
     double_dqn: bool = True  # double DQN targets
     loss: str = "l2"  # TD loss: "l2" or "smooth_l1"
@@ -231,6 +231,15 @@ class EvalConfig:
         return [str(c) for c in self.checkpoint] if isinstance(self.checkpoint, list | tuple) else [str(self.checkpoint)]
 
 
+def kernel_config(gp: GPConfig | dict):
+    """The GP kernel settings of a ``GPConfig`` (or its dict form, as saved in checkpoints)."""
+    from lgpmarl.gp import KernelConfig
+
+    g = gp if isinstance(gp, GPConfig) else GPConfig(**gp)
+    return KernelConfig(lengthscale=g.lengthscale, lengthscale_bounds=(g.lengthscale_min, g.lengthscale_max),
+                        noise=g.noise, grid=g.grid, steps=g.steps, lr=g.lr)
+
+
 def resolve_device(name: str):
     """'auto' -> cuda when available, else cpu; a CUDA device on a machine without one is an error."""
     import torch
@@ -242,7 +251,9 @@ def resolve_device(name: str):
     return torch.device(name)
 
 
-GROUPS = ("benchmark", "reward", "model", "algo", "logger", "experiment")
+#: Keys a resumed run may change: its length, its session limit, logging and where it runs.
+RESUMABLE = ("experiment.episodes", "experiment.stop_after", "experiment.eval_every", "experiment.eval_episodes",
+             "logger", "device", "save_buffer")
 
 
 def resumed_config(saved: dict, overrides: list[str]) -> DictConfig:
@@ -256,9 +267,10 @@ def resumed_config(saved: dict, overrides: list[str]) -> DictConfig:
     cfg.experiment.stop_after = None  # a session limit belongs to the session that set it
     for item in overrides:
         key = item.split("=", 1)[0].lstrip("+~")
-        if key in GROUPS:
-            raise ConfigError(f"config group '{key}' cannot be changed when resuming a run")
         if key == "resume":
             continue
+        if not any(key == k or key.startswith(k + ".") for k in RESUMABLE):
+            raise ConfigError(f"config key '{key}' cannot be changed when resuming a run "
+                              f"(only {', '.join(RESUMABLE)}): it would make a different experiment")
         cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist([item.lstrip("+")]))
     return cfg

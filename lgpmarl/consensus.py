@@ -75,7 +75,10 @@ class SafeConsensus(Transform):
 
 
 class RandomValues(TensorDictModuleBase):
-    """Epsilon exploration on action values: each agent's values become U(0, 1) with prob. eps.
+    """Epsilon exploration on action values: with prob. eps a mission's fleet decides on U(0, 1) values.
+
+    One coin per mission and step, as in the paper's consensus: the whole fleet then runs the same
+    censoring procedure on random values instead of Q-values.
 
     Epsilon falls linearly from ``eps_init`` to ``eps_end`` over ``annealing_frames`` frames
     (``step(frames)`` advances it). Greedy (no noise) under ``ExplorationType.DETERMINISTIC``.
@@ -105,6 +108,6 @@ class RandomValues(TensorDictModuleBase):
         values = tensordict.get(VALUE_KEY)
         dev = values.device
         u = torch.rand(values.shape, generator=self.generator, device="cpu").to(dev)
-        pick = torch.rand(values.shape[:-1], generator=self.generator, device="cpu").to(dev) < self.eps
-        tensordict.set(VALUE_KEY, torch.where(pick[..., None], u, values))
+        pick = torch.rand(values.shape[:-2], generator=self.generator, device="cpu").to(dev) < self.eps
+        tensordict.set(VALUE_KEY, torch.where(pick[..., None, None], u, values))
         return tensordict

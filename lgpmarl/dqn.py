@@ -53,7 +53,8 @@ def make_loss(net: DuelingQNet, algo: AlgoConfig) -> DQNLoss:
 
 
 def make_target_updater(loss: DQNLoss, algo: AlgoConfig) -> SoftUpdate:
-    return SoftUpdate(loss, tau=algo.tau)
+    """Soft target updates at the paper's rate: tau per mission-step, applied once per gradient step."""
+    return SoftUpdate(loss, tau=1 - (1 - algo.tau) ** algo.train_every)
 
 
 def make_replay(env: IPPEnv, algo: AlgoConfig) -> FleetReplay:

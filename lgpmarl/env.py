@@ -121,6 +121,11 @@ class IPPEnv(EnvBase):
         zones = self.lake.zones.shape[0]
         if agents > 9 * zones:
             raise ValueError(f"agents must be <= {9 * zones} (9 cells per deployment zone), got {agents}")
+        stuck = ~on_water(self.lake, move_targets(self.lake.water)).any(-1)
+        if stuck.any():
+            r, c = self.lake.water[stuck][0].tolist()
+            raise ValueError(f"the map has {int(stuck.sum())} water cell(s) with no 2-px move onto water, e.g. "
+                             f"({r}, {c}): a vehicle there could never move")
         self.benchmark, self.n_agents, self.reward_kind = benchmark, agents, reward
         self.max_steps, self.max_collisions = max_steps, max_collisions
         self.model_kind = model

@@ -18,6 +18,7 @@ from lgpmarl.env import IPPEnv
 #: Seed offsets of the mission streams, so they never coincide with a training seed's stream.
 TRAIN_EVAL_SEED = 1_000_003  # periodic evaluation during training
 TEST_SEED = 2_000_003  # evaluate.py
+SEED_STRIDE = 10_000  # batches per evaluation seed
 CHECKPOINTS = {"33%": 0.33, "66%": 0.66, "100%": 1.0}  # fractions of the distance budget
 METRICS = ("nsor", "sor", "peak_error_mean", "peak_error_max", "sigma_mean")
 
@@ -185,7 +186,10 @@ def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake,
 
 
 def evaluate_policy(env: IPPEnv, policy, label: str, episodes: int, seed: int) -> PlannerResult:
-    """Run ``episodes`` missions in batches of the env's size; batch i uses seed ``seed + i``."""
+    """Run ``episodes`` missions in batches of the env's size; batch i uses seed ``seed + i``.
+
+    Callers space their base seeds by ``SEED_STRIDE`` so different evaluation seeds never share a batch.
+    """
     b = env.batch_size[0]
     metrics: dict[str, list[torch.Tensor]] = {}
     collisions, example = [], None
@@ -212,7 +216,7 @@ def evaluate(cfg) -> dict:
 
     Checkpoints are loaded before any rollout, so a missing or incompatible one fails at once.
     """
-    from lgpmarl.config import resolve_device
+    from lgpmarl.config import kernel_config, resolve_device
     from lgpmarl.dqn import load_policy
     from lgpmarl.lake import make_lake
     from lgpmarl.planners import make_planner
@@ -220,18 +224,22 @@ def evaluate(cfg) -> dict:
     device = resolve_device(cfg.device)
     lake = make_lake(cfg.map, device=device)
 
-    def env_for(model: str) -> IPPEnv:
+    base_seed = TEST_SEED + SEED_STRIDE * cfg.seed
+
+    def env_for(model: str, kernel=None) -> IPPEnv:
         return IPPEnv(benchmark=cfg.benchmark, agents=cfg.agents, num_envs=min(cfg.num_envs, cfg.episodes),
-                      reward=cfg.reward, lake=lake, max_steps=cfg.max_steps, model=model, device=device,
-                      seed=TEST_SEED + cfg.seed)
+                      reward=cfg.reward, lake=lake, max_steps=cfg.max_steps, model=model, kernel=kernel,
+                      device=device, seed=base_seed)
 
     local_env = env_for("local")
     policies = {}
     if "dqn" in cfg.planners:
         for path in cfg.checkpoints:
-            policy, _ = load_policy(path, local_env)
+            policy, trained = load_policy(path, local_env)
+            # A policy runs on the model it was trained with (its own GP settings).
+            env = env_for("local", kernel_config(trained["gp"])) if "gp" in trained else local_env
             label = "D-DQL" if len(cfg.checkpoints) == 1 else f"D-DQL ({Path(path).name})"
-            policies[label] = (policy, local_env)
+            policies[label] = (policy, env)
     for p in cfg.planners:
         if p != "dqn":
             env = env_for("global") if p == "pso" else local_env
@@ -240,7 +248,7 @@ def evaluate(cfg) -> dict:
     results = []
     for label, (policy, env) in policies.items():
         print(f"evaluating {label} on {cfg.episodes} {cfg.benchmark} missions with {cfg.agents} agent(s)")
-        results.append(evaluate_policy(env, policy, label, cfg.episodes, TEST_SEED + cfg.seed))
+        results.append(evaluate_policy(env, policy, label, cfg.episodes, base_seed))
     title = f"{cfg.benchmark}, {cfg.agents} agent(s), {cfg.episodes} missions"
     summ = write_outputs(results, Path(cfg.out), cfg.max_steps, lake.to("cpu"), title)
     print((Path(cfg.out) / "table.md").read_text())

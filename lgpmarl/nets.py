@@ -39,8 +39,12 @@ class DuelingQNet(nn.Module):
             layers += [nn.Conv2d(channels, out, kernel, stride), nn.ReLU()]
             channels = out
         self.encoder = nn.Sequential(*layers, nn.Flatten())
-        with torch.no_grad():
-            flat = self.encoder(torch.zeros(1, *in_shape)).shape[-1]
+        try:
+            with torch.no_grad():
+                flat = self.encoder(torch.zeros(1, *in_shape)).shape[-1]
+        except RuntimeError as err:
+            raise ValueError(f"model.convs {list(cfg.convs)} do not fit observations of shape {tuple(in_shape)}: "
+                             f"{err}") from None
         fc: list[nn.Module] = []
         for width in cfg.hidden:
             fc += [nn.Linear(flat, width), nn.ReLU()]

@@ -130,3 +130,15 @@ def test_submitit_local_launcher(tmp_path):
     train("-m", "hydra/launcher=submitit_local_cpu", "experiment=smoke", "logger=csv", "experiment.episodes=4",
           "agents=1", f"hydra.sweep.dir={tmp_path / 'sweep'}", cwd=tmp_path)
     assert list((tmp_path / "sweep").glob("*/checkpoints/last.pt"))
+
+
+def test_resume_refuses_to_change_the_experiment(tmp_path, smoke_run):
+    for override in ("reward.kind=sigma", "agents=5", "benchmark=wqp"):
+        proc = train(f"resume={smoke_run}", override, f"hydra.run.dir={tmp_path / 's'}", cwd=tmp_path, check=False)
+        assert proc.returncode != 0
+        assert "cannot be changed when resuming" in proc.stderr, proc.stderr[-1500:]
+
+
+def test_buffer_smaller_than_a_batch_is_refused(tmp_path):
+    proc = train("experiment=smoke", "algo.buffer_size=10", f"hydra.run.dir={tmp_path}", cwd=tmp_path, check=False)
+    assert proc.returncode != 0 and "algo.buffer_size" in proc.stderr

@@ -1,5 +1,5 @@
 # @package _global_
-# A useful run in ~10-15 minutes on a 2-core CPU.
+# A useful run in ~10-15 minutes on a 2-core CPU: fewer missions, so faster learning rates.
 experiment:
   name: quick
   episodes: 1200
@@ -8,4 +8,5 @@ experiment:
   stop_after: null  # end the session early (time-boxed jobs); resume continues
 algo:
   learning_starts: 50
+  lr: 5.0e-4
   tau: 0.005

@@ -1,6 +1,6 @@
 """The paper's model comparison: local GPs vs a global GP, kNN and a decision tree on the same samples.
 
-    python -m lgpmarl.gp.compare --missions 50 --benchmark algae --agents 3 --steps 100
+    python -m lgpmarl.gp.compare --missions 50 --benchmark algae --agents 3 --steps 50
 
 Fleets follow non-reactive bouncing paths (straight lines, a random new heading when blocked);
 every model is refitted on all samples so far after every step. Writes ``compare.csv``,
@@ -192,7 +192,7 @@ def main() -> None:
     p.add_argument("--missions", type=int, default=50)
     p.add_argument("--benchmark", default="algae", choices=("algae", "wqp"))
     p.add_argument("--agents", type=int, default=3)
-    p.add_argument("--steps", type=int, default=100, help="steps per mission (3 agents x 100 = 300 samples)")
+    p.add_argument("--steps", type=int, default=50, help="steps per mission (the budget: 3 agents x 50 = 150 samples)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("bench/gp_compare"))
     a = p.parse_args()
