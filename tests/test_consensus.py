@@ -7,7 +7,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from lgpmarl.consensus import RandomValues, SafeConsensus, safe_consensus
-from lgpmarl.env import IPPEnv, MOVES
+from lgpmarl.env import MOVES, IPPEnv
 from lgpmarl.lake import make_lake
 
 
