@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -26,7 +27,8 @@ from sklearn.tree import DecisionTreeRegressor  # noqa: E402
 
 from lgpmarl.env import MOVES, on_water  # noqa: E402
 from lgpmarl.fields import make_fields  # noqa: E402
-from lgpmarl.gp import GlobalGP, LocalGPs  # noqa: E402
+from lgpmarl.gp import GLOBAL_KERNEL, GlobalGP, LocalGPs  # noqa: E402
+from lgpmarl.gp.core import REFERENCE_KERNEL  # noqa: E402
 from lgpmarl.lake import Lake, make_lake  # noqa: E402
 
 
@@ -71,7 +73,10 @@ class SklearnModel:
             self.mu[m] = torch.from_numpy(model.predict(x_all)).float()
 
 
-ALL_MODELS = ("local GP", "global GP", "kNN (k=5)", "tree (depth 10)")
+ALL_MODELS = ("local GP", "global GP", "local GP (paper fit)", "global GP (paper fit)", "kNN (k=5)",
+              "tree (depth 10)")
+#: The paper's fit: every GP re-optimised from its initial hyper-parameters with L-BFGS at each step.
+PAPER_GLOBAL = dataclasses.replace(GLOBAL_KERNEL, optimizer="lbfgs", steps=100, grid=0, warm_start=False)
 
 
 def run(missions: int, benchmark: str, agents: int, steps: int, seed: int, out: Path,
@@ -84,6 +89,8 @@ def run(missions: int, benchmark: str, agents: int, steps: int, seed: int, out: 
     makers = {
         "local GP": lambda: LocalGPs(lake, missions),
         "global GP": lambda: GlobalGP(lake, missions),
+        "local GP (paper fit)": lambda: LocalGPs(lake, missions, REFERENCE_KERNEL),
+        "global GP (paper fit)": lambda: GlobalGP(lake, missions, PAPER_GLOBAL),
         "kNN (k=5)": lambda: SklearnModel(lake, missions, lambda n: KNeighborsRegressor(n_neighbors=min(5, n))),
         "tree (depth 10)": lambda: SklearnModel(
             lake, missions, lambda n: DecisionTreeRegressor(max_depth=10, random_state=0)),
@@ -137,9 +144,16 @@ def summarise(records: list[dict], models: dict, agents: int) -> dict:
         half = len(s) // 2
         return float(np.polyfit(np.log(s[half:]), np.log(t[half:]), 1)[0])
 
+    paper = {}
+    if "local GP (paper fit)" in models and "global GP (paper fit)" in models:
+        _, pl = _series(records, "local GP (paper fit)", "sor_mean")
+        _, pg = _series(records, "global GP (paper fit)", "sor_mean")
+        paper = {"paper_fit_sor_ratio_local_over_global_from_40": float(np.mean(pl[from40] / pg[from40])),
+                 "paper_fit_local_at_or_below_global_from_40_fraction": float(np.mean(pl[from40] <= pg[from40]))}
     return {
         "sor_ratio_local_over_global_from_40": float(np.mean(local[from40] / glob[from40])),
-        "local_at_or_below_global_from_40_fraction": float(np.mean(local[from40] <= glob[from40] * 1.0)),
+        "local_at_or_below_global_from_40_fraction": float(np.mean(local[from40] <= glob[from40])),
+        **paper,
         "final_nsor": {n: _series(records, n, "nsor_mean")[1][-1] for n in models},
         "time_ratio_global_over_local_at_150": float(t_glob[at150] / t_local[at150]),
         "time_growth_exponent": {"local GP": slope(t_local), "global GP": slope(t_glob)},
@@ -155,7 +169,7 @@ def plot(records: list[dict], models: dict, out: Path) -> None:
     for i, name in enumerate(models):
         s, m = _series(records, name, "sor_mean")
         _, sd = _series(records, name, "sor_std")
-        ax.plot(s, m, label=name, color=f"C{i}")
+        ax.plot(s, m, label=name, color=f"C{i}", ls="--" if "paper" in name else "-")
         ax.fill_between(s, m - sd, m + sd, color=f"C{i}", alpha=0.15)
     ax.set_xlabel("samples taken")
     ax.set_ylabel("SoR = sum |mu - f|")
@@ -165,9 +179,11 @@ def plot(records: list[dict], models: dict, out: Path) -> None:
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    for i, name in enumerate(("local GP", "global GP")):
+    for i, name in enumerate(models):
+        if "GP" not in name:
+            continue
         s, t = _series(records, name, "time_per_mission_s")
-        ax.plot(s, t, label=name, color=f"C{i}")
+        ax.plot(s, t, label=name, color=f"C{i}", ls="--" if "paper" in name else "-")
     ax.set_xlabel("samples taken")
     ax.set_ylabel("accumulated fit + predict time per mission (s)")
     ax.legend()
