@@ -20,8 +20,8 @@ gp:
   lengthscale_min: 0.5   # lengthscale bounds (px)
   lengthscale_max: 10.0
   noise: 1.0e-5          # fixed observation noise variance
-  grid: 8                # log-spaced lengthscales tried at each fit
-  steps: 3               # Adam steps per fit after the grid start
+  grid: 5                # log-spaced lengthscales tried at each fit (plus the current one)
+  steps: 1               # Adam steps per fit after the grid start
   lr: 0.25               # Adam learning rate of the fit
 
 hydra:

@@ -27,6 +27,7 @@ from pathlib import Path
 import psutil
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.envs.utils import step_mdp
 
 from lgpmarl.consensus import RandomValues, SafeConsensus
 from lgpmarl.env import IPPEnv
@@ -60,7 +61,9 @@ def env_steps_per_second(batch: int, device: torch.device, steps: int = 50, kern
     td = env.reset()
     sync(device)
     t0 = time.perf_counter()
-    env.rollout(steps, policy, auto_reset=False, tensordict=td, break_when_any_done=False)
+    with torch.no_grad():
+        for _ in range(steps):  # step without keeping the trajectory: the env's own cost only
+            td = step_mdp(env.step(policy(td)))
     sync(device)
     return batch * steps / (time.perf_counter() - t0)
 
@@ -138,7 +141,7 @@ def replay_memory(capacity: int = 500_000) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64, 256, 1024])
-    p.add_argument("--gp-missions", type=int, default=4)
+    p.add_argument("--gp-missions", type=int, default=16)
     p.add_argument("--gp-steps", type=int, default=100)
     p.add_argument("--skip-training", action="store_true")
     p.add_argument("--out", type=Path, default=ROOT / "bench" / "results.json")

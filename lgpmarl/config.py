@@ -48,8 +48,8 @@ class GPConfig:
     lengthscale_min: float = 0.5  # lengthscale bounds (px)
     lengthscale_max: float = 10.0
     noise: float = 1e-5  # fixed observation noise variance
-    grid: int = 8  # log-spaced lengthscales tried at each fit (profile likelihood start)
-    steps: int = 3  # Adam steps per fit after the grid start
+    grid: int = 5  # log-spaced lengthscales tried at each fit (profile likelihood start)
+    steps: int = 1  # Adam steps per fit after the grid start
     lr: float = 0.25  # Adam learning rate (unconstrained parameters)
 
     def __post_init__(self) -> None:

@@ -443,8 +443,9 @@ def test_valid_mask_drops_agents(lake, cls, truth):
         for idx in steps:
             sel = idx[b][valid[b]][None]
             alone.observe(*sample_at(lake, truth[b : b + 1], sel))
-        torch.testing.assert_close(model.mu[b], alone.mu[0], atol=1e-5, rtol=0)
-        torch.testing.assert_close(model.sigma[b], alone.sigma[0], atol=1e-5, rtol=0)
+        # A different batch packs to a different width: float32 round-off, within the 1e-4 target.
+        torch.testing.assert_close(model.mu[b], alone.mu[0], atol=1e-4, rtol=0)
+        torch.testing.assert_close(model.sigma[b], alone.sigma[0], atol=1e-4, rtol=0)
 
 
 @pytest.mark.parametrize("cls", MODELS)

@@ -30,8 +30,8 @@ class KernelConfig:
     outputscale_min: float = 1e-5
     noise: float = 1e-5  # fixed observation noise variance
     lr: float = 0.25  # Adam learning rate of the hyper-parameter fit (raw, unconstrained space)
-    steps: int = 3  # Adam steps per update, after the grid start
-    grid: int = 8  # log-spaced lengthscales tried before the Adam steps (0: gradient steps only)
+    steps: int = 1  # Adam steps per update, after the grid start
+    grid: int = 5  # log-spaced lengthscales tried before the Adam steps (0: gradient steps only)
     optimizer: str = "adam"  # "adam": a few steps per update; "lbfgs": to convergence (the reference fit)
     warm_start: bool = True  # start each fit from the last hyper-parameters (else from the initial ones)
 
