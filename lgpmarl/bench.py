@@ -94,7 +94,7 @@ def accuracy_price(missions: int = 16, steps: int = 50) -> dict:
 def gp_scaling(missions: int, steps: int) -> dict:
     from lgpmarl.gp.compare import run
 
-    s = run(missions, "algae", 3, steps, 0, ROOT / "bench" / "gp_compare", models=("local GP", "global GP"))
+    s = run(missions, "algae", 3, steps, 0, ROOT / "bench" / "gp_scaling", models=("local GP", "global GP"))
     return {k: s[k] for k in ("time_ratio_global_over_local_at_150", "time_growth_exponent",
                               "sor_ratio_local_over_global_from_40", "final_nsor")}
 

@@ -1,6 +1,6 @@
 """The paper's model comparison: local GPs vs a global GP, kNN and a decision tree on the same samples.
 
-    python -m lgpmarl.gp.compare --missions 50 --benchmark algae --agents 3 --steps 50
+    python -m lgpmarl.gp.compare --missions 50 --benchmark algae --agents 3 --steps 100 [--paper-fits]
 
 Fleets follow non-reactive bouncing paths (straight lines, a random new heading when blocked);
 every model is refitted on all samples so far after every step. Writes ``compare.csv``,
@@ -73,8 +73,8 @@ class SklearnModel:
             self.mu[m] = torch.from_numpy(model.predict(x_all)).float()
 
 
-ALL_MODELS = ("local GP", "global GP", "local GP (paper fit)", "global GP (paper fit)", "kNN (k=5)",
-              "tree (depth 10)")
+ALL_MODELS = ("local GP", "global GP", "kNN (k=5)", "tree (depth 10)")
+PAPER_FITS = ("local GP (paper fit)", "global GP (paper fit)")
 #: The paper's fit: every GP re-optimised from its initial hyper-parameters with L-BFGS at each step.
 PAPER_GLOBAL = dataclasses.replace(GLOBAL_KERNEL, optimizer="lbfgs", steps=100, grid=0, warm_start=False)
 
@@ -208,13 +208,16 @@ def main() -> None:
     p.add_argument("--missions", type=int, default=50)
     p.add_argument("--benchmark", default="algae", choices=("algae", "wqp"))
     p.add_argument("--agents", type=int, default=3)
-    p.add_argument("--steps", type=int, default=50, help="steps per mission (the budget: 3 agents x 50 = 150 samples)")
+    p.add_argument("--steps", type=int, default=100, help="steps per mission (3 agents x 100 = 300 samples)")
+    p.add_argument("--paper-fits", action="store_true",
+                   help="also run both GPs with the paper's fit (L-BFGS from the initial values at every step; slow)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("bench/gp_compare"))
     a = p.parse_args()
     if a.missions < 1 or a.agents < 1 or a.steps < 1:
         p.error("--missions, --agents and --steps must be >= 1")
-    summary = run(a.missions, a.benchmark, a.agents, a.steps, a.seed, a.out)
+    models = ALL_MODELS[:2] + (PAPER_FITS if a.paper_fits else ()) + ALL_MODELS[2:]
+    summary = run(a.missions, a.benchmark, a.agents, a.steps, a.seed, a.out, models)
     print(json.dumps({k: v for k, v in summary.items() if k != "final_lengthscales"}, indent=2))
 
 

@@ -14,8 +14,8 @@ gp:
   lengthscale_min: 0.5
   lengthscale_max: 10.0
   noise: 1.0e-05
-  grid: 8
-  steps: 3
+  grid: 5
+  steps: 1
   lr: 0.25
 model:
   name: lean
