@@ -1,7 +1,0 @@
-- logger=csv
-- logger.progress=false
-- device=cpu
-- experiment.episodes=48
-- experiment.eval_every=48
-- experiment.eval_episodes=4
-- algo.learning_starts=16
