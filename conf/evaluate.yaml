@@ -2,20 +2,18 @@
 #   checkpoint=<run dir> episodes=300 out=results/algae_n3`. Keys are described in lgpmarl/config.py.
 defaults:
   - eval_schema
+  - benchmark: algae            # algae | wqp (the training groups: map and budget come with it)
+  - reward: mu                  # reward computed in the rollouts (the metrics do not depend on it)
   - _self_
 
-benchmark: algae                # algae | wqp
 agents: 3                       # fleet size
 planners: [lmpp, rwpp, pso]     # any of dqn, lmpp, rwpp, pso (dqn needs checkpoint)
 checkpoint: null                # run dir / checkpoint file, or a list of them, for dqn
 episodes: 300                   # held-out missions per planner, identical for all planners
 num_envs: 50                    # missions stepped at once
-reward: mu                      # reward computed in the rollouts (metrics do not depend on it)
-map: 58x38                      # navigation map
-max_steps: 50                   # distance budget in steps
 seed: 0                         # held-out mission stream
 device: auto                    # auto | cpu | cuda
-out: results/${benchmark}_n${agents}   # output folder
+out: results/${benchmark.name}_n${agents}   # output folder
 
 hydra:
   run:

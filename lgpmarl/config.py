@@ -198,29 +198,24 @@ PLANNERS = ("dqn", "lmpp", "rwpp", "pso")
 
 @dataclass
 class EvalConfig:
-    benchmark: str = "algae"  # ground truth: "algae" or "wqp"
     agents: int = 3  # fleet size N
     planners: list[str] = field(default_factory=lambda: ["lmpp", "rwpp", "pso"])  # any of dqn, lmpp, rwpp, pso
     checkpoint: Any = None  # dqn: a run dir or checkpoint file, or a list of them
     episodes: int = 300  # held-out missions per planner (the same missions for every planner)
     num_envs: int = 50  # missions stepped at once
-    reward: str = "mu"  # reward reported in the rollouts (does not change the metrics)
-    map: str = "58x38"  # navigation map
-    max_steps: int = 50  # distance budget in steps
     seed: int = 0  # selects the held-out mission stream (never a training stream)
     device: str = "auto"  # auto | cpu | cuda | cuda:i
     out: str = "results"  # output folder
+    benchmark: BenchmarkConfig = field(default_factory=BenchmarkConfig)  # the same group as training's
+    reward: RewardConfig = field(default_factory=RewardConfig)  # reward in the rollouts (not in the metrics)
 
     def __post_init__(self) -> None:
-        _check(self.benchmark in ("algae", "wqp"), "benchmark", self.benchmark, "'algae' or 'wqp'")
         _check(1 <= self.agents <= 27, "agents", self.agents, "an integer in [1, 27]")
         _check(len(self.planners) >= 1, "planners", self.planners, "at least one planner")
         for p in self.planners:
             _check(p in PLANNERS, "planners", p, f"one of {PLANNERS}")
         _check(self.episodes >= 1, "episodes", self.episodes, ">= 1")
         _check(self.num_envs >= 1, "num_envs", self.num_envs, ">= 1")
-        _check(self.max_steps >= 1, "max_steps", self.max_steps, ">= 1")
-        _check(self.reward in ("mu", "sigma"), "reward", self.reward, "'mu' or 'sigma'")
         _check("dqn" not in self.planners or bool(self.checkpoint), "checkpoint", self.checkpoint,
                "a run directory or checkpoint file when planners include dqn")
 

@@ -222,14 +222,14 @@ def evaluate(cfg) -> dict:
     from lgpmarl.planners import make_planner
 
     device = resolve_device(cfg.device)
-    lake = make_lake(cfg.map, device=device)
+    lake = make_lake(cfg.benchmark.map, device=device)
 
     base_seed = TEST_SEED + SEED_STRIDE * cfg.seed
 
     def env_for(model: str, kernel=None) -> IPPEnv:
-        return IPPEnv(benchmark=cfg.benchmark, agents=cfg.agents, num_envs=min(cfg.num_envs, cfg.episodes),
-                      reward=cfg.reward, lake=lake, max_steps=cfg.max_steps, model=model, kernel=kernel,
-                      device=device, seed=base_seed)
+        return IPPEnv(benchmark=cfg.benchmark.name, agents=cfg.agents, num_envs=min(cfg.num_envs, cfg.episodes),
+                      reward=cfg.reward.kind, lake=lake, max_steps=cfg.benchmark.max_steps, model=model,
+                      kernel=kernel, device=device, seed=base_seed)
 
     local_env = env_for("local")
     policies = {}
@@ -247,9 +247,9 @@ def evaluate(cfg) -> dict:
 
     results = []
     for label, (policy, env) in policies.items():
-        print(f"evaluating {label} on {cfg.episodes} {cfg.benchmark} missions with {cfg.agents} agent(s)")
+        print(f"evaluating {label} on {cfg.episodes} {cfg.benchmark.name} missions with {cfg.agents} agent(s)")
         results.append(evaluate_policy(env, policy, label, cfg.episodes, base_seed))
-    title = f"{cfg.benchmark}, {cfg.agents} agent(s), {cfg.episodes} missions"
-    summ = write_outputs(results, Path(cfg.out), cfg.max_steps, lake.to("cpu"), title)
+    title = f"{cfg.benchmark.name}, {cfg.agents} agent(s), {cfg.episodes} missions"
+    summ = write_outputs(results, Path(cfg.out), cfg.benchmark.max_steps, lake.to("cpu"), title)
     print((Path(cfg.out) / "table.md").read_text())
     return summ

@@ -15,7 +15,7 @@ import json
 from pathlib import Path
 
 from lgpmarl import checkpoint
-from lgpmarl.config import EvalConfig
+from lgpmarl.config import BenchmarkConfig, EvalConfig
 from lgpmarl.evaluation import evaluate
 
 #: The paper's final nSoR (mean over 300 missions): D-DQL 33/66/100 %, PSO, LMPP, RWPP at 100 %.
@@ -68,7 +68,7 @@ def main() -> None:
         for n in a.agents:
             ck = ckpts.get((bench, n))
             planners = (["dqn"] if ck else []) + ["lmpp", "rwpp", "pso"]
-            cfg = EvalConfig(benchmark=bench, agents=n, planners=planners, checkpoint=str(ck) if ck else None,
+            cfg = EvalConfig(benchmark=BenchmarkConfig(name=bench), agents=n, planners=planners, checkpoint=str(ck) if ck else None,
                              episodes=a.episodes, num_envs=a.num_envs, device=a.device,
                              out=str(a.out / f"{bench}_n{n}"))
             s = evaluate(cfg)

@@ -35,7 +35,7 @@ def test_every_planner_gets_the_same_missions():
 def test_evaluate_end_to_end_writes_every_file(tmp_path):
     out = tmp_path / "res"
     proc = evaluate("benchmark=wqp", "agents=2", "planners=[lmpp,rwpp,pso]", "episodes=6", "num_envs=3",
-                    "max_steps=6", f"out={out}", cwd=tmp_path)
+                    "benchmark.max_steps=6", f"out={out}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     for name in ("metrics.csv", "summary.json", "table.md", "error_vs_distance.png", "final_error_box.png",
                  "paths.png", "local_gp.png"):

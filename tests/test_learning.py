@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from lgpmarl.config import EvalConfig
+from lgpmarl.config import BenchmarkConfig, EvalConfig
 from lgpmarl.evaluation import evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -23,7 +23,7 @@ def test_quick_training_beats_random_wanderer(tmp_path):
     subprocess.run([sys.executable, str(ROOT / "train.py"), "agents=3", "reward=mu", "benchmark=algae",
                     "experiment=quick", "logger=csv", "logger.progress=false", f"hydra.run.dir={run}"],
                    check=True, cwd=tmp_path, env=dict(os.environ), timeout=3600)
-    summary = evaluate(EvalConfig(benchmark="algae", agents=3, planners=["dqn", "rwpp"], checkpoint=str(run),
+    summary = evaluate(EvalConfig(benchmark=BenchmarkConfig(name="algae"), agents=3, planners=["dqn", "rwpp"], checkpoint=str(run),
                                   episodes=50, out=str(tmp_path / "eval")))
     dqn = summary["planners"]["D-DQL"]["100%"]["nsor"]["mean"]
     rwpp = summary["planners"]["RWPP"]["100%"]["nsor"]["mean"]

@@ -43,11 +43,18 @@ def test_smoke_run_writes_checkpoints_and_figures(smoke_run):
 
 
 def wandb_scalars(run_file: Path) -> dict[str, list[float]]:
-    """Scalars of an offline .wandb file: its history records hold (key, JSON value) pairs."""
-    pairs = re.findall(rb"\x12.((?:train|eval|time)/[a-z_]+)\x82\x01.([-0-9.e+]+)", run_file.read_bytes(), re.S)
+    """Scalars of an offline .wandb file: its history items are (key, JSON value) protobuf fields.
+
+    Each item is ``0x12 <len> key 0x82 0x01 <len> value``; the lengths delimit key and value.
+    """
+    data = run_file.read_bytes()
     out: dict[str, list[float]] = {}
-    for key, value in pairs:
-        out.setdefault(key.decode(), []).append(float(value))
+    for m in re.finditer(rb"\x12(.)((?:train|eval|time)/[a-z_]+)\x82\x01(.)", data, re.S):
+        if m.group(1)[0] != len(m.group(2)):
+            continue
+        start = m.end()
+        value = data[start:start + m.group(3)[0]]
+        out.setdefault(m.group(2).decode(), []).append(float(value))
     return out
 
 
