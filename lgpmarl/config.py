@@ -7,7 +7,7 @@ a bad value stops the run at start-up with a message that names the key.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, is_dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
@@ -189,7 +189,7 @@ def validate(cfg: DictConfig, schema: type = TrainConfig) -> Any:
             raise cause from None
         raise ConfigError(str(err)) from None
     if not isinstance(obj, schema):
-        obj = schema(**{f.name: getattr(obj, f.name, f.default) for f in fields(schema)}) if is_dataclass(obj) else obj
+        raise ConfigError(f"the config is not a {schema.__name__}: is the schema in its defaults list?")
     return obj
 
 
