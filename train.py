@@ -71,7 +71,7 @@ def main(raw_cfg: DictConfig) -> float:
     exploration = dqn.make_exploration(cfg.algo, total_frames, cfg.seed)
     policy = dqn.make_fleet_policy(net, exploration)
     greedy = dqn.make_fleet_policy(net)
-    replay = dqn.make_replay(train_env, cfg.algo)
+    replay = dqn.make_replay(train_env, cfg.algo, cfg.seed)
     loss_module = dqn.make_loss(net, cfg.algo)
     target = dqn.make_target_updater(loss_module, cfg.algo)
     optim = torch.optim.Adam(loss_module.parameters(), lr=cfg.algo.lr)
@@ -85,6 +85,7 @@ def main(raw_cfg: DictConfig) -> float:
         torch.set_rng_state(state["rng"]["torch"])
         train_env.rng.set_state(state["rng"]["env"])
         exploration.generator.set_state(state["rng"]["exploration"])
+        replay.generator.set_state(state["rng"]["replay"])
         if "replay" in state:
             replay.load_state_dict(state["replay"])
 
@@ -104,7 +105,7 @@ def main(raw_cfg: DictConfig) -> float:
             "config": cfg_dict, "loss": loss_module.state_dict(), "net": net.state_dict(),
             "optim": optim.state_dict(), "exploration": exploration.state_dict(), "counters": dict(counters),
             "rng": {"torch": torch.get_rng_state(), "env": train_env.rng.get_state(),
-                    "exploration": exploration.generator.get_state()},
+                    "exploration": exploration.generator.get_state(), "replay": replay.generator.get_state()},
             "run_id": logger.run_id, **extra,
         })
 

@@ -57,9 +57,9 @@ def make_target_updater(loss: DQNLoss, algo: AlgoConfig) -> SoftUpdate:
     return SoftUpdate(loss, tau=1 - (1 - algo.tau) ** algo.train_every)
 
 
-def make_replay(env: IPPEnv, algo: AlgoConfig) -> FleetReplay:
+def make_replay(env: IPPEnv, algo: AlgoConfig, seed: int = 0) -> FleetReplay:
     return FleetReplay(env.lake, env.n_agents, algo.buffer_size, algo.batch_size, algo.alpha, algo.beta,
-                       algo.priority_eps, device=env.device)
+                       algo.priority_eps, device=env.device, seed=seed + 104729)
 
 
 def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int) -> Collector:

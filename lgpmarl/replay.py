@@ -67,16 +67,19 @@ class FleetReplay:
         capacity: per-agent transitions kept (the paper: 500 000).
         batch_size, alpha, beta, eps: prioritised sampling settings.
         device: where sampled batches go.
+        seed: seed of the sampling generator.
     """
 
     def __init__(self, lake: Lake, agents: int, capacity: int, batch_size: int, alpha: float,
-                 beta: float, eps: float, device: torch.device | str = "cpu"):
+                 beta: float, eps: float, device: torch.device | str = "cpu", seed: int = 0):
         self.agents = agents
+        # A dedicated generator: its state is checkpointed, so a resumed run samples the same batches.
+        self.generator = torch.Generator().manual_seed(seed)
         self.missions = ReplayBuffer(storage=LazyTensorStorage(math.ceil(capacity / agents), device="cpu"))
         self.buffer = TensorDictPrioritizedReplayBuffer(
             alpha=alpha, beta=beta, eps=eps, priority_key="td_error",
             storage=LazyTensorStorage(capacity, device="cpu"), batch_size=batch_size,
-            transform=RebuildObservation(lake.to("cpu"), self.missions),
+            transform=RebuildObservation(lake.to("cpu"), self.missions), generator=self.generator,
         )
         self.device = torch.device(device)
 

@@ -85,3 +85,13 @@ def test_double_dqn_argmax_respects_next_action_mask():
     with torch.no_grad():
         chosen = value_net(td)["action"]
     assert not (chosen == best).any()
+
+
+def test_replay_sampling_follows_its_own_generator():
+    """The buffer samples from a dedicated generator (checkpointed, so resumes sample alike)."""
+    env, algo, net, replay = filled()
+    state = replay.generator.get_state()
+    first = replay.sample()["index"]
+    replay.generator.set_state(state)
+    torch.manual_seed(123)  # the global RNG must not matter
+    assert torch.equal(replay.sample()["index"], first)
