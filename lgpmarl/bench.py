@@ -26,10 +26,9 @@ from pathlib import Path
 
 import psutil
 import torch
-from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.envs.utils import step_mdp
 
-from lgpmarl.consensus import RandomValues, SafeConsensus
+from lgpmarl.consensus import random_fleet_policy
 from lgpmarl.env import IPPEnv
 from lgpmarl.fields import make_fields
 from lgpmarl.gp import LocalGPs
@@ -38,13 +37,6 @@ from lgpmarl.gp.core import REFERENCE_KERNEL
 from lgpmarl.lake import make_lake
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def random_policy(seed: int = 0) -> TensorDictSequential:
-    zeros = TensorDictModule(lambda obs: torch.zeros(*obs.shape[:-3], 8, device=obs.device),
-                             in_keys=[("agents", "observation")], out_keys=[("agents", "action_value")])
-    return TensorDictSequential(zeros, RandomValues(1.0, 1.0, 1, torch.Generator().manual_seed(seed)),
-                                SafeConsensus())
 
 
 def sync(device: torch.device) -> None:
@@ -56,7 +48,7 @@ def env_steps_per_second(batch: int, device: torch.device, steps: int = 50, kern
     """Mission-steps per second of full missions (reset excluded) with random safe actions."""
     env = IPPEnv("algae", agents=3, num_envs=batch, device=device, seed=0, max_steps=steps,
                  **({"kernel": kernel} if kernel else {}))
-    policy = random_policy()
+    policy = random_fleet_policy()
     env.rollout(2, policy, break_when_any_done=False)  # warm-up
     td = env.reset()
     sync(device)
@@ -123,7 +115,7 @@ def replay_memory(capacity: int = 500_000) -> dict:
     from lgpmarl.dqn import make_replay
 
     env = IPPEnv("algae", agents=3, num_envs=16, seed=0)
-    batch = env.rollout(50, random_policy(), break_when_any_done=False)
+    batch = env.rollout(50, random_fleet_policy(), break_when_any_done=False)
     gc.collect()
     rss0 = psutil.Process().memory_info().rss
     replay = make_replay(env, AlgoConfig(buffer_size=capacity))

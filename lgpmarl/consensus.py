@@ -111,3 +111,13 @@ class RandomValues(TensorDictModuleBase):
         pick = torch.rand(values.shape[:-2], generator=self.generator, device="cpu").to(dev) < self.eps
         tensordict.set(VALUE_KEY, torch.where(pick[..., None, None], u, values))
         return tensordict
+
+
+def random_fleet_policy(seed: int = 0):
+    """The epsilon = 1 policy: uniform random action values for every agent, then SafeConsensus."""
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+
+    zeros = TensorDictModule(lambda obs: torch.zeros(*obs.shape[:-3], 8, device=obs.device),
+                             in_keys=[("agents", "observation")], out_keys=[VALUE_KEY])
+    return TensorDictSequential(zeros, RandomValues(1.0, 1.0, 1, torch.Generator().manual_seed(seed)),
+                                SafeConsensus())

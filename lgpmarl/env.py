@@ -13,7 +13,7 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from lgpmarl.fields import BENCHMARKS, make_fields
-from lgpmarl.gp import GLOBAL_KERNEL, GlobalGP, KernelConfig, LocalGPs
+from lgpmarl.gp import GLOBAL_KERNEL, GlobalGP, KernelConfig, LocalGPs, to_map
 from lgpmarl.gp.local import RADIUS
 from lgpmarl.lake import Lake, make_lake
 
@@ -53,10 +53,9 @@ def build_observation(
     m, n = positions.shape[:2]
     h, w = lake.shape
     dev = positions.device
-    flat = lake.water[:, 0] * w + lake.water[:, 1]
-    maps = torch.zeros(m, 2, h * w, device=dev)
-    maps[:, 0, flat] = mu.float().clamp(0, 1)
-    maps[:, 1, flat] = sigma.float().clamp(0, 1)  # a fitted output scale > 1 can push sigma above 1
+    # A fitted output scale > 1 can push sigma above 1: both channels are clipped to [0, 1].
+    maps = torch.stack((to_map(lake, mu.float().clamp(0, 1)), to_map(lake, sigma.float().clamp(0, 1))), 1)
+    maps = maps.reshape(m, 2, h * w)
     occupancy = torch.zeros(m, n, h * w, device=dev)
     occupancy.scatter_(2, (positions[..., 0] * w + positions[..., 1])[..., None], 1.0)
     fleet = occupancy.sum(1, keepdim=True)  # (M, 1, HW)

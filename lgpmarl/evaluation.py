@@ -14,13 +14,12 @@ from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from lgpmarl.env import IPPEnv
+from lgpmarl.metrics import CHECKPOINTS, METRIC_KEYS, budget_checkpoints, mission_metrics
 
 #: Seed offsets of the mission streams, so they never coincide with a training seed's stream.
 TRAIN_EVAL_SEED = 1_000_003  # periodic evaluation during training
 TEST_SEED = 2_000_003  # evaluate.py
 SEED_STRIDE = 10_000  # batches per evaluation seed
-CHECKPOINTS = {"33%": 0.33, "66%": 0.66, "100%": 1.0}  # fractions of the distance budget
-METRICS = ("nsor", "sor", "peak_error_mean", "peak_error_max", "sigma_mean")
 
 
 @dataclass
@@ -74,8 +73,6 @@ def final_maps(td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
 
 def step_metrics(env: IPPEnv, missions: Missions) -> dict[str, torch.Tensor]:
     """Every metric at every step, start included: name -> (B, T+1)."""
-    from lgpmarl.metrics import mission_metrics
-
     td = missions.td
     mu = torch.cat((td.get("model_mu")[:, :1], td.get(("next", "model_mu"))), 1)
     sigma = torch.cat((td.get("model_sigma")[:, :1], td.get(("next", "model_sigma"))), 1)
@@ -83,11 +80,6 @@ def step_metrics(env: IPPEnv, missions: Missions) -> dict[str, torch.Tensor]:
     truth = missions.truth[:, None].expand(b, t1, -1).reshape(b * t1, -1)
     out = mission_metrics(env.lake, truth, mu.reshape(b * t1, -1), sigma.reshape(b * t1, -1))
     return {k: v.reshape(b, t1).cpu() for k, v in out.items()}
-
-
-def budget_index(max_steps: int, fraction: float) -> int:
-    """Step index (start = 0) at which ``fraction`` of the distance budget is spent."""
-    return max(1, min(max_steps, round(fraction * max_steps)))
 
 
 # ---------------------------------------------------------------------------------------- results
@@ -100,29 +92,30 @@ class PlannerResult:
     collisions: np.ndarray  # (M,) rejected moves per mission
     example: dict  # one mission's fields / paths / maps for the figures
 
-    def at(self, name: str, fraction: float) -> np.ndarray:
-        t = budget_index(self.metrics[name].shape[1] - 1, fraction)
+    def at(self, name: str, point: str) -> np.ndarray:
+        """(M,) values of metric ``name`` at budget checkpoint ``point`` ("33%", "66%" or "100%")."""
+        t = budget_checkpoints(self.metrics[name].shape[1] - 1)[point]
         return self.metrics[name][:, t]
 
 
 def write_step_csv(results: list[PlannerResult], path: Path, max_steps: int) -> None:
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["planner", "mission", "step", "budget_fraction", *METRICS])
+        w.writerow(["planner", "mission", "step", "budget_fraction", *METRIC_KEYS])
         for r in results:
             m, t1 = r.metrics["nsor"].shape
             for i in range(m):
                 for t in range(t1):
                     w.writerow([r.label, i, t, round(t / max_steps, 4),
-                                *(f"{r.metrics[k][i, t]:.6g}" for k in METRICS)])
+                                *(f"{r.metrics[k][i, t]:.6g}" for k in METRIC_KEYS)])
 
 
 def summary(results: list[PlannerResult]) -> dict:
     """planner -> budget point -> metric -> {mean, std}; plus rejected moves."""
     out = {}
     for r in results:
-        entry = {point: {k: {"mean": float(r.at(k, f).mean()), "std": float(r.at(k, f).std())} for k in METRICS}
-                 for point, f in CHECKPOINTS.items()}
+        entry = {p: {k: {"mean": float(r.at(k, p).mean()), "std": float(r.at(k, p).std())} for k in METRIC_KEYS}
+                 for p in CHECKPOINTS}
         entry["missions"] = int(r.metrics["nsor"].shape[0])
         entry["collisions_total"] = int(r.collisions.sum())
         out[r.label] = entry
@@ -133,7 +126,7 @@ def wilcoxon_tests(results: list[PlannerResult], metric: str = "nsor") -> dict:
     """Wilcoxon signed-rank p-values (paired by mission) between the best planner and each other."""
     from scipy.stats import wilcoxon
 
-    finals = {r.label: r.at(metric, 1.0) for r in results}
+    finals = {r.label: r.at(metric, "100%") for r in results}
     best = min(finals, key=lambda k: finals[k].mean())
     tests = {}
     for label, values in finals.items():
@@ -150,8 +143,8 @@ def table_markdown(results: list[PlannerResult], title: str = "") -> str:
     cols = [("nsor", "33%"), ("nsor", "66%"), ("nsor", "100%"), ("peak_error_mean", "100%"),
             ("peak_error_max", "100%"), ("sigma_mean", "100%")]
     heads = ["nSoR 33 %", "nSoR 66 %", "nSoR 100 %", "peak err. mean", "peak err. max", "mean sigma"]
-    means = {r.label: [r.at(k, CHECKPOINTS[p]).mean() for k, p in cols] for r in results}
-    stds = {r.label: [r.at(k, CHECKPOINTS[p]).std() for k, p in cols] for r in results}
+    means = {r.label: [r.at(k, p).mean() for k, p in cols] for r in results}
+    stds = {r.label: [r.at(k, p).std() for k, p in cols] for r in results}
     best = [min(means[label][j] for label in means) for j in range(len(cols))]
     lines = ([f"**{title}**", ""] if title else []) + ["| planner | " + " | ".join(heads) + " |",
                                                        "|---|" + "---|" * len(heads)]

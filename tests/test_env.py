@@ -2,19 +2,10 @@
 
 import pytest
 import torch
-from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.envs.utils import check_env_specs
 
-from lgpmarl.consensus import RandomValues, SafeConsensus
+from lgpmarl.consensus import random_fleet_policy
 from lgpmarl.env import MOVES, IPPEnv, make_env, on_water
-
-
-def random_safe_policy(n_agents: int, seed: int = 0) -> TensorDictSequential:
-    """Uniform random action values under SafeConsensus (the epsilon = 1 policy)."""
-    zeros = TensorDictModule(lambda obs: torch.zeros(*obs.shape[:-3], 8),
-                             in_keys=[("agents", "observation")], out_keys=[("agents", "action_value")])
-    return TensorDictSequential(zeros, RandomValues(1.0, 1.0, 1, torch.Generator().manual_seed(seed)),
-                                SafeConsensus())
 
 
 @pytest.mark.parametrize("benchmark", ["algae", "wqp"])
@@ -30,7 +21,7 @@ def test_check_env_specs(benchmark, agents):
 def test_safe_consensus_never_collides():
     """Thousands of mission-steps of random values: no land, no shared cell, no rejected move."""
     env = make_env("algae", agents=5, num_envs=48, seed=3)
-    td = env.rollout(env.max_steps, random_safe_policy(5), break_when_any_done=False)
+    td = env.rollout(env.max_steps, random_fleet_policy(), break_when_any_done=False)
     pos = td["next", "agents", "position"]  # (B, T, N, 2)
     assert pos.shape[:2] == (48, 50)  # 2400 mission-steps, 12 000 agent moves
     assert on_water(env.lake, pos).all()
@@ -41,7 +32,7 @@ def test_safe_consensus_never_collides():
 
 def test_stored_action_is_executed_action():
     env = make_env("wqp", agents=3, num_envs=8, max_steps=20, seed=1)
-    td = env.rollout(20, random_safe_policy(3), break_when_any_done=False)
+    td = env.rollout(20, random_fleet_policy(), break_when_any_done=False)
     moved = td["next", "agents", "position"] - td["agents", "position"]
     assert torch.equal(moved, MOVES[td["agents", "action"]])
 
@@ -96,14 +87,14 @@ def test_reward_hand_computed():
 
 def test_sigma_reward_is_nonnegative_gain():
     env = make_env("wqp", agents=3, num_envs=4, reward="sigma", max_steps=10, seed=5)
-    td = env.rollout(10, random_safe_policy(3), break_when_any_done=False)
+    td = env.rollout(10, random_fleet_policy(), break_when_any_done=False)
     r = td["next", "agents", "reward"]
     assert (r > -3).all() and r.max() > 0
 
 
 def test_partial_reset_touches_only_masked_missions():
     env = make_env("algae", agents=3, num_envs=4, seed=0)
-    last = env.rollout(5, random_safe_policy(3), break_when_any_done=False)[:, -1]["next"].exclude("agents")
+    last = env.rollout(5, random_fleet_policy(), break_when_any_done=False)[:, -1]["next"].exclude("agents")
     fields, pos, mu, steps = env.fields.clone(), env.positions.clone(), env.model.mu.clone(), env.steps.clone()
     mask = torch.tensor([True, False, True, False])
     td = env.reset(last.set("_reset", mask[:, None]))
@@ -130,7 +121,7 @@ def test_start_cells_follow_zones():
 def test_seeding_is_deterministic():
     def run(seed):
         env = make_env("algae", agents=3, num_envs=4, max_steps=8, seed=seed)
-        td = env.rollout(8, random_safe_policy(3, seed=11), break_when_any_done=False)
+        td = env.rollout(8, random_fleet_policy(11), break_when_any_done=False)
         return env.fields.clone(), td
 
     f1, td1 = run(7)
@@ -143,7 +134,7 @@ def test_seeding_is_deterministic():
 
 def test_budget_ends_missions_and_auto_resets():
     env = make_env("wqp", agents=2, num_envs=3, max_steps=6, seed=0)
-    td = env.rollout(12, random_safe_policy(2), break_when_any_done=False)
+    td = env.rollout(12, random_fleet_policy(), break_when_any_done=False)
     done = td["next", "done"][..., 0]
     assert done[:, 5].all() and done[:, 11].all() and not done[:, :5].any()
     assert (td["next", "agents", "distance"][:, 5] >= 2 * 6 - 1e-4).all()
@@ -163,6 +154,6 @@ def test_bad_arguments_fail_at_construction(kwargs, key):
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 def test_cuda_rollout_safe():
     env = make_env("algae", agents=3, num_envs=16, device="cuda", seed=0)
-    td = env.rollout(env.max_steps, random_safe_policy(3), break_when_any_done=False)
+    td = env.rollout(env.max_steps, random_fleet_policy(), break_when_any_done=False)
     assert td.device.type == "cuda"
     assert td["next", "agents", "collisions"].sum() == 0
