@@ -66,11 +66,13 @@ class GPConfig:
 @dataclass
 class ModelConfig:
     name: str = "lean"  # label of the network preset
-    convs: list[list[int]] = field(default_factory=lambda: [[16, 5, 1], [32, 3, 2], [32, 3, 2]])  # (out, kernel, stride)
+    view: str = "centred"  # observation frame: "centred" on the agent or "map" (the paper's)
+    convs: list[list[int]] = field(default_factory=lambda: [[16, 5, 2], [32, 3, 2], [32, 3, 2]])  # (out, kernel, stride)
     hidden: list[int] = field(default_factory=lambda: [256, 256, 256])  # fully connected widths
     head: int = 64  # width of the value and advantage heads
 
     def __post_init__(self) -> None:
+        _check(self.view in ("centred", "map"), "model.view", self.view, "'centred' or 'map'")
         _check(len(self.convs) >= 1 and all(len(c) == 3 and min(c) >= 1 for c in self.convs),
                "model.convs", self.convs, "a list of [out_channels, kernel, stride] with values >= 1")
         _check(len(self.hidden) >= 1 and min(self.hidden) >= 1, "model.hidden", self.hidden, "widths >= 1")
@@ -82,6 +84,7 @@ class AlgoConfig:
     num_envs: int = 16  # missions stepped at once by the collector
     lr: float = 1e-4  # Adam learning rate
     gamma: float = 0.99  # discount
+    n_steps: int = 1  # n-step TD targets (the paper: 1)
     batch_size: int = 64  # transitions per gradient step
     buffer_size: int = 500_000  # per-agent transitions kept in the replay buffer
     alpha: float = 0.2  # prioritisation exponent
@@ -99,7 +102,7 @@ class AlgoConfig:
     loss: str = "l2"  # TD loss: "l2" or "smooth_l1"
 
     def __post_init__(self) -> None:
-        for key in ("num_envs", "batch_size", "buffer_size", "train_every"):
+        for key in ("num_envs", "batch_size", "buffer_size", "train_every", "n_steps"):
             _check(getattr(self, key) >= 1, f"algo.{key}", getattr(self, key), ">= 1")
         _check(self.lr > 0, "algo.lr", self.lr, "> 0")
         _check(0 <= self.gamma <= 1, "algo.gamma", self.gamma, "in [0, 1]")

@@ -59,7 +59,8 @@ def make_target_updater(loss: DQNLoss, algo: AlgoConfig) -> SoftUpdate:
 
 def make_replay(env: IPPEnv, algo: AlgoConfig, seed: int = 0) -> FleetReplay:
     return FleetReplay(env.lake, env.n_agents, algo.buffer_size, algo.batch_size, algo.alpha, algo.beta,
-                       algo.priority_eps, device=env.device, seed=seed + 104729)
+                       algo.priority_eps, device=env.device, seed=seed + 104729, view=env.view,
+                       n_steps=algo.n_steps, gamma=algo.gamma)
 
 
 def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int) -> Collector:
@@ -69,15 +70,25 @@ def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int)
                      device=env.device, auto_register_policy_transforms=False)
 
 
+def trained_view(cfg: dict) -> str:
+    """The observation frame a checkpoint's network was trained on (checkpoints before views: "map")."""
+    return cfg["model"].get("view", "map")
+
+
 def load_policy(path, env: IPPEnv) -> tuple[TensorDictSequential, dict]:
     """Greedy fleet policy from a checkpoint (file or run dir) for ``env``, any fleet size.
 
-    The network is egocentric and shared, so a policy trained with N agents runs with any other N.
+    The network is egocentric and shared, so a policy trained with N agents runs with any other N;
+    ``env`` must give the observation frame it was trained on (``trained_view``).
     Returns the policy and the checkpoint's config.
     """
     state = checkpoint.load(path, map_location=env.device)
     cfg = state["config"]
-    model = ModelConfig(**cfg["model"])
+    view = trained_view(cfg)
+    if env.view != view:
+        raise checkpoint.CheckpointError(f"checkpoint {path} was trained on view={view!r} observations, "
+                                         f"the environment gives view={env.view!r}")
+    model = ModelConfig(**{**cfg["model"], "view": view})
     net = make_qnet(env, model)
     try:
         net.load_state_dict(state["net"])

@@ -21,6 +21,7 @@ from lgpmarl.lake import Lake, make_lake
 MOVES = torch.tensor([(2, 0), (2, 2), (0, 2), (-2, 2), (-2, 0), (-2, -2), (0, -2), (2, -2)])
 REWARDS = ("mu", "sigma")
 N_CHANNELS = 5
+VIEWS = ("centred", "map")
 
 
 def move_targets(positions: torch.Tensor) -> torch.Tensor:
@@ -36,20 +37,46 @@ def on_water(lake: Lake, cells: torch.Tensor) -> torch.Tensor:
     return inside & lake.nav[r, c]
 
 
+def observation_shape(lake: Lake, view: str = "centred") -> tuple[int, int, int]:
+    """(C, H, W) of one agent's observation: the map's frame, or a (2H-1, 2W-1) frame centred on the agent."""
+    h, w = lake.shape
+    return (N_CHANNELS, h, w) if view == "map" else (N_CHANNELS, 2 * h - 1, 2 * w - 1)
+
+
+def centre(maps: torch.Tensor, positions: torch.Tensor) -> torch.Tensor:
+    """Shift (M, C, H, W) maps so that cell ``positions`` (M, 2) lands at the centre of a (2H-1, 2W-1) frame.
+
+    Cells outside the map read 0 (land, no model, no vehicle), so the whole lake stays in view
+    from any cell and nothing wraps around.
+    """
+    m, c, h, w = maps.shape
+    padded = torch.nn.functional.pad(maps, (w - 1, w - 1, h - 1, h - 1))  # (M, C, 3H-2, 3W-2)
+    rows = positions[:, 0, None] + torch.arange(2 * h - 1, device=maps.device)  # (M, 2H-1)
+    cols = positions[:, 1, None] + torch.arange(2 * w - 1, device=maps.device)  # (M, 2W-1)
+    padded = padded.gather(2, rows[:, None, :, None].expand(m, c, 2 * h - 1, padded.shape[-1]))
+    return padded.gather(3, cols[:, None, None, :].expand(m, c, 2 * h - 1, 2 * w - 1))
+
+
 def build_observation(
-    lake: Lake, mu: torch.Tensor, sigma: torch.Tensor, positions: torch.Tensor, agent: torch.Tensor | None = None
+    lake: Lake, mu: torch.Tensor, sigma: torch.Tensor, positions: torch.Tensor, agent: torch.Tensor | None = None,
+    view: str = "centred",
 ) -> torch.Tensor:
     """Egocentric observations from per-water-cell model values.
 
     Args:
         mu, sigma: (M, n_water) model mean and std of M missions (any float type).
         positions: (M, N, 2) long positions of the fleet.
-        agent: (M,) index of the observing agent; None gives every agent, (M, N, 5, H, W).
+        agent: (M,) index of the observing agent; None gives every agent, (M, N, 5, ...).
+        view: "map" keeps the map's frame (the paper: the agent is marked by the 'own' channel);
+            "centred" shifts every channel so the agent sits at the centre of a (2H-1, 2W-1) frame,
+            which lets a convolutional network relate moves to what lies around the agent.
 
     Returns:
-        (M, 5, H, W) or (M, N, 5, H, W) float32: clip(mu, 0, 1), sigma, the other agents, the
+        (M, 5, H', W') or (M, N, 5, H', W') float32: clip(mu, 0, 1), sigma, the other agents, the
         agent itself, the navigation map.
     """
+    if view not in VIEWS:
+        raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
     m, n = positions.shape[:2]
     h, w = lake.shape
     dev = positions.device
@@ -64,10 +91,15 @@ def build_observation(
         own = occupancy  # (M, N, HW)
         shared = maps[:, None].expand(m, n, 2, h * w)
         obs = torch.cat((shared, (fleet - own)[:, :, None], own[:, :, None], nav.expand(m, n, 1, h * w)), 2)
-        return obs.reshape(m, n, N_CHANNELS, h, w)
+        obs = obs.reshape(m * n, N_CHANNELS, h, w)
+        if view == "centred":
+            obs = centre(obs, positions.reshape(m * n, 2))
+        return obs.reshape(m, n, *obs.shape[1:])
     own = occupancy[torch.arange(m, device=dev), agent][:, None]  # (M, 1, HW)
-    obs = torch.cat((maps, fleet - own, own, nav.expand(m, 1, h * w)), 1)
-    return obs.reshape(m, N_CHANNELS, h, w)
+    obs = torch.cat((maps, fleet - own, own, nav.expand(m, 1, h * w)), 1).reshape(m, N_CHANNELS, h, w)
+    if view == "centred":
+        obs = centre(obs, positions[torch.arange(m, device=dev), agent])
+    return obs
 
 
 class IPPEnv(EnvBase):
@@ -83,6 +115,7 @@ class IPPEnv(EnvBase):
         max_collisions: end a mission after more than this many rejected moves (None: never).
         kernel: GP kernel and fit settings (default: the paper's local or global GP kernel).
         model: "local" (the method) or "global" (one GP per mission, the PSO baseline's).
+        view: observation frame, "centred" on each agent (default) or "map" (the paper's).
         device, seed: torch device and the seed of the missions.
     """
 
@@ -99,6 +132,7 @@ class IPPEnv(EnvBase):
         max_collisions: int | None = None,
         kernel: KernelConfig | None = None,
         model: str = "local",
+        view: str = "centred",
         device: torch.device | str = "cpu",
         seed: int = 0,
     ):
@@ -114,6 +148,8 @@ class IPPEnv(EnvBase):
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
         if model not in ("local", "global"):
             raise ValueError(f"model must be 'local' or 'global', got {model!r}")
+        if view not in VIEWS:
+            raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
         device = torch.device(device)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.lake = (lake or make_lake()).to(device)
@@ -127,7 +163,7 @@ class IPPEnv(EnvBase):
                              f"({r}, {c}): a vehicle there could never move")
         self.benchmark, self.n_agents, self.reward_kind = benchmark, agents, reward
         self.max_steps, self.max_collisions = max_steps, max_collisions
-        self.model_kind = model
+        self.model_kind, self.view = model, view
         b = num_envs
         if model == "local":
             self.model = LocalGPs(self.lake, b, kernel or KernelConfig())
@@ -153,7 +189,8 @@ class IPPEnv(EnvBase):
         b, n, (h, w), dev = self.batch_size[0], self.n_agents, self.lake.shape, self.device
         nw = self.lake.n_water
         agents_obs = Composite(
-            observation=Bounded(0.0, 1.0, (b, n, N_CHANNELS, h, w), dtype=torch.float32, device=dev),
+            observation=Bounded(0.0, 1.0, (b, n, *observation_shape(self.lake, self.view)), dtype=torch.float32,
+                                device=dev),
             action_mask=Binary(n=8, shape=(b, n, 8), dtype=torch.bool, device=dev),
             position=Bounded(0, max(h, w) - 1, (b, n, 2), dtype=torch.long, device=dev),
             distance=Unbounded((b, n, 1), device=dev),
@@ -287,7 +324,7 @@ class IPPEnv(EnvBase):
     def _observe(self) -> TensorDict:
         b, n = self.batch_size[0], self.n_agents
         targets = move_targets(self.positions)
-        obs = build_observation(self.lake, self.model.mu, self.model.sigma, self.positions)
+        obs = build_observation(self.lake, self.model.mu, self.model.sigma, self.positions, view=self.view)
         agents = TensorDict(
             observation=obs,
             action_mask=on_water(self.lake, targets),
@@ -323,4 +360,5 @@ def make_env(
                   lake=make_lake(map_name), device=device, seed=seed, **kwargs)
 
 
-__all__ = ["IPPEnv", "make_env", "MOVES", "build_observation", "move_targets", "on_water"]
+__all__ = ["IPPEnv", "make_env", "MOVES", "VIEWS", "build_observation", "centre", "move_targets", "observation_shape",
+           "on_water"]

@@ -32,12 +32,37 @@ def dequantise(q: torch.Tensor) -> torch.Tensor:
     return q.float() / QUANT
 
 
+def n_step_returns(reward: torch.Tensor, done: torch.Tensor, n: int, gamma: float):
+    """n-step discounted returns along the time dim of a collected batch.
+
+    Args:
+        reward: (..., T, N, 1) per-agent rewards; done: (..., T, 1) mission ends.
+
+    The window of step t stops at the first done or at the end of the batch (where the last
+    stored next state is bootstrapped from). Returns the returns (like ``reward``), the index of
+    each window's last step (..., T) and the window lengths (..., T).
+    """
+    t_len = done.shape[-2]
+    t = torch.arange(t_len, device=done.device)
+    done = done[..., 0]
+    ret = torch.zeros_like(reward)
+    last = t.expand_as(done).clone()
+    alive = torch.ones_like(done)
+    for k in range(n):
+        j = (t + k).clamp_max(t_len - 1)
+        valid = alive & (t + k < t_len)
+        ret += gamma**k * valid[..., None, None] * reward.index_select(-3, j)
+        last = torch.where(valid, j, last)
+        alive = valid & ~done.index_select(-1, j)
+    return ret, last, last - t + 1
+
+
 class RebuildObservation(Transform):
     """Replay-buffer transform: compact per-agent transitions -> full observations for DQNLoss."""
 
-    def __init__(self, lake: Lake, missions: ReplayBuffer):
+    def __init__(self, lake: Lake, missions: ReplayBuffer, view: str):
         super().__init__(in_keys=["slot", "agent"], out_keys=["observation", ("next", "observation")])
-        self.lake, self.missions = lake, missions
+        self.lake, self.missions, self.view = lake, missions, view
 
     def _call(self, td: TensorDictBase) -> TensorDictBase:
         shared = self.missions.storage[td.get("slot").cpu()].to(td.device)
@@ -50,6 +75,7 @@ class RebuildObservation(Transform):
                 dequantise(shared.get((*prefix, "sigma"))),
                 shared.get((*prefix, "positions")).long(),
                 agent,
+                self.view,
             )
             td.set((*prefix, "observation"), obs)
         return td
@@ -68,26 +94,40 @@ class FleetReplay:
         batch_size, alpha, beta, eps: prioritised sampling settings.
         device: where sampled batches go.
         seed: seed of the sampling generator.
+        view: the env's observation frame ("centred" or "map").
+        n_steps, gamma: transitions are stored with n-step returns; the loss discounts its
+            bootstrap by gamma ** ``steps_to_next_obs``.
     """
 
     def __init__(self, lake: Lake, agents: int, capacity: int, batch_size: int, alpha: float,
-                 beta: float, eps: float, device: torch.device | str = "cpu", seed: int = 0):
-        self.agents = agents
+                 beta: float, eps: float, device: torch.device | str = "cpu", seed: int = 0,
+                 view: str = "centred", n_steps: int = 1, gamma: float = 0.99):
+        self.agents, self.n_steps, self.gamma = agents, n_steps, gamma
         # A dedicated generator: its state is checkpointed, so a resumed run samples the same batches.
         self.generator = torch.Generator().manual_seed(seed)
         self.missions = ReplayBuffer(storage=LazyTensorStorage(math.ceil(capacity / agents), device="cpu"))
         self.buffer = TensorDictPrioritizedReplayBuffer(
             alpha=alpha, beta=beta, eps=eps, priority_key="td_error",
             storage=LazyTensorStorage(capacity, device="cpu"), batch_size=batch_size,
-            transform=RebuildObservation(lake.to("cpu"), self.missions), generator=self.generator,
+            transform=RebuildObservation(lake.to("cpu"), self.missions, view), generator=self.generator,
         )
         self.device = torch.device(device)
 
     def extend(self, data: TensorDictBase) -> int:
-        """Store a collected batch (any leading dims, env layout). Returns per-agent transitions added."""
-        data = data.reshape(-1).to("cpu")
+        """Store a collected batch (B, T) in the collector's layout, time last.
+
+        Returns the number of per-agent transitions added.
+        """
+        data = data.to("cpu")
+        if data.ndim == 1:
+            data = data[None]
+        reward, nxt = data.get(("next", "agents", "reward")), data.get("next")
+        ret, last, steps = n_step_returns(reward, nxt.get("done"), self.n_steps, self.gamma)
+        if self.n_steps > 1:  # each transition bootstraps from the state after its window
+            nxt = nxt[torch.arange(data.shape[0])[:, None], last]
+        data, nxt = data.reshape(-1), nxt.reshape(-1)
+        ret, steps = ret.reshape(-1, *ret.shape[-2:]), steps.reshape(-1)
         m, n = data.shape[0], self.agents
-        nxt = data.get("next")
         shared = TensorDict(
             mu=quantise(data.get("model_mu")), sigma=quantise(data.get("model_sigma")),
             positions=data.get(("agents", "position")).to(torch.int16),
@@ -105,8 +145,9 @@ class FleetReplay:
             slot=slot, agent=torch.arange(n, dtype=torch.int16).expand(m, n),
             action=data.get(("agents", "action")),
             action_mask=data.get(("agents", "action_mask")),
+            steps_to_next_obs=steps.to(torch.uint8).reshape(m, 1, 1).expand(m, n, 1),
             next=TensorDict(
-                reward=nxt.get(("agents", "reward")), done=done, terminated=terminated,
+                reward=ret, done=done, terminated=terminated,
                 action_mask=nxt.get(("agents", "action_mask")), batch_size=[m, n],
             ),
             batch_size=[m, n],
@@ -118,7 +159,14 @@ class FleetReplay:
         return self.buffer.sample().to(self.device)
 
     def update_priority(self, td: TensorDictBase) -> None:
-        self.buffer.update_tensordict_priority(td.to("cpu"))
+        """Set the priorities of a sampled batch from the loss's ``td_error``.
+
+        TorchRL's DQNLoss writes the squared TD error; the method prioritises by |delta| (+ eps),
+        so the square root is taken here.
+        """
+        td = td.select("index", "td_error").to("cpu")
+        td.set("td_error", td.get("td_error").detach().clamp_min(0).sqrt())
+        self.buffer.update_tensordict_priority(td)
 
     @property
     def beta(self) -> float:

@@ -19,8 +19,8 @@ def filled(agents=3, num_envs=4, steps=6):
 
 
 def test_dueling_net_shapes_and_paper_sizes():
-    net = DuelingQNet((5, 58, 38), 8)
-    assert net(torch.rand(2, 3, 5, 58, 38)).shape == (2, 3, 8)
+    net = DuelingQNet((5, 115, 75), 8)
+    assert net(torch.rand(2, 3, 5, 115, 75)).shape == (2, 3, 8)
     paper = DuelingQNet((5, 58, 38), 8, PAPER_NET)
     first = paper.body[0]
     assert first.in_features == 16 * 52 * 32 == 26624 and first.out_features == 512
@@ -30,12 +30,23 @@ def test_replay_stores_every_agent_and_rebuilds_observations():
     env, algo, net, replay = filled()
     assert len(replay) == 4 * 6 * 3
     batch = replay.sample()
-    assert batch["observation"].shape == (16, 5, 58, 38)
-    assert batch["next", "observation"].shape == (16, 5, 58, 38)
-    # The rebuilt observation of an agent has exactly one 'own' cell, at its position.
-    assert torch.all(batch["observation"][:, 3].sum((-1, -2)) == 1)
-    assert torch.all(batch["observation"][:, 4] == env.lake.nav.float())
+    assert batch["observation"].shape == (16, 5, 115, 75)
+    assert batch["next", "observation"].shape == (16, 5, 115, 75)
+    # Centred: exactly one 'own' cell, at the centre, and the whole lake in view around it.
+    own = batch["observation"][:, 3]
+    assert torch.all(own.sum((-1, -2)) == 1) and torch.all(own[:, 57, 37] == 1)
+    assert torch.all(batch["observation"][:, 4].sum((-1, -2)) == env.lake.n_water)
     assert replay.bytes_per_transition() < 2000
+
+
+def test_replay_rebuilds_map_frame_observations():
+    env = make_env("algae", agents=2, num_envs=2, max_steps=4, seed=0, view="map")
+    replay = make_replay(env, AlgoConfig(batch_size=8, buffer_size=100))
+    net = make_qnet(env, ModelConfig(view="map", convs=[[16, 5, 1], [32, 3, 2], [32, 3, 2]]))
+    replay.extend(env.rollout(4, make_fleet_policy(net), break_when_any_done=False))
+    batch = replay.sample()
+    assert batch["observation"].shape == (8, 5, 58, 38)
+    assert torch.all(batch["observation"][:, 4] == env.lake.nav.float())
 
 
 def test_loss_updates_priorities_and_target_moves():
@@ -56,6 +67,9 @@ def test_loss_updates_priorities_and_target_moves():
     replay.update_priority(batch)
     prio_after = torch.tensor([sampler._sum_tree[int(i)] for i in idx])
     assert not torch.allclose(prio_before, prio_after)
+    # Priorities are (|delta| + eps) ** alpha; DQNLoss reports delta ** 2.
+    expected = (batch["td_error"].detach().reshape(-1).sqrt() + algo.priority_eps) ** algo.alpha
+    assert torch.allclose(prio_after, expected, rtol=1e-4)
     after_target = loss_module.target_value_network_params
     moved = [(a - b).abs().max()
              for a, b in zip(before_target.values(True, True), after_target.values(True, True), strict=True)]
@@ -95,3 +109,28 @@ def test_replay_sampling_follows_its_own_generator():
     replay.generator.set_state(state)
     torch.manual_seed(123)  # the global RNG must not matter
     assert torch.equal(replay.sample()["index"], first)
+
+
+def test_n_step_returns_stop_at_mission_ends():
+    from lgpmarl.replay import n_step_returns
+
+    reward = torch.tensor([1.0, 2.0, 4.0, 8.0, 16.0]).reshape(1, 5, 1, 1)
+    done = torch.tensor([False, False, True, False, False]).reshape(1, 5, 1)
+    ret, last, steps = n_step_returns(reward, done, 3, 0.5)
+    assert ret.flatten().tolist() == [1 + 1 + 1, 2 + 2, 4, 8 + 8, 16]
+    assert last.flatten().tolist() == [2, 2, 2, 4, 4]
+    assert steps.flatten().tolist() == [3, 2, 1, 2, 1]
+
+
+def test_replay_stores_n_step_transitions():
+    env = make_env("algae", agents=2, num_envs=2, max_steps=6, seed=0)
+    replay = make_replay(env, AlgoConfig(batch_size=24, buffer_size=24, n_steps=3, gamma=0.9))
+    data = env.rollout(6, make_fleet_policy(make_qnet(env, ModelConfig())), break_when_any_done=False)
+    replay.extend(data)
+    batch = replay.buffer.storage[:]  # rows in (mission, step, agent) order
+    rewards = data["next", "agents", "reward"]
+    assert torch.allclose(batch["next", "reward"][0], rewards[0, 0, 0] + 0.9 * rewards[0, 1, 0] + 0.81 * rewards[0, 2, 0])
+    assert batch["steps_to_next_obs"].reshape(2, 6, 2)[0, :, 0].tolist() == [3, 3, 3, 3, 2, 1]
+    # The bootstrap state of step 0 is the state after step 2.
+    shared = replay.missions.storage[batch["slot"][0:1]]
+    assert torch.equal(shared["next", "positions"][0].long(), data["next", "agents", "position"][0, 2])

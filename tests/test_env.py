@@ -5,7 +5,7 @@ import torch
 from torchrl.envs.utils import check_env_specs
 
 from lgpmarl.consensus import random_fleet_policy
-from lgpmarl.env import MOVES, IPPEnv, make_env, on_water
+from lgpmarl.env import MOVES, IPPEnv, build_observation, make_env, on_water
 
 
 @pytest.mark.parametrize("benchmark", ["algae", "wqp"])
@@ -14,8 +14,33 @@ def test_check_env_specs(benchmark, agents):
     env = make_env(benchmark, agents=agents, num_envs=2, max_steps=5)
     check_env_specs(env)
     td = env.reset()
-    assert td["agents", "observation"].shape == (2, agents, 5, 58, 38)
+    assert td["agents", "observation"].shape == (2, agents, 5, 115, 75)
     assert td["agents"].batch_size == (2, agents)
+
+
+def test_map_view_keeps_the_map_frame():
+    env = make_env("wqp", agents=2, num_envs=2, max_steps=5, view="map")
+    check_env_specs(env)
+    obs = env.reset()["agents", "observation"]
+    assert obs.shape == (2, 2, 5, 58, 38)
+    assert torch.all(obs[:, :, 4] == env.lake.nav.float())
+
+
+def test_centred_view_is_the_map_view_shifted():
+    """Every channel of the centred frame is the map frame moved so the agent sits at (H-1, W-1)."""
+    env = make_env("algae", agents=3, num_envs=3, seed=4)
+    td = env.rollout(7, random_fleet_policy(), break_when_any_done=False)[:, -1]["next"]
+    pos = td["agents", "position"]
+    frame = build_observation(env.lake, td["model_mu"], td["model_sigma"], pos, view="map")
+    (h, w), obs = env.lake.shape, td["agents", "observation"]
+    for b in range(3):
+        for i in range(3):
+            r, c = pos[b, i].tolist()
+            window = obs[b, i, :, h - 1 - r:2 * h - 1 - r, w - 1 - c:2 * w - 1 - c]
+            assert torch.equal(window, frame[b, i])
+            assert obs[b, i].sum() == window.sum()  # nothing outside the map's window
+    one = build_observation(env.lake, td["model_mu"], td["model_sigma"], pos, torch.tensor([2, 0, 1]))
+    assert torch.equal(one, obs[torch.arange(3), torch.tensor([2, 0, 1])])
 
 
 def test_safe_consensus_never_collides():
@@ -144,6 +169,7 @@ def test_budget_ends_missions_and_auto_resets():
 @pytest.mark.parametrize("kwargs, key", [
     ({"agents": 0}, "agents"), ({"num_envs": 0}, "num_envs"), ({"benchmark": "sea"}, "benchmark"),
     ({"reward": "foo"}, "reward"), ({"agents": 28}, "agents"), ({"max_steps": 0}, "max_steps"),
+    ({"view": "ego"}, "view"),
 ])
 def test_bad_arguments_fail_at_construction(kwargs, key):
     with pytest.raises(ValueError, match=key):

@@ -4,6 +4,7 @@ defaults:
 num_envs: 16          # missions stepped at once by the collector
 lr: 1.0e-4            # Adam learning rate
 gamma: 0.99           # discount
+n_steps: 1            # n-step TD targets (the paper: 1-step)
 batch_size: 64        # transitions per gradient step
 buffer_size: 500000   # per-agent transitions kept
 alpha: 0.2            # prioritisation exponent

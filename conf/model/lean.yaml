@@ -1,7 +1,9 @@
-# Strided encoder: ~15x cheaper per update than the public implementation's network on 2 cores.
+# Agent-centred observations and a strided encoder: learns where the paper's set-up does not
+# within a quick run, at the cost per update of a 58x38 map-frame encoder (README, "Learning").
 defaults:
   - model_schema
 name: lean
-convs: [[16, 5, 1], [32, 3, 2], [32, 3, 2]]  # [out_channels, kernel, stride]
+view: centred                                 # every channel shifted so the agent sits at the centre
+convs: [[16, 5, 2], [32, 3, 2], [32, 3, 2]]  # [out_channels, kernel, stride]
 hidden: [256, 256, 256]                       # fully connected widths
 head: 64                                      # value / advantage head width
