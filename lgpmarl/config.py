@@ -67,12 +67,14 @@ class GPConfig:
 class ModelConfig:
     name: str = "lean"  # label of the network preset
     view: str = "centred"  # observation frame: "centred" on the agent or "map" (the paper's)
+    trail: int = 10  # past steps of its own path an agent sees (0: its position only, the paper's)
     convs: list[list[int]] = field(default_factory=lambda: [[16, 5, 2], [32, 3, 2], [32, 3, 2]])  # (out, kernel, stride)
     hidden: list[int] = field(default_factory=lambda: [256, 256, 256])  # fully connected widths
     head: int = 64  # width of the value and advantage heads
 
     def __post_init__(self) -> None:
         _check(self.view in ("centred", "map"), "model.view", self.view, "'centred' or 'map'")
+        _check(0 <= self.trail <= 255, "model.trail", self.trail, "in [0, 255]")
         _check(len(self.convs) >= 1 and all(len(c) == 3 and min(c) >= 1 for c in self.convs),
                "model.convs", self.convs, "a list of [out_channels, kernel, stride] with values >= 1")
         _check(len(self.hidden) >= 1 and min(self.hidden) >= 1, "model.hidden", self.hidden, "widths >= 1")

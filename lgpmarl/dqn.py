@@ -70,25 +70,29 @@ def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int)
                      device=env.device, auto_register_policy_transforms=False)
 
 
-def trained_view(cfg: dict) -> str:
-    """The observation frame a checkpoint's network was trained on (checkpoints before views: "map")."""
-    return cfg["model"].get("view", "map")
+def trained_observation(cfg: dict) -> dict:
+    """The observation settings (``view``, ``trail``) a checkpoint's network was trained on.
+
+    Checkpoints from before these settings existed saw the paper's observation.
+    """
+    return {"view": cfg["model"].get("view", "map"), "trail": cfg["model"].get("trail", 0)}
 
 
 def load_policy(path, env: IPPEnv) -> tuple[TensorDictSequential, dict]:
     """Greedy fleet policy from a checkpoint (file or run dir) for ``env``, any fleet size.
 
     The network is egocentric and shared, so a policy trained with N agents runs with any other N;
-    ``env`` must give the observation frame it was trained on (``trained_view``).
+    ``env`` must give the observations it was trained on (``trained_observation``).
     Returns the policy and the checkpoint's config.
     """
     state = checkpoint.load(path, map_location=env.device)
     cfg = state["config"]
-    view = trained_view(cfg)
-    if env.view != view:
-        raise checkpoint.CheckpointError(f"checkpoint {path} was trained on view={view!r} observations, "
-                                         f"the environment gives view={env.view!r}")
-    model = ModelConfig(**{**cfg["model"], "view": view})
+    seen = trained_observation(cfg)
+    gives = {"view": env.view, "trail": env.trail}
+    if gives != seen:
+        raise checkpoint.CheckpointError(f"checkpoint {path} was trained on observations {seen}, "
+                                         f"the environment gives {gives}")
+    model = ModelConfig(**{**cfg["model"], **seen})
     net = make_qnet(env, model)
     try:
         net.load_state_dict(state["net"])

@@ -13,7 +13,7 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from lgpmarl.fields import BENCHMARKS, make_fields
-from lgpmarl.gp import GLOBAL_KERNEL, GlobalGP, KernelConfig, LocalGPs, to_map
+from lgpmarl.gp import GLOBAL_KERNEL, GlobalGP, KernelConfig, LocalGPs
 from lgpmarl.gp.local import RADIUS
 from lgpmarl.lake import Lake, make_lake
 
@@ -43,63 +43,59 @@ def observation_shape(lake: Lake, view: str = "centred") -> tuple[int, int, int]
     return (N_CHANNELS, h, w) if view == "map" else (N_CHANNELS, 2 * h - 1, 2 * w - 1)
 
 
-def centre(maps: torch.Tensor, positions: torch.Tensor) -> torch.Tensor:
-    """Shift (M, C, H, W) maps so that cell ``positions`` (M, 2) lands at the centre of a (2H-1, 2W-1) frame.
-
-    Cells outside the map read 0 (land, no model, no vehicle), so the whole lake stays in view
-    from any cell and nothing wraps around.
-    """
-    m, c, h, w = maps.shape
-    padded = torch.nn.functional.pad(maps, (w - 1, w - 1, h - 1, h - 1))  # (M, C, 3H-2, 3W-2)
-    rows = positions[:, 0, None] + torch.arange(2 * h - 1, device=maps.device)  # (M, 2H-1)
-    cols = positions[:, 1, None] + torch.arange(2 * w - 1, device=maps.device)  # (M, 2W-1)
-    padded = padded.gather(2, rows[:, None, :, None].expand(m, c, 2 * h - 1, padded.shape[-1]))
-    return padded.gather(3, cols[:, None, None, :].expand(m, c, 2 * h - 1, 2 * w - 1))
-
-
 def build_observation(
-    lake: Lake, mu: torch.Tensor, sigma: torch.Tensor, positions: torch.Tensor, agent: torch.Tensor | None = None,
+    lake: Lake, mu: torch.Tensor, sigma: torch.Tensor, track: torch.Tensor, agent: torch.Tensor | None = None,
     view: str = "centred",
 ) -> torch.Tensor:
     """Egocentric observations from per-water-cell model values.
 
     Args:
         mu, sigma: (M, n_water) model mean and std of M missions (any float type).
-        positions: (M, N, 2) long positions of the fleet.
+        track: (M, N, 2) long positions of the fleet, or (M, N, L+1, 2) positions now and in the
+            last L steps (most recent first): the 'own' channel then also draws the agent's
+            recent path, fading linearly from 1 (now) to 1/(L+1) (L steps ago).
         agent: (M,) index of the observing agent; None gives every agent, (M, N, 5, ...).
         view: "map" keeps the map's frame (the paper: the agent is marked by the 'own' channel);
-            "centred" shifts every channel so the agent sits at the centre of a (2H-1, 2W-1) frame,
-            which lets a convolutional network relate moves to what lies around the agent.
+            "centred" shifts every channel so the agent sits at the centre of a (2H-1, 2W-1) frame
+            (cells beyond the map read 0, so the whole lake stays in view from any cell), which
+            lets a convolutional network relate moves to what lies around the agent.
 
     Returns:
         (M, 5, H', W') or (M, N, 5, H', W') float32: clip(mu, 0, 1), sigma, the other agents, the
-        agent itself, the navigation map.
+        agent itself (and its fading path), the navigation map.
+
+    Every channel is scattered straight into its frame: only water cells and vehicles are written.
     """
     if view not in VIEWS:
         raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
-    m, n = positions.shape[:2]
+    track = track[:, :, None] if track.ndim == 3 else track
+    positions = track[:, :, 0]
+    m, n, length = track.shape[:3]
     h, w = lake.shape
+    _, fh, fw = observation_shape(lake, view)
     dev = positions.device
+    if agent is None:  # every agent observes: O = M * N observers
+        mission = torch.arange(m, device=dev).repeat_interleave(n)
+        observer = torch.arange(n, device=dev).repeat(m)
+    else:
+        mission, observer = torch.arange(m, device=dev), agent.long()
+    me = positions[mission, observer]  # (O, 2)
+    # Flat index of map cell (0, 0) in each observer's frame.
+    origin = torch.zeros_like(me[:, 0]) if view == "map" else (h - 1 - me[:, 0]) * fw + (w - 1 - me[:, 1])
+    flat = lambda cells: origin[:, None] + cells[..., 0] * fw + cells[..., 1]  # noqa: E731  (O, K) frame indices
+    water = flat(lake.water[None])  # (O, n_water)
+    fleet = flat(positions[mission])  # (O, N)
+    frame = torch.zeros(mission.shape[0], N_CHANNELS, fh * fw, device=dev)
     # A fitted output scale > 1 can push sigma above 1: both channels are clipped to [0, 1].
-    maps = torch.stack((to_map(lake, mu.float().clamp(0, 1)), to_map(lake, sigma.float().clamp(0, 1))), 1)
-    maps = maps.reshape(m, 2, h * w)
-    occupancy = torch.zeros(m, n, h * w, device=dev)
-    occupancy.scatter_(2, (positions[..., 0] * w + positions[..., 1])[..., None], 1.0)
-    fleet = occupancy.sum(1, keepdim=True)  # (M, 1, HW)
-    nav = lake.nav.float().reshape(1, 1, h * w)
-    if agent is None:
-        own = occupancy  # (M, N, HW)
-        shared = maps[:, None].expand(m, n, 2, h * w)
-        obs = torch.cat((shared, (fleet - own)[:, :, None], own[:, :, None], nav.expand(m, n, 1, h * w)), 2)
-        obs = obs.reshape(m * n, N_CHANNELS, h, w)
-        if view == "centred":
-            obs = centre(obs, positions.reshape(m * n, 2))
-        return obs.reshape(m, n, *obs.shape[1:])
-    own = occupancy[torch.arange(m, device=dev), agent][:, None]  # (M, 1, HW)
-    obs = torch.cat((maps, fleet - own, own, nav.expand(m, 1, h * w)), 1).reshape(m, N_CHANNELS, h, w)
-    if view == "centred":
-        obs = centre(obs, positions[torch.arange(m, device=dev), agent])
-    return obs
+    frame[:, 0].scatter_(1, water, mu[mission].float().clamp(0, 1))
+    frame[:, 1].scatter_(1, water, sigma[mission].float().clamp(0, 1))
+    others = (torch.arange(n, device=dev) != observer[:, None]).float()  # (O, N)
+    frame[:, 2].scatter_add_(1, fleet, others)
+    fade = 1.0 - torch.arange(length, device=dev) / length  # 1 now, 1/(L+1) L steps ago; revisits keep the max
+    frame[:, 3].scatter_reduce_(1, flat(track[mission, observer]), fade.expand(me.shape[0], -1), "amax")
+    frame[:, 4].scatter_(1, water, 1.0)
+    shape = (m, n) if agent is None else (m,)
+    return frame.reshape(*shape, N_CHANNELS, fh, fw)
 
 
 class IPPEnv(EnvBase):
@@ -116,6 +112,8 @@ class IPPEnv(EnvBase):
         kernel: GP kernel and fit settings (default: the paper's local or global GP kernel).
         model: "local" (the method) or "global" (one GP per mission, the PSO baseline's).
         view: observation frame, "centred" on each agent (default) or "map" (the paper's).
+        trail: past steps of its own path an agent sees in its 'own' channel (default 10; 0: its
+            position only, the paper's observation).
         device, seed: torch device and the seed of the missions.
     """
 
@@ -133,6 +131,7 @@ class IPPEnv(EnvBase):
         kernel: KernelConfig | None = None,
         model: str = "local",
         view: str = "centred",
+        trail: int = 10,
         device: torch.device | str = "cpu",
         seed: int = 0,
     ):
@@ -150,6 +149,8 @@ class IPPEnv(EnvBase):
             raise ValueError(f"model must be 'local' or 'global', got {model!r}")
         if view not in VIEWS:
             raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
+        if not isinstance(trail, int) or not 0 <= trail <= 255:
+            raise ValueError(f"trail must be an integer in [0, 255], got {trail!r}")
         device = torch.device(device)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.lake = (lake or make_lake()).to(device)
@@ -163,7 +164,7 @@ class IPPEnv(EnvBase):
                              f"({r}, {c}): a vehicle there could never move")
         self.benchmark, self.n_agents, self.reward_kind = benchmark, agents, reward
         self.max_steps, self.max_collisions = max_steps, max_collisions
-        self.model_kind, self.view = model, view
+        self.model_kind, self.view, self.trail = model, view, trail
         b = num_envs
         if model == "local":
             self.model = LocalGPs(self.lake, b, kernel or KernelConfig())
@@ -174,6 +175,7 @@ class IPPEnv(EnvBase):
         h, w = self.lake.shape
         n = agents
         self.positions = torch.zeros(b, n, 2, dtype=torch.long, device=device)
+        self.track = torch.zeros(b, n, trail + 1, 2, dtype=torch.long, device=device)  # now, 1, ..., L steps ago
         self.fields = torch.zeros(b, h, w, device=device)
         self.truth = torch.zeros(b, self.lake.n_water, device=device)  # the field on water cells
         self.steps = torch.zeros(b, dtype=torch.long, device=device)
@@ -193,6 +195,7 @@ class IPPEnv(EnvBase):
                                 device=dev),
             action_mask=Binary(n=8, shape=(b, n, 8), dtype=torch.bool, device=dev),
             position=Bounded(0, max(h, w) - 1, (b, n, 2), dtype=torch.long, device=dev),
+            track=Bounded(0, max(h, w) - 1, (b, n, self.trail + 1, 2), dtype=torch.long, device=dev),
             distance=Unbounded((b, n, 1), device=dev),
             collisions=Unbounded((b, n, 1), dtype=torch.long, device=dev),
             measurement=Unbounded((b, n, 1), device=dev),
@@ -235,6 +238,7 @@ class IPPEnv(EnvBase):
             self.fields[idx] = fields
             self.truth[idx] = fields[:, self.lake.water[:, 0], self.lake.water[:, 1]]
             self.positions[idx] = self._start_cells(k)
+            self.track[idx] = self.positions[idx, :, None]
             self.steps[idx] = 0
             self.distance[idx] = 0.0
             self.collisions[idx] = 0
@@ -268,6 +272,7 @@ class IPPEnv(EnvBase):
         self.distance += torch.where(valid, step_len, 0.0)
         self.collisions += (~valid).long()
         self.positions = new_pos
+        self.track = torch.cat((new_pos[:, :, None], self.track[:, :, :-1]), 2)
         self.steps += 1
         self.model.observe(new_pos, self._sample(new_pos))
         delta = (self.model.mu - old_mu) if self.reward_kind == "mu" else (self.model.sigma - old_sigma)
@@ -324,11 +329,12 @@ class IPPEnv(EnvBase):
     def _observe(self) -> TensorDict:
         b, n = self.batch_size[0], self.n_agents
         targets = move_targets(self.positions)
-        obs = build_observation(self.lake, self.model.mu, self.model.sigma, self.positions, view=self.view)
+        obs = build_observation(self.lake, self.model.mu, self.model.sigma, self.track, view=self.view)
         agents = TensorDict(
             observation=obs,
             action_mask=on_water(self.lake, targets),
             position=self.positions.clone(),
+            track=self.track.clone(),
             distance=self.distance[..., None].clone(),
             collisions=self.collisions[..., None].clone(),
             measurement=self._sample(self.positions)[..., None],
@@ -360,5 +366,5 @@ def make_env(
                   lake=make_lake(map_name), device=device, seed=seed, **kwargs)
 
 
-__all__ = ["IPPEnv", "make_env", "MOVES", "VIEWS", "build_observation", "centre", "move_targets", "observation_shape",
+__all__ = ["IPPEnv", "make_env", "MOVES", "VIEWS", "build_observation", "move_targets", "observation_shape",
            "on_water"]

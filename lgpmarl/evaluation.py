@@ -209,9 +209,9 @@ def evaluate(cfg) -> dict:
 
     Checkpoints are loaded before any rollout, so a missing or incompatible one fails at once.
     """
-    from lgpmarl.config import kernel_config, resolve_device
     from lgpmarl.checkpoint import load
-    from lgpmarl.dqn import load_policy, trained_view
+    from lgpmarl.config import kernel_config, resolve_device
+    from lgpmarl.dqn import load_policy, trained_observation
     from lgpmarl.lake import make_lake
     from lgpmarl.planners import make_planner
 
@@ -220,10 +220,10 @@ def evaluate(cfg) -> dict:
 
     base_seed = TEST_SEED + SEED_STRIDE * cfg.seed
 
-    def env_for(model: str, kernel=None, view: str = "centred") -> IPPEnv:
+    def env_for(model: str, kernel=None, **observation) -> IPPEnv:
         return IPPEnv(benchmark=cfg.benchmark.name, agents=cfg.agents, num_envs=min(cfg.num_envs, cfg.episodes),
                       reward=cfg.reward.kind, lake=lake, max_steps=cfg.benchmark.max_steps, model=model,
-                      kernel=kernel, view=view, device=device, seed=base_seed)
+                      kernel=kernel, device=device, seed=base_seed, **observation)
 
     local_env = env_for("local")
     policies = {}
@@ -232,7 +232,7 @@ def evaluate(cfg) -> dict:
             trained = load(path, map_location="cpu")["config"]
             # A policy runs on the model it was trained with (its GP settings, its observation frame).
             kernel = kernel_config(trained["gp"]) if "gp" in trained else None
-            env = env_for("local", kernel, trained_view(trained))
+            env = env_for("local", kernel, **trained_observation(trained))
             policy, _ = load_policy(path, env)
             label = "D-DQL" if len(cfg.checkpoints) == 1 else f"D-DQL ({Path(path).name})"
             policies[label] = (policy, env)

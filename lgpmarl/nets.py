@@ -58,7 +58,10 @@ class DuelingQNet(nn.Module):
         lead = obs.shape[:-3]
         if tuple(obs.shape[-3:]) != self.in_shape:
             raise ValueError(f"expected observations (..., {self.in_shape}), got {tuple(obs.shape)}")
-        z = self.body(self.encoder(obs.reshape(-1, *self.in_shape)))
+        x = obs.reshape(-1, *self.in_shape)
+        if x.device.type == "cpu":  # oneDNN's convolutions run ~15 % faster on channels-last inputs
+            x = x.contiguous(memory_format=torch.channels_last)
+        z = self.body(self.encoder(x))
         adv = self.advantage(z)
         q = self.value(z) + adv - adv.mean(-1, keepdim=True)
         return q.reshape(*lead, -1)

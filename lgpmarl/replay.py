@@ -73,7 +73,7 @@ class RebuildObservation(Transform):
                 lake,
                 dequantise(shared.get((*prefix, "mu"))),
                 dequantise(shared.get((*prefix, "sigma"))),
-                shared.get((*prefix, "positions")).long(),
+                shared.get((*prefix, "track")).long(),
                 agent,
                 self.view,
             )
@@ -130,10 +130,10 @@ class FleetReplay:
         m, n = data.shape[0], self.agents
         shared = TensorDict(
             mu=quantise(data.get("model_mu")), sigma=quantise(data.get("model_sigma")),
-            positions=data.get(("agents", "position")).to(torch.int16),
+            track=data.get(("agents", "track")).to(torch.int16),
             next=TensorDict(
                 mu=quantise(nxt.get("model_mu")), sigma=quantise(nxt.get("model_sigma")),
-                positions=nxt.get(("agents", "position")).to(torch.int16), batch_size=[m],
+                track=nxt.get(("agents", "track")).to(torch.int16), batch_size=[m],
             ),
             batch_size=[m],
         )

@@ -32,21 +32,22 @@ def test_replay_stores_every_agent_and_rebuilds_observations():
     batch = replay.sample()
     assert batch["observation"].shape == (16, 5, 115, 75)
     assert batch["next", "observation"].shape == (16, 5, 115, 75)
-    # Centred: exactly one 'own' cell, at the centre, and the whole lake in view around it.
+    # Centred: the agent at the centre (its fading path around it), the whole lake in view.
     own = batch["observation"][:, 3]
-    assert torch.all(own.sum((-1, -2)) == 1) and torch.all(own[:, 57, 37] == 1)
+    assert torch.all(own[:, 57, 37] == 1) and torch.all((own == 1).sum((-1, -2)) == 1)
     assert torch.all(batch["observation"][:, 4].sum((-1, -2)) == env.lake.n_water)
     assert replay.bytes_per_transition() < 2000
 
 
 def test_replay_rebuilds_map_frame_observations():
-    env = make_env("algae", agents=2, num_envs=2, max_steps=4, seed=0, view="map")
+    env = make_env("algae", agents=2, num_envs=2, max_steps=4, seed=0, view="map", trail=0)
     replay = make_replay(env, AlgoConfig(batch_size=8, buffer_size=100))
-    net = make_qnet(env, ModelConfig(view="map", convs=[[16, 5, 1], [32, 3, 2], [32, 3, 2]]))
+    net = make_qnet(env, ModelConfig(view="map", trail=0, convs=[[16, 5, 1], [32, 3, 2], [32, 3, 2]]))
     replay.extend(env.rollout(4, make_fleet_policy(net), break_when_any_done=False))
     batch = replay.sample()
     assert batch["observation"].shape == (8, 5, 58, 38)
     assert torch.all(batch["observation"][:, 4] == env.lake.nav.float())
+    assert torch.all(batch["observation"][:, 3].sum((-1, -2)) == 1)  # the paper's 'own' channel
 
 
 def test_loss_updates_priorities_and_target_moves():
@@ -133,4 +134,4 @@ def test_replay_stores_n_step_transitions():
     assert batch["steps_to_next_obs"].reshape(2, 6, 2)[0, :, 0].tolist() == [3, 3, 3, 3, 2, 1]
     # The bootstrap state of step 0 is the state after step 2.
     shared = replay.missions.storage[batch["slot"][0:1]]
-    assert torch.equal(shared["next", "positions"][0].long(), data["next", "agents", "position"][0, 2])
+    assert torch.equal(shared["next", "track"][0, :, 0].long(), data["next", "agents", "position"][0, 2])

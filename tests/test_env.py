@@ -30,17 +30,36 @@ def test_centred_view_is_the_map_view_shifted():
     """Every channel of the centred frame is the map frame moved so the agent sits at (H-1, W-1)."""
     env = make_env("algae", agents=3, num_envs=3, seed=4)
     td = env.rollout(7, random_fleet_policy(), break_when_any_done=False)[:, -1]["next"]
-    pos = td["agents", "position"]
-    frame = build_observation(env.lake, td["model_mu"], td["model_sigma"], pos, view="map")
+    pos, track = td["agents", "position"], td["agents", "track"]
+    frame = build_observation(env.lake, td["model_mu"], td["model_sigma"], track, view="map")
     (h, w), obs = env.lake.shape, td["agents", "observation"]
     for b in range(3):
         for i in range(3):
             r, c = pos[b, i].tolist()
-            window = obs[b, i, :, h - 1 - r:2 * h - 1 - r, w - 1 - c:2 * w - 1 - c]
-            assert torch.equal(window, frame[b, i])
-            assert obs[b, i].sum() == window.sum()  # nothing outside the map's window
-    one = build_observation(env.lake, td["model_mu"], td["model_sigma"], pos, torch.tensor([2, 0, 1]))
+            rows, cols = slice(h - 1 - r, 2 * h - 1 - r), slice(w - 1 - c, 2 * w - 1 - c)
+            assert torch.equal(obs[b, i, :, rows, cols], frame[b, i])
+            rest = obs[b, i].clone()
+            rest[:, rows, cols] = 0
+            assert not rest.any()  # nothing outside the map's window
+    one = build_observation(env.lake, td["model_mu"], td["model_sigma"], track, torch.tensor([2, 0, 1]))
     assert torch.equal(one, obs[torch.arange(3), torch.tensor([2, 0, 1])])
+
+
+def test_trail_shows_the_recent_path_fading():
+    env = make_env("algae", agents=2, num_envs=2, seed=0, trail=3)
+    td = env.rollout(5, random_fleet_policy(), break_when_any_done=False)
+    track, pos = td[:, -1]["next", "agents", "track"], td["next", "agents", "position"]
+    assert torch.equal(track[:, :, :4], torch.stack([pos[:, -1 - k] for k in range(4)], 2))
+    (h, w), own = env.lake.shape, td[:, -1]["next", "agents", "observation"][:, :, 3]
+    for b in range(2):
+        for i in range(2):
+            seen = {}
+            for k in range(3, -1, -1):  # a revisited cell keeps its most recent value
+                r, c = (track[b, i, k] - track[b, i, 0]).tolist()
+                seen[(r, c)] = 1 - k / 4
+            for (r, c), value in seen.items():
+                assert own[b, i, h - 1 + r, w - 1 + c] == value
+            assert (own[b, i] > 0).sum() == len(seen)
 
 
 def test_safe_consensus_never_collides():

@@ -4,6 +4,7 @@ defaults:
   - model_schema
 name: paper
 view: map
+trail: 0
 convs: [[64, 3, 1], [32, 3, 1], [16, 3, 1]]
 hidden: [512, 256, 256, 256]
 head: 64
