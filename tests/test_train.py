@@ -104,6 +104,12 @@ def test_mismatched_checkpoint_fails_clearly(smoke_run):
         load_policy(smoke_run, wrong_map)
 
 
+def test_policy_needs_the_observations_it_was_trained_on(smoke_run):
+    for env in (make_env("algae", agents=3, num_envs=2, trail=0), make_env("algae", agents=3, num_envs=2, view="map")):
+        with pytest.raises(checkpoint.CheckpointError, match="trained on observations"):
+            load_policy(smoke_run, env)
+
+
 @pytest.mark.parametrize("override, key", [
     ("agents=0", "agents"), ("algo.lr=-1", "algo.lr"), ("reward=foo", "reward"),
     ("algo.gamma=2", "algo.gamma"), ("algo.typo=1", "typo"),
