@@ -1,5 +1,6 @@
 # @package _global_
-# A useful run in ~10-15 minutes on a 2-core CPU: fewer missions, so faster learning rates.
+# A useful run in ~15 minutes on a 2-core CPU: fewer missions, so faster learning rates and
+# 3-step targets (README, "Learning").
 experiment:
   name: quick
   episodes: 1200
@@ -10,3 +11,4 @@ algo:
   learning_starts: 50
   lr: 5.0e-4
   tau: 0.005
+  n_steps: 3
