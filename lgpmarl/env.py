@@ -174,7 +174,6 @@ class IPPEnv(EnvBase):
         self._set_seed(seed)
         h, w = self.lake.shape
         n = agents
-        self.positions = torch.zeros(b, n, 2, dtype=torch.long, device=device)
         self.track = torch.zeros(b, n, trail + 1, 2, dtype=torch.long, device=device)  # now, 1, ..., L steps ago
         self.fields = torch.zeros(b, h, w, device=device)
         self.truth = torch.zeros(b, self.lake.n_water, device=device)  # the field on water cells
@@ -222,6 +221,11 @@ class IPPEnv(EnvBase):
     def reward_keys(self):  # noqa: D102
         return [("agents", "reward")]
 
+    @property
+    def positions(self) -> torch.Tensor:
+        """(B, N, 2) current cells of the fleet: the head of the track (a view, writable)."""
+        return self.track[:, :, 0]
+
     # ------------------------------------------------------------------ seeding
     def _set_seed(self, seed: int | None) -> None:
         self.rng.manual_seed(int(seed) if seed is not None else torch.seed() % 2**63)
@@ -237,8 +241,7 @@ class IPPEnv(EnvBase):
             fields = make_fields(self.benchmark, self.lake, k, self.rng).to(dev)
             self.fields[idx] = fields
             self.truth[idx] = fields[:, self.lake.water[:, 0], self.lake.water[:, 1]]
-            self.positions[idx] = self._start_cells(k)
-            self.track[idx] = self.positions[idx, :, None]
+            self.track[idx] = self._start_cells(k)[:, :, None]
             self.steps[idx] = 0
             self.distance[idx] = 0.0
             self.collisions[idx] = 0
@@ -271,7 +274,6 @@ class IPPEnv(EnvBase):
         step_len = MOVES.to(self.device)[action].float().norm(dim=-1)
         self.distance += torch.where(valid, step_len, 0.0)
         self.collisions += (~valid).long()
-        self.positions = new_pos
         self.track = torch.cat((new_pos[:, :, None], self.track[:, :, :-1]), 2)
         self.steps += 1
         self.model.observe(new_pos, self._sample(new_pos))
