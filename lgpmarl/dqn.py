@@ -81,11 +81,18 @@ def trained_observation(cfg: dict) -> dict:
 def load_policy(path, env: IPPEnv) -> tuple[TensorDictSequential, dict]:
     """Greedy fleet policy from a checkpoint (file or run dir) for ``env``, any fleet size.
 
+    Returns the policy and the checkpoint's config; see ``policy_from_state``.
+    """
+    return policy_from_state(checkpoint.load(path, map_location=env.device), env, path)
+
+
+def policy_from_state(state: dict, env: IPPEnv, path="checkpoint") -> tuple[TensorDictSequential, dict]:
+    """Greedy fleet policy from a loaded checkpoint ``state`` (``path`` names it in errors).
+
     The network is egocentric and shared, so a policy trained with N agents runs with any other N;
     ``env`` must give the observations it was trained on (``trained_observation``).
     Returns the policy and the checkpoint's config.
     """
-    state = checkpoint.load(path, map_location=env.device)
     cfg = state["config"]
     seen = trained_observation(cfg)
     gives = {"view": env.view, "trail": env.trail}

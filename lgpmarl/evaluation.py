@@ -211,7 +211,7 @@ def evaluate(cfg) -> dict:
     """
     from lgpmarl.checkpoint import load
     from lgpmarl.config import kernel_config, resolve_device
-    from lgpmarl.dqn import load_policy, trained_observation
+    from lgpmarl.dqn import policy_from_state, trained_observation
     from lgpmarl.lake import make_lake
     from lgpmarl.planners import make_planner
 
@@ -229,11 +229,12 @@ def evaluate(cfg) -> dict:
     policies = {}
     if "dqn" in cfg.planners:
         for path in cfg.checkpoints:
-            trained = load(path, map_location="cpu")["config"]
+            state = load(path, map_location=device)
+            trained = state["config"]
             # A policy runs on the model it was trained with (its GP settings, its observation frame).
             kernel = kernel_config(trained["gp"]) if "gp" in trained else None
             env = env_for("local", kernel, **trained_observation(trained))
-            policy, _ = load_policy(path, env)
+            policy, _ = policy_from_state(state, env, path)
             label = "D-DQL" if len(cfg.checkpoints) == 1 else f"D-DQL ({Path(path).name})"
             policies[label] = (policy, env)
     for p in cfg.planners:
