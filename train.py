@@ -32,7 +32,7 @@ def make_envs(cfg: config.TrainConfig, device: torch.device) -> tuple[IPPEnv, IP
     lake = make_lake(cfg.benchmark.map, device=device)
     common = dict(benchmark=cfg.benchmark.name, agents=cfg.agents, reward=cfg.reward.kind, lake=lake,
                   max_steps=cfg.benchmark.max_steps, kernel=config.kernel_config(cfg.gp), view=cfg.model.view,
-                  trail=cfg.model.trail, device=device)
+                  trail=cfg.model.trail, coverage=cfg.model.coverage, device=device)
     train_env = IPPEnv(num_envs=cfg.algo.num_envs, seed=cfg.seed, **common)
     eval_env = IPPEnv(num_envs=cfg.experiment.eval_episodes, seed=TRAIN_EVAL_SEED + cfg.seed, **common)
     return train_env, eval_env

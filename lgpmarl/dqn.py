@@ -60,7 +60,7 @@ def make_target_updater(loss: DQNLoss, algo: AlgoConfig) -> SoftUpdate:
 def make_replay(env: IPPEnv, algo: AlgoConfig, seed: int = 0) -> FleetReplay:
     return FleetReplay(env.lake, env.n_agents, algo.buffer_size, algo.batch_size, algo.alpha, algo.beta,
                        algo.priority_eps, device=env.device, seed=seed + 104729, view=env.view,
-                       n_steps=algo.n_steps, gamma=algo.gamma)
+                       n_steps=algo.n_steps, gamma=algo.gamma, coverage=env.coverage)
 
 
 def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int) -> Collector:
@@ -71,11 +71,12 @@ def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int)
 
 
 def trained_observation(cfg: dict) -> dict:
-    """The observation settings (``view``, ``trail``) a checkpoint's network was trained on.
+    """The observation settings (``view``, ``trail``, ``coverage``) a checkpoint's network was trained on.
 
     Checkpoints from before these settings existed saw the paper's observation.
     """
-    return {"view": cfg["model"].get("view", "map"), "trail": cfg["model"].get("trail", 0)}
+    model = cfg["model"]
+    return {"view": model.get("view", "map"), "trail": model.get("trail", 0), "coverage": model.get("coverage", False)}
 
 
 def load_policy(path, env: IPPEnv) -> tuple[TensorDictSequential, dict]:
@@ -95,7 +96,7 @@ def policy_from_state(state: dict, env: IPPEnv, path="checkpoint") -> tuple[Tens
     """
     cfg = state["config"]
     seen = trained_observation(cfg)
-    gives = {"view": env.view, "trail": env.trail}
+    gives = {"view": env.view, "trail": env.trail, "coverage": env.coverage}
     if gives != seen:
         raise checkpoint.CheckpointError(f"checkpoint {path} was trained on observations {seen}, "
                                          f"the environment gives {gives}")

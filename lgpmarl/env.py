@@ -37,15 +37,19 @@ def on_water(lake: Lake, cells: torch.Tensor) -> torch.Tensor:
     return inside & lake.nav[r, c]
 
 
-def observation_shape(lake: Lake, view: str = "centred") -> tuple[int, int, int]:
-    """(C, H, W) of one agent's observation: the map's frame, or a (2H-1, 2W-1) frame centred on the agent."""
+def observation_shape(lake: Lake, view: str = "centred", coverage: bool = False) -> tuple[int, int, int]:
+    """(C, H, W) of one agent's observation: the map's frame, or a (2H-1, 2W-1) frame centred on the agent.
+
+    C is the paper's 5 channels, plus one when the fleet's coverage is shown.
+    """
     h, w = lake.shape
-    return (N_CHANNELS, h, w) if view == "map" else (N_CHANNELS, 2 * h - 1, 2 * w - 1)
+    c = N_CHANNELS + int(coverage)
+    return (c, h, w) if view == "map" else (c, 2 * h - 1, 2 * w - 1)
 
 
 def build_observation(
     lake: Lake, mu: torch.Tensor, sigma: torch.Tensor, track: torch.Tensor, agent: torch.Tensor | None = None,
-    view: str = "centred",
+    view: str = "centred", gap: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Egocentric observations from per-water-cell model values.
 
@@ -59,10 +63,12 @@ def build_observation(
             "centred" shifts every channel so the agent sits at the centre of a (2H-1, 2W-1) frame
             (cells beyond the map read 0, so the whole lake stays in view from any cell), which
             lets a convolutional network relate moves to what lies around the agent.
+        gap: optional (M, n_water) distance from each water cell to the mission's nearest
+            sample: drawn as a sixth channel, gap / (2r) clipped to [0, 1] (2r: a local GP's reach).
 
     Returns:
-        (M, 5, H', W') or (M, N, 5, H', W') float32: clip(mu, 0, 1), sigma, the other agents, the
-        agent itself (and its fading path), the navigation map.
+        (M, C, H', W') or (M, N, C, H', W') float32: clip(mu, 0, 1), sigma, the other agents, the
+        agent itself (and its fading path), the navigation map (C = 5), and the scaled gap (C = 6).
 
     Every channel is scattered straight into its frame: only water cells and vehicles are written.
     """
@@ -72,7 +78,7 @@ def build_observation(
     positions = track[:, :, 0]
     m, n, length = track.shape[:3]
     h, w = lake.shape
-    _, fh, fw = observation_shape(lake, view)
+    channels, fh, fw = observation_shape(lake, view, gap is not None)
     dev = positions.device
     if agent is None:  # every agent observes: O = M * N observers
         mission = torch.arange(m, device=dev).repeat_interleave(n)
@@ -85,7 +91,7 @@ def build_observation(
     flat = lambda cells: origin[:, None] + cells[..., 0] * fw + cells[..., 1]  # noqa: E731  (O, K) frame indices
     water = flat(lake.water[None])  # (O, n_water)
     fleet = flat(positions[mission])  # (O, N)
-    frame = torch.zeros(mission.shape[0], N_CHANNELS, fh * fw, device=dev)
+    frame = torch.zeros(mission.shape[0], channels, fh * fw, device=dev)
     # A fitted output scale > 1 can push sigma above 1: both channels are clipped to [0, 1].
     frame[:, 0].scatter_(1, water, mu[mission].float().clamp(0, 1))
     frame[:, 1].scatter_(1, water, sigma[mission].float().clamp(0, 1))
@@ -94,8 +100,10 @@ def build_observation(
     fade = 1.0 - torch.arange(length, device=dev) / length  # 1 now, 1/(L+1) L steps ago; revisits keep the max
     frame[:, 3].scatter_reduce_(1, flat(track[mission, observer]), fade.expand(me.shape[0], -1), "amax")
     frame[:, 4].scatter_(1, water, 1.0)
+    if gap is not None:
+        frame[:, 5].scatter_(1, water, (gap[mission].float() / (2 * RADIUS)).clamp(0, 1))
     shape = (m, n) if agent is None else (m,)
-    return frame.reshape(*shape, N_CHANNELS, fh, fw)
+    return frame.reshape(*shape, channels, fh, fw)
 
 
 class IPPEnv(EnvBase):
@@ -114,6 +122,10 @@ class IPPEnv(EnvBase):
         view: observation frame, "centred" on each agent (default) or "map" (the paper's).
         trail: past steps of its own path an agent sees in its 'own' channel (default 10; 0: its
             position only, the paper's observation).
+        coverage: add a sixth channel, how far each water cell lies from the mission's samples
+            (in units of 2r, clipped to 1). The fitted sigma does not show it: a local GP that has
+            seen only zeros fits its output scale to its floor, so sigma falls over its whole area
+            after one sample.
         device, seed: torch device and the seed of the missions.
     """
 
@@ -132,6 +144,7 @@ class IPPEnv(EnvBase):
         model: str = "local",
         view: str = "centred",
         trail: int = 10,
+        coverage: bool = False,
         device: torch.device | str = "cpu",
         seed: int = 0,
     ):
@@ -164,7 +177,7 @@ class IPPEnv(EnvBase):
                              f"({r}, {c}): a vehicle there could never move")
         self.benchmark, self.n_agents, self.reward_kind = benchmark, agents, reward
         self.max_steps, self.max_collisions = max_steps, max_collisions
-        self.model_kind, self.view, self.trail = model, view, trail
+        self.model_kind, self.view, self.trail, self.coverage = model, view, trail, bool(coverage)
         b = num_envs
         if model == "local":
             self.model = LocalGPs(self.lake, b, kernel or KernelConfig())
@@ -177,21 +190,22 @@ class IPPEnv(EnvBase):
         self.track = torch.zeros(b, n, trail + 1, 2, dtype=torch.long, device=device)  # now, 1, ..., L steps ago
         self.fields = torch.zeros(b, h, w, device=device)
         self.truth = torch.zeros(b, self.lake.n_water, device=device)  # the field on water cells
+        self.gap = torch.zeros(b, self.lake.n_water, device=device)  # distance to the nearest sample
         self.steps = torch.zeros(b, dtype=torch.long, device=device)
         self.distance = torch.zeros(b, n, device=device)
         self.collisions = torch.zeros(b, n, dtype=torch.long, device=device)
         self._make_specs()
         # Influence areas: water cells within r of an agent's cell, via a (H, W, n_water) lookup.
-        d = torch.cdist(self.lake.water.float(), self.lake.water.float())
-        self._influence = d <= RADIUS  # (n_water, n_water)
+        self._distance = torch.cdist(self.lake.water.float(), self.lake.water.float())  # (n_water, n_water)
+        self._influence = self._distance <= RADIUS
 
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
         b, n, (h, w), dev = self.batch_size[0], self.n_agents, self.lake.shape, self.device
         nw = self.lake.n_water
         agents_obs = Composite(
-            observation=Bounded(0.0, 1.0, (b, n, *observation_shape(self.lake, self.view)), dtype=torch.float32,
-                                device=dev),
+            observation=Bounded(0.0, 1.0, (b, n, *observation_shape(self.lake, self.view, self.coverage)),
+                                dtype=torch.float32, device=dev),
             action_mask=Binary(n=8, shape=(b, n, 8), dtype=torch.bool, device=dev),
             position=Bounded(0, max(h, w) - 1, (b, n, 2), dtype=torch.long, device=dev),
             track=Bounded(0, max(h, w) - 1, (b, n, self.trail + 1, 2), dtype=torch.long, device=dev),
@@ -204,6 +218,7 @@ class IPPEnv(EnvBase):
             agents=agents_obs,
             model_mu=Unbounded((b, nw), device=dev),
             model_sigma=Unbounded((b, nw), device=dev),
+            sample_gap=Unbounded((b, nw), device=dev),
             nsor=Unbounded((b, 1), device=dev),
             step=Bounded(0, self.max_steps, (b, 1), dtype=torch.long, device=dev),
             shape=(b,),
@@ -245,6 +260,8 @@ class IPPEnv(EnvBase):
             self.steps[idx] = 0
             self.distance[idx] = 0.0
             self.collisions[idx] = 0
+            self.gap[idx] = float("inf")
+            self._cover(self.positions, mask)
             self.model.reset(mask)
             self.model.observe(self.positions, self._sample(self.positions), mask[:, None].expand(-1, self.n_agents))
         false = torch.zeros(b, 1, dtype=torch.bool, device=dev)
@@ -262,6 +279,12 @@ class IPPEnv(EnvBase):
         cell = order[:, zone, slot]  # (k, N): distinct within a zone because slots differ
         return zones[zone[None].expand(k, -1), cell]
 
+    def _cover(self, positions: torch.Tensor, missions: torch.Tensor | None = None) -> None:
+        """Update the distance to the nearest sample with samples at ``positions`` (B, N, 2)."""
+        cell = self.lake.cell_index[positions[..., 0], positions[..., 1]]
+        new = torch.minimum(self.gap, self._distance[cell].amin(1))  # (B, n_water)
+        self.gap = new if missions is None else torch.where(missions[:, None], new, self.gap)
+
     def _sample(self, positions: torch.Tensor) -> torch.Tensor:
         b = torch.arange(positions.shape[0], device=self.device)[:, None]
         return self.fields[b, positions[..., 0], positions[..., 1]]
@@ -276,6 +299,7 @@ class IPPEnv(EnvBase):
         self.collisions += (~valid).long()
         self.track = torch.cat((new_pos[:, :, None], self.track[:, :, :-1]), 2)
         self.steps += 1
+        self._cover(new_pos)
         self.model.observe(new_pos, self._sample(new_pos))
         delta = (self.model.mu - old_mu) if self.reward_kind == "mu" else (self.model.sigma - old_sigma)
         reward = self.compute_reward(delta.abs(), new_pos, valid)
@@ -331,7 +355,8 @@ class IPPEnv(EnvBase):
     def _observe(self) -> TensorDict:
         b, n = self.batch_size[0], self.n_agents
         targets = move_targets(self.positions)
-        obs = build_observation(self.lake, self.model.mu, self.model.sigma, self.track, view=self.view)
+        obs = build_observation(self.lake, self.model.mu, self.model.sigma, self.track, view=self.view,
+                                gap=self.gap if self.coverage else None)
         agents = TensorDict(
             observation=obs,
             action_mask=on_water(self.lake, targets),
@@ -345,7 +370,7 @@ class IPPEnv(EnvBase):
         )
         return TensorDict(
             agents=agents, model_mu=self.model.mu.clone(), model_sigma=self.model.sigma.clone(),
-            nsor=self.nsor()[:, None], step=self.steps[:, None].clone(), batch_size=(b,), device=self.device,
+            sample_gap=self.gap.clone(), nsor=self.nsor()[:, None], step=self.steps[:, None].clone(), batch_size=(b,), device=self.device,
         )
 
     def nsor(self) -> torch.Tensor:

@@ -19,9 +19,11 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictPrioritizedR
 from torchrl.envs import Transform
 
 from lgpmarl.env import build_observation
+from lgpmarl.gp.local import RADIUS
 from lgpmarl.lake import Lake
 
 QUANT = 255.0
+GAP_SCALE = 2 * RADIUS  # the observation clips the distance to the nearest sample at 2r
 
 
 def quantise(x: torch.Tensor) -> torch.Tensor:
@@ -60,9 +62,9 @@ def n_step_returns(reward: torch.Tensor, done: torch.Tensor, n: int, gamma: floa
 class RebuildObservation(Transform):
     """Replay-buffer transform: compact per-agent transitions -> full observations for DQNLoss."""
 
-    def __init__(self, lake: Lake, missions: ReplayBuffer, view: str):
+    def __init__(self, lake: Lake, missions: ReplayBuffer, view: str, coverage: bool = False):
         super().__init__(in_keys=["slot", "agent"], out_keys=["observation", ("next", "observation")])
-        self.lake, self.missions, self.view = lake, missions, view
+        self.lake, self.missions, self.view, self.coverage = lake, missions, view, coverage
 
     def _call(self, td: TensorDictBase) -> TensorDictBase:
         shared = self.missions.storage[td.get("slot").cpu()].to(td.device)
@@ -76,6 +78,7 @@ class RebuildObservation(Transform):
                 shared.get((*prefix, "track")).long(),
                 agent,
                 self.view,
+                dequantise(shared.get((*prefix, "gap"))) * GAP_SCALE if self.coverage else None,
             )
             td.set((*prefix, "observation"), obs)
         return td
@@ -94,22 +97,23 @@ class FleetReplay:
         batch_size, alpha, beta, eps: prioritised sampling settings.
         device: where sampled batches go.
         seed: seed of the sampling generator.
-        view: the env's observation frame ("centred" or "map").
+        view, coverage: the env's observation frame ("centred" or "map") and whether it shows the
+            fleet's coverage (then stored per mission-step).
         n_steps, gamma: transitions are stored with n-step returns; the loss discounts its
             bootstrap by gamma ** ``steps_to_next_obs``.
     """
 
     def __init__(self, lake: Lake, agents: int, capacity: int, batch_size: int, alpha: float,
                  beta: float, eps: float, device: torch.device | str = "cpu", seed: int = 0,
-                 view: str = "centred", n_steps: int = 1, gamma: float = 0.99):
-        self.agents, self.n_steps, self.gamma = agents, n_steps, gamma
+                 view: str = "centred", n_steps: int = 1, gamma: float = 0.99, coverage: bool = False):
+        self.agents, self.n_steps, self.gamma, self.coverage = agents, n_steps, gamma, coverage
         # A dedicated generator: its state is checkpointed, so a resumed run samples the same batches.
         self.generator = torch.Generator().manual_seed(seed)
         self.missions = ReplayBuffer(storage=LazyTensorStorage(math.ceil(capacity / agents), device="cpu"))
         self.buffer = TensorDictPrioritizedReplayBuffer(
             alpha=alpha, beta=beta, eps=eps, priority_key="td_error",
             storage=LazyTensorStorage(capacity, device="cpu"), batch_size=batch_size,
-            transform=RebuildObservation(lake.to("cpu"), self.missions, view), generator=self.generator,
+            transform=RebuildObservation(lake.to("cpu"), self.missions, view, coverage), generator=self.generator,
         )
         self.device = torch.device(device)
 
@@ -128,15 +132,8 @@ class FleetReplay:
         data, nxt = data.reshape(-1), nxt.reshape(-1)
         ret, steps = ret.reshape(-1, *ret.shape[-2:]), steps.reshape(-1)
         m, n = data.shape[0], self.agents
-        shared = TensorDict(
-            mu=quantise(data.get("model_mu")), sigma=quantise(data.get("model_sigma")),
-            track=data.get(("agents", "track")).to(torch.int16),
-            next=TensorDict(
-                mu=quantise(nxt.get("model_mu")), sigma=quantise(nxt.get("model_sigma")),
-                track=nxt.get(("agents", "track")).to(torch.int16), batch_size=[m],
-            ),
-            batch_size=[m],
-        )
+        shared = TensorDict({**self._shared(data), "next": TensorDict(self._shared(nxt), batch_size=[m])},
+                            batch_size=[m])
         slot = self.missions.extend(shared)
         slot = torch.as_tensor(slot).reshape(m, 1).expand(m, n)
         done = nxt.get("done").reshape(m, 1, 1).expand(m, n, 1)
@@ -154,6 +151,14 @@ class FleetReplay:
         ).reshape(-1)
         self.buffer.extend(agent_td)
         return agent_td.shape[0]
+
+    def _shared(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
+        """What all agents of a mission-step share, compact: the model maps, the tracks (the gaps)."""
+        shared = dict(mu=quantise(td.get("model_mu")), sigma=quantise(td.get("model_sigma")),
+                      track=td.get(("agents", "track")).to(torch.int16))
+        if self.coverage:  # only the clipped range of the distance to the samples reaches the network
+            shared["gap"] = quantise(td.get("sample_gap") / GAP_SCALE)
+        return shared
 
     def sample(self) -> TensorDictBase:
         return self.buffer.sample().to(self.device)

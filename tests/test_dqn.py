@@ -50,6 +50,21 @@ def test_replay_rebuilds_map_frame_observations():
     assert torch.all(batch["observation"][:, 3].sum((-1, -2)) == 1)  # the paper's 'own' channel
 
 
+def test_replay_rebuilds_the_coverage_channel():
+    env = make_env("algae", agents=2, num_envs=2, max_steps=5, seed=1, coverage=True)
+    replay = make_replay(env, AlgoConfig(batch_size=64, buffer_size=100))
+    data = env.rollout(5, make_fleet_policy(make_qnet(env, ModelConfig(coverage=True))), break_when_any_done=False)
+    replay.extend(data)
+    batch = replay.sample()
+    assert batch["observation"].shape == (64, 6, 115, 75)
+    step, agent = batch["slot"] % 5, batch["agent"].long()  # slots run mission-major, 5 steps each
+    mission = batch["slot"] // 5
+    for prefix in ((), ("next",)):
+        stored = data[(*prefix, "agents", "observation")][mission, step, agent]
+        # The gap is stored as 8 bits of its clipped range.
+        assert (batch[(*prefix, "observation")] - stored).abs().max() <= 1.0 / 255 + 1e-6
+
+
 def test_loss_updates_priorities_and_target_moves():
     env, algo, net, replay = filled()
     loss_module = make_loss(net, algo)

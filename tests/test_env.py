@@ -6,6 +6,7 @@ from torchrl.envs.utils import check_env_specs
 
 from lgpmarl.consensus import random_fleet_policy
 from lgpmarl.env import MOVES, IPPEnv, build_observation, make_env, on_water
+from lgpmarl.gp.local import RADIUS
 
 
 @pytest.mark.parametrize("benchmark", ["algae", "wqp"])
@@ -60,6 +61,23 @@ def test_trail_shows_the_recent_path_fading():
             for (r, c), value in seen.items():
                 assert own[b, i, h - 1 + r, w - 1 + c] == value
             assert (own[b, i] > 0).sum() == len(seen)
+
+
+def test_coverage_channel_is_the_scaled_distance_to_the_samples():
+    """With ``coverage``, a sixth channel shows gap / 2r, the gap being the distance to the nearest sample."""
+    env = make_env("algae", agents=2, num_envs=2, seed=3, trail=8, coverage=True, view="map")
+    td = env.rollout(6, random_fleet_policy(), break_when_any_done=False)[:, -1]["next"]
+    water = env.lake.water.float()
+    for b in range(2):
+        sampled = td["agents", "track"][b, :, :7].reshape(-1, 2).float()  # every sample: trail 8 >= 6 steps
+        gap = torch.cdist(water, sampled).amin(1)
+        assert torch.allclose(td["sample_gap"][b], gap)
+        for i in range(2):
+            channel = td["agents", "observation"][b, i, 5]
+            expected = torch.zeros_like(channel)
+            expected[env.lake.water[:, 0], env.lake.water[:, 1]] = (gap / (2 * RADIUS)).clamp(0, 1)
+            assert torch.allclose(channel, expected)
+    assert make_env("algae", agents=2, num_envs=2).reset()["agents", "observation"].shape[-3] == 5
 
 
 def test_safe_consensus_never_collides():

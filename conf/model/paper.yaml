@@ -5,6 +5,7 @@ defaults:
 name: paper
 view: map
 trail: 0
+coverage: false
 convs: [[64, 3, 1], [32, 3, 1], [16, 3, 1]]
 hidden: [512, 256, 256, 256]
 head: 64
