@@ -68,8 +68,8 @@ class ModelConfig:
     name: str = "lean"  # label of the network preset
     view: str = "centred"  # observation frame: "centred" on the agent or "map" (the paper's)
     trail: int = 10  # past steps of its own path an agent sees (0: its position only, the paper's)
-    coverage: bool = False  # a sixth channel: distance to the nearest sample (not in the paper)
-    convs: list[list[int]] = field(default_factory=lambda: [[16, 5, 2], [32, 3, 2], [32, 3, 2]])  # (out, kernel, stride)
+    coverage: bool = True  # a sixth channel: distance to the nearest sample (not in the paper)
+    convs: list[list[int]] = field(default_factory=lambda: [[16, 4, 4], [32, 3, 2], [32, 3, 1]])  # (out, kernel, stride)
     hidden: list[int] = field(default_factory=lambda: [256, 256, 256])  # fully connected widths
     head: int = 64  # width of the value and advantage heads
 

@@ -122,7 +122,7 @@ class IPPEnv(EnvBase):
         view: observation frame, "centred" on each agent (default) or "map" (the paper's).
         trail: past steps of its own path an agent sees in its 'own' channel (default 10; 0: its
             position only, the paper's observation).
-        coverage: add a sixth channel, how far each water cell lies from the mission's samples
+        coverage: add a sixth channel (default; False: the paper's five), how far each water cell lies from the mission's samples
             (in units of 2r, clipped to 1). The fitted sigma does not show it: a local GP that has
             seen only zeros fits its output scale to its floor, so sigma falls over its whole area
             after one sample.
@@ -144,7 +144,7 @@ class IPPEnv(EnvBase):
         model: str = "local",
         view: str = "centred",
         trail: int = 10,
-        coverage: bool = False,
+        coverage: bool = True,
         device: torch.device | str = "cpu",
         seed: int = 0,
     ):

@@ -12,7 +12,7 @@ from torch import nn
 class NetConfig:
     """Sizes of the dueling CNN. Conv layers are (out_channels, kernel, stride), no padding."""
 
-    convs: tuple[tuple[int, int, int], ...] = ((16, 5, 1), (32, 3, 2), (32, 3, 2))
+    convs: tuple[tuple[int, int, int], ...] = ((16, 4, 4), (32, 3, 2), (32, 3, 1))
     hidden: tuple[int, ...] = (256, 256, 256)
     head: int = 64
 

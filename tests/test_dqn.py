@@ -30,8 +30,8 @@ def test_replay_stores_every_agent_and_rebuilds_observations():
     env, algo, net, replay = filled()
     assert len(replay) == 4 * 6 * 3
     batch = replay.sample()
-    assert batch["observation"].shape == (16, 5, 115, 75)
-    assert batch["next", "observation"].shape == (16, 5, 115, 75)
+    assert batch["observation"].shape == (16, 6, 115, 75)
+    assert batch["next", "observation"].shape == (16, 6, 115, 75)
     # Centred: the agent at the centre (its fading path around it), the whole lake in view.
     own = batch["observation"][:, 3]
     assert torch.all(own[:, 57, 37] == 1) and torch.all((own == 1).sum((-1, -2)) == 1)
@@ -40,9 +40,9 @@ def test_replay_stores_every_agent_and_rebuilds_observations():
 
 
 def test_replay_rebuilds_map_frame_observations():
-    env = make_env("algae", agents=2, num_envs=2, max_steps=4, seed=0, view="map", trail=0)
+    env = make_env("algae", agents=2, num_envs=2, max_steps=4, seed=0, view="map", trail=0, coverage=False)
     replay = make_replay(env, AlgoConfig(batch_size=8, buffer_size=100))
-    net = make_qnet(env, ModelConfig(view="map", trail=0, convs=[[16, 5, 1], [32, 3, 2], [32, 3, 2]]))
+    net = make_qnet(env, ModelConfig(view="map", trail=0, coverage=False, convs=[[16, 5, 1], [32, 3, 2], [32, 3, 2]]))
     replay.extend(env.rollout(4, make_fleet_policy(net), break_when_any_done=False))
     batch = replay.sample()
     assert batch["observation"].shape == (8, 5, 58, 38)

@@ -15,12 +15,12 @@ def test_check_env_specs(benchmark, agents):
     env = make_env(benchmark, agents=agents, num_envs=2, max_steps=5)
     check_env_specs(env)
     td = env.reset()
-    assert td["agents", "observation"].shape == (2, agents, 5, 115, 75)
+    assert td["agents", "observation"].shape == (2, agents, 6, 115, 75)
     assert td["agents"].batch_size == (2, agents)
 
 
 def test_map_view_keeps_the_map_frame():
-    env = make_env("wqp", agents=2, num_envs=2, max_steps=5, view="map")
+    env = make_env("wqp", agents=2, num_envs=2, max_steps=5, view="map", coverage=False)
     check_env_specs(env)
     obs = env.reset()["agents", "observation"]
     assert obs.shape == (2, 2, 5, 58, 38)
@@ -32,7 +32,7 @@ def test_centred_view_is_the_map_view_shifted():
     env = make_env("algae", agents=3, num_envs=3, seed=4)
     td = env.rollout(7, random_fleet_policy(), break_when_any_done=False)[:, -1]["next"]
     pos, track = td["agents", "position"], td["agents", "track"]
-    frame = build_observation(env.lake, td["model_mu"], td["model_sigma"], track, view="map")
+    frame = build_observation(env.lake, td["model_mu"], td["model_sigma"], track, view="map", gap=td["sample_gap"])
     (h, w), obs = env.lake.shape, td["agents", "observation"]
     for b in range(3):
         for i in range(3):
@@ -42,7 +42,8 @@ def test_centred_view_is_the_map_view_shifted():
             rest = obs[b, i].clone()
             rest[:, rows, cols] = 0
             assert not rest.any()  # nothing outside the map's window
-    one = build_observation(env.lake, td["model_mu"], td["model_sigma"], track, torch.tensor([2, 0, 1]))
+    one = build_observation(env.lake, td["model_mu"], td["model_sigma"], track, torch.tensor([2, 0, 1]),
+                            gap=td["sample_gap"])
     assert torch.equal(one, obs[torch.arange(3), torch.tensor([2, 0, 1])])
 
 
@@ -77,7 +78,8 @@ def test_coverage_channel_is_the_scaled_distance_to_the_samples():
             expected = torch.zeros_like(channel)
             expected[env.lake.water[:, 0], env.lake.water[:, 1]] = (gap / (2 * RADIUS)).clamp(0, 1)
             assert torch.allclose(channel, expected)
-    assert make_env("algae", agents=2, num_envs=2).reset()["agents", "observation"].shape[-3] == 5
+    paper = make_env("algae", agents=2, num_envs=2, coverage=False)
+    assert paper.reset()["agents", "observation"].shape[-3] == 5
 
 
 def test_safe_consensus_never_collides():

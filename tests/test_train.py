@@ -105,7 +105,8 @@ def test_mismatched_checkpoint_fails_clearly(smoke_run):
 
 
 def test_policy_needs_the_observations_it_was_trained_on(smoke_run):
-    for env in (make_env("algae", agents=3, num_envs=2, trail=0), make_env("algae", agents=3, num_envs=2, view="map")):
+    kinds = ({"trail": 0}, {"view": "map"}, {"coverage": False})
+    for env in (make_env("algae", agents=3, num_envs=2, **kind) for kind in kinds):
         with pytest.raises(checkpoint.CheckpointError, match="trained on observations"):
             load_policy(smoke_run, env)
 

@@ -1,9 +1,9 @@
 # @package _global_
-# A useful run in ~15 minutes on a 2-core CPU: fewer missions, so faster learning rates and
-# 3-step targets (README, "Learning").
+# A useful run in ~13 minutes of training on a 2-core CPU: 2 000 missions (a fifth of the paper's),
+# so faster learning rates and 3-step targets (README, "Learning").
 experiment:
   name: quick
-  episodes: 1200
+  episodes: 2000
   eval_every: 200
   eval_episodes: 50
   stop_after: null  # end the session early (time-boxed jobs); resume continues

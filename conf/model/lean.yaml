@@ -5,7 +5,7 @@ defaults:
 name: lean
 view: centred                                 # every channel shifted so the agent sits at the centre
 trail: 10                                     # the last 10 steps of its own path, fading
-coverage: false                               # a sixth channel: distance to the fleet's samples
-convs: [[16, 5, 2], [32, 3, 2], [32, 3, 2]]  # [out_channels, kernel, stride]
+coverage: true                                # a sixth channel: distance to the fleet's samples
+convs: [[16, 4, 4], [32, 3, 2], [32, 3, 1]]  # [out_channels, kernel, stride]: a 4x4 patch stem
 hidden: [256, 256, 256]                       # fully connected widths
 head: 64                                      # value / advantage head width
