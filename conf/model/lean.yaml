@@ -1,5 +1,6 @@
-# Agent-centred observations and a strided encoder: learns where the paper's set-up does not
-# within a quick run, at the cost per update of a 58x38 map-frame encoder (README, "Learning").
+# Agent-centred observations with a trail and a coverage channel, and a patch-stem encoder: learns
+# within a quick run where the paper's set-up does not, at half the cost per update of the paper's
+# frame with a 5x5 stem (README, "Learning").
 defaults:
   - model_schema
 name: lean
