@@ -1,6 +1,6 @@
 # Agent-centred observations with a trail and a coverage channel, and a patch-stem encoder: learns
-# within a quick run where the paper's set-up does not, at half the cost per update of the paper's
-# frame with a 5x5 stem (README, "Learning").
+# within a quick run where the paper's set-up does not; the 4x4 stride-4 stem costs 2.3x less per
+# update than a 5x5 stride-2 one (README, "Learning").
 defaults:
   - model_schema
 name: lean
