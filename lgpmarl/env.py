@@ -122,10 +122,10 @@ class IPPEnv(EnvBase):
         view: observation frame, "centred" on each agent (default) or "map" (the paper's).
         trail: past steps of its own path an agent sees in its 'own' channel (default 10; 0: its
             position only, the paper's observation).
-        coverage: add a sixth channel (default; False: the paper's five), how far each water cell lies from the mission's samples
-            (in units of 2r, clipped to 1). The fitted sigma does not show it: a local GP that has
-            seen only zeros fits its output scale to its floor, so sigma falls over its whole area
-            after one sample.
+        coverage: add a sixth channel (default; False gives the paper's five): how far each water
+            cell lies from the mission's samples, in units of 2r, clipped to 1. The fitted sigma
+            does not show it: a local GP that has seen only zeros fits its output scale to its
+            floor, so sigma falls over its whole area after one sample.
         device, seed: torch device and the seed of the missions.
     """
 
@@ -195,7 +195,7 @@ class IPPEnv(EnvBase):
         self.distance = torch.zeros(b, n, device=device)
         self.collisions = torch.zeros(b, n, dtype=torch.long, device=device)
         self._make_specs()
-        # Influence areas: water cells within r of an agent's cell, via a (H, W, n_water) lookup.
+        # Distances between water cells: influence areas (within r of an agent) and sample gaps.
         self._distance = torch.cdist(self.lake.water.float(), self.lake.water.float())  # (n_water, n_water)
         self._influence = self._distance <= RADIUS
 
@@ -370,7 +370,8 @@ class IPPEnv(EnvBase):
         )
         return TensorDict(
             agents=agents, model_mu=self.model.mu.clone(), model_sigma=self.model.sigma.clone(),
-            sample_gap=self.gap.clone(), nsor=self.nsor()[:, None], step=self.steps[:, None].clone(), batch_size=(b,), device=self.device,
+            sample_gap=self.gap.clone(), nsor=self.nsor()[:, None], step=self.steps[:, None].clone(),
+            batch_size=(b,), device=self.device,
         )
 
     def nsor(self) -> torch.Tensor:
