@@ -204,6 +204,19 @@ def evaluate_policy(env: IPPEnv, policy, label: str, episodes: int, seed: int) -
 PLANNER_LABELS = {"lmpp": "LMPP", "rwpp": "RWPP", "pso": "EG-PSO"}
 
 
+def checkpoint_labels(paths: list[str]) -> dict[str, str]:
+    """A distinct short name per checkpoint path: the fewest trailing path parts that tell them apart.
+
+    ``[a/run, b/run]`` -> ``{"a/run": "a/run", "b/run": "b/run"}``; ``[x/s0, x/s1]`` -> ``s0``, ``s1``.
+    """
+    parts = {p: Path(p).parts for p in paths}
+    for k in range(1, max((len(v) for v in parts.values()), default=1) + 1):
+        names = {p: "/".join(v[-k:]) for p, v in parts.items()}
+        if len(set(names.values())) == len(set(paths)):
+            return names
+    return {p: p for p in paths}
+
+
 def evaluate(cfg) -> dict:
     """Evaluate every planner (and every checkpoint) of an ``EvalConfig``; write ``cfg.out``.
 
@@ -228,6 +241,7 @@ def evaluate(cfg) -> dict:
     local_env = env_for("local")
     policies = {}
     if "dqn" in cfg.planners:
+        names = checkpoint_labels(cfg.checkpoints)
         for path in cfg.checkpoints:
             state = load(path, map_location=device)
             trained = state["config"]
@@ -235,7 +249,7 @@ def evaluate(cfg) -> dict:
             kernel = kernel_config(trained["gp"]) if "gp" in trained else None
             env = env_for("local", kernel, **trained_observation(trained))
             policy, _ = policy_from_state(state, env, path)
-            label = "D-DQL" if len(cfg.checkpoints) == 1 else f"D-DQL ({Path(path).name})"
+            label = "D-DQL" if len(cfg.checkpoints) == 1 else f"D-DQL ({names[path]})"
             policies[label] = (policy, env)
     for p in cfg.planners:
         if p != "dqn":

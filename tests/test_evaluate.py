@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from lgpmarl.env import IPPEnv
-from lgpmarl.evaluation import TEST_SEED, run_missions
+from lgpmarl.evaluation import TEST_SEED, checkpoint_labels, run_missions
 from lgpmarl.planners import make_planner
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,6 +30,13 @@ def test_every_planner_gets_the_same_missions():
         starts.append(m.td["agents", "position"][:, 0])
     for f, s in zip(fields[1:], starts[1:], strict=True):
         assert torch.equal(f, fields[0]) and torch.equal(s, starts[0])
+
+
+def test_checkpoint_labels_are_distinct_and_short():
+    assert checkpoint_labels(["/x/a/run", "/x/b/run"]) == {"/x/a/run": "a/run", "/x/b/run": "b/run"}
+    assert checkpoint_labels(["/x/s0", "/x/s1"]) == {"/x/s0": "s0", "/x/s1": "s1"}
+    assert checkpoint_labels(["/x/run/checkpoints/best.pt", "/x/run/checkpoints/last.pt"]) == {
+        "/x/run/checkpoints/best.pt": "best.pt", "/x/run/checkpoints/last.pt": "last.pt"}
 
 
 def test_evaluate_end_to_end_writes_every_file(tmp_path):
