@@ -13,6 +13,8 @@ import torch
 FORMAT = "lgpmarl-checkpoint-v1"
 #: Config keys that must match for a checkpoint to be resumed.
 MUST_MATCH = ("model",)
+#: Observation settings added to ``model`` after the first checkpoints: one without them saw the paper's.
+PAPER_OBSERVATION = {"view": "map", "trail": 0, "coverage": False}
 
 
 class CheckpointError(RuntimeError):
@@ -43,7 +45,11 @@ def resolve(path: str | Path, name: str = "last.pt") -> Path:
 
 
 def load(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """Read a checkpoint; a truncated, corrupt or foreign file raises ``CheckpointError``."""
+    """Read a checkpoint; a truncated, corrupt or foreign file raises ``CheckpointError``.
+
+    The observation settings an older checkpoint's ``model`` config lacks are filled in with the
+    paper's (``PAPER_OBSERVATION``), so it resumes and evaluates on the observations it saw.
+    """
     path = resolve(path)
     try:
         state = torch.load(path, map_location=map_location, weights_only=False)
@@ -51,6 +57,9 @@ def load(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str
         raise CheckpointError(f"checkpoint {path} is corrupt or unreadable: {err}") from None
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not an lgpmarl checkpoint (format {FORMAT!r} expected)")
+    model = state.get("config", {}).get("model")
+    if isinstance(model, dict):
+        state["config"]["model"] = {**PAPER_OBSERVATION, **model}
     return state
 
 

@@ -75,8 +75,7 @@ def trained_observation(cfg: dict) -> dict:
 
     Checkpoints from before these settings existed saw the paper's observation.
     """
-    model = cfg["model"]
-    return {"view": model.get("view", "map"), "trail": model.get("trail", 0), "coverage": model.get("coverage", False)}
+    return {key: cfg["model"].get(key, paper) for key, paper in checkpoint.PAPER_OBSERVATION.items()}
 
 
 def load_policy(path, env: IPPEnv) -> tuple[TensorDictSequential, dict]:

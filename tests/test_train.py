@@ -85,6 +85,17 @@ def test_resume_continues_counters_and_schedules_exactly(tmp_path):
     assert episodes == [4.0, 8.0, 12.0]  # the log continues where the killed session stopped
 
 
+def test_checkpoint_from_before_the_observation_settings_reads_as_the_papers(tmp_path, smoke_run):
+    state = checkpoint.load(smoke_run)
+    for key in checkpoint.PAPER_OBSERVATION:
+        del state["config"]["model"][key]
+    checkpoint.save(tmp_path / "old.pt", state)
+    model = checkpoint.load(tmp_path / "old.pt")["config"]["model"]
+    assert {k: model[k] for k in checkpoint.PAPER_OBSERVATION} == {"view": "map", "trail": 0, "coverage": False}
+    with pytest.raises(checkpoint.CheckpointError, match="trained on observations"):
+        load_policy(tmp_path / "old.pt", make_env("algae", agents=3, num_envs=2))  # the smoke net saw more
+
+
 def test_corrupt_checkpoint_fails_clearly(tmp_path, smoke_run):
     bad = tmp_path / "run" / "checkpoints"
     bad.mkdir(parents=True)
