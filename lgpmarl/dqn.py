@@ -71,11 +71,11 @@ def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int)
 
 
 def trained_observation(cfg: dict) -> dict:
-    """The observation settings (``view``, ``trail``, ``coverage``) a checkpoint's network was trained on.
+    """The observation settings (``view``, ``trail``, ``coverage``) of a loaded checkpoint's config.
 
-    Checkpoints from before these settings existed saw the paper's observation.
+    ``checkpoint.load`` gives checkpoints from before these settings existed the paper's.
     """
-    return {key: cfg["model"].get(key, paper) for key, paper in checkpoint.PAPER_OBSERVATION.items()}
+    return {key: cfg["model"][key] for key in checkpoint.PAPER_OBSERVATION}
 
 
 def load_policy(path, env: IPPEnv) -> tuple[TensorDictSequential, dict]:
@@ -95,11 +95,11 @@ def policy_from_state(state: dict, env: IPPEnv, path="checkpoint") -> tuple[Tens
     """
     cfg = state["config"]
     seen = trained_observation(cfg)
-    gives = {"view": env.view, "trail": env.trail, "coverage": env.coverage}
+    gives = {key: getattr(env, key) for key in checkpoint.PAPER_OBSERVATION}
     if gives != seen:
         raise checkpoint.CheckpointError(f"checkpoint {path} was trained on observations {seen}, "
                                          f"the environment gives {gives}")
-    model = ModelConfig(**{**cfg["model"], **seen})
+    model = ModelConfig(**cfg["model"])
     net = make_qnet(env, model)
     try:
         net.load_state_dict(state["net"])

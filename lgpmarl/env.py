@@ -22,6 +22,7 @@ MOVES = torch.tensor([(2, 0), (2, 2), (0, 2), (-2, 2), (-2, 0), (-2, -2), (0, -2
 REWARDS = ("mu", "sigma")
 N_CHANNELS = 5
 VIEWS = ("centred", "map")
+GAP_SCALE = 2 * RADIUS  # the coverage channel: distance to the nearest sample / 2r (a local GP's reach), clipped
 
 
 def move_targets(positions: torch.Tensor) -> torch.Tensor:
@@ -101,7 +102,7 @@ def build_observation(
     frame[:, 3].scatter_reduce_(1, flat(track[mission, observer]), fade.expand(me.shape[0], -1), "amax")
     frame[:, 4].scatter_(1, water, 1.0)
     if gap is not None:
-        frame[:, 5].scatter_(1, water, (gap[mission].float() / (2 * RADIUS)).clamp(0, 1))
+        frame[:, 5].scatter_(1, water, (gap[mission].float() / GAP_SCALE).clamp(0, 1))
     shape = (m, n) if agent is None else (m,)
     return frame.reshape(*shape, channels, fh, fw)
 
@@ -260,8 +261,7 @@ class IPPEnv(EnvBase):
             self.steps[idx] = 0
             self.distance[idx] = 0.0
             self.collisions[idx] = 0
-            self.gap[idx] = float("inf")
-            self._cover(self.positions, mask)
+            self.gap[idx] = self._gap_to(self.positions[idx])
             self.model.reset(mask)
             self.model.observe(self.positions, self._sample(self.positions), mask[:, None].expand(-1, self.n_agents))
         false = torch.zeros(b, 1, dtype=torch.bool, device=dev)
@@ -279,11 +279,10 @@ class IPPEnv(EnvBase):
         cell = order[:, zone, slot]  # (k, N): distinct within a zone because slots differ
         return zones[zone[None].expand(k, -1), cell]
 
-    def _cover(self, positions: torch.Tensor, missions: torch.Tensor | None = None) -> None:
-        """Update the distance to the nearest sample with samples at ``positions`` (B, N, 2)."""
+    def _gap_to(self, positions: torch.Tensor) -> torch.Tensor:
+        """(K, n_water) distance from every water cell to the nearest of ``positions`` (K, N, 2)."""
         cell = self.lake.cell_index[positions[..., 0], positions[..., 1]]
-        new = torch.minimum(self.gap, self._distance[cell].amin(1))  # (B, n_water)
-        self.gap = new if missions is None else torch.where(missions[:, None], new, self.gap)
+        return self._distance[cell].amin(1)
 
     def _sample(self, positions: torch.Tensor) -> torch.Tensor:
         b = torch.arange(positions.shape[0], device=self.device)[:, None]
@@ -299,7 +298,7 @@ class IPPEnv(EnvBase):
         self.collisions += (~valid).long()
         self.track = torch.cat((new_pos[:, :, None], self.track[:, :, :-1]), 2)
         self.steps += 1
-        self._cover(new_pos)
+        self.gap = torch.minimum(self.gap, self._gap_to(new_pos))
         self.model.observe(new_pos, self._sample(new_pos))
         delta = (self.model.mu - old_mu) if self.reward_kind == "mu" else (self.model.sigma - old_sigma)
         reward = self.compute_reward(delta.abs(), new_pos, valid)
@@ -394,5 +393,5 @@ def make_env(
                   lake=make_lake(map_name), device=device, seed=seed, **kwargs)
 
 
-__all__ = ["IPPEnv", "make_env", "MOVES", "VIEWS", "build_observation", "move_targets", "observation_shape",
+__all__ = ["IPPEnv", "make_env", "GAP_SCALE", "MOVES", "VIEWS", "build_observation", "move_targets", "observation_shape",
            "on_water"]

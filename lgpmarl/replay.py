@@ -18,12 +18,10 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictPrioritizedReplayBuffer
 from torchrl.envs import Transform
 
-from lgpmarl.env import build_observation
-from lgpmarl.gp.local import RADIUS
+from lgpmarl.env import GAP_SCALE, build_observation
 from lgpmarl.lake import Lake
 
 QUANT = 255.0
-GAP_SCALE = 2 * RADIUS  # the observation clips the distance to the nearest sample at 2r
 
 
 def quantise(x: torch.Tensor) -> torch.Tensor:
