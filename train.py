@@ -8,6 +8,9 @@
 
 from __future__ import annotations
 
+import csv
+import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -20,43 +23,43 @@ from lgpmarl import checkpoint, config, dqn
 from lgpmarl.env import IPPEnv
 from lgpmarl.evaluation import TRAIN_EVAL_SEED, final_maps, paths, run_missions, summarise
 from lgpmarl.gp import to_map
-from lgpmarl.lake import make_lake
+from lgpmarl.lake import Lake, MapError, make_lake
 from lgpmarl.logger import RunLogger
 from lgpmarl.plots import mission_figure
 from lgpmarl.progress import Progress
 
 config.register()
+USER_ERRORS = (config.ConfigError, MapError, checkpoint.CheckpointError)
 
 
-def make_envs(cfg: config.TrainConfig, device: torch.device) -> tuple[IPPEnv, IPPEnv]:
-    lake = make_lake(cfg.benchmark.map, device=device)
+def make_envs(cfg: config.TrainConfig, lake: Lake, device: torch.device) -> tuple[IPPEnv, IPPEnv]:
     common = dict(benchmark=cfg.benchmark.name, agents=cfg.agents, reward=cfg.reward.kind, lake=lake,
-                  max_steps=cfg.benchmark.max_steps, kernel=config.kernel_config(cfg.gp), view=cfg.model.view,
-                  trail=cfg.model.trail, coverage=cfg.model.coverage, device=device)
+                  max_steps=cfg.benchmark.max_steps, kernel=config.kernel_config(cfg.gp), trail=cfg.observation.trail,
+                  device=device)
     train_env = IPPEnv(num_envs=cfg.algo.num_envs, seed=cfg.seed, **common)
     eval_env = IPPEnv(num_envs=cfg.experiment.eval_episodes, seed=TRAIN_EVAL_SEED + cfg.seed, **common)
     return train_env, eval_env
 
 
-@hydra.main(config_path="conf", config_name="config", version_base="1.3")
-def main(raw_cfg: DictConfig) -> float:
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
+def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     # Resume first, so a bad checkpoint fails before any work; the run keeps its own config.
-    state = None
+    saved = None
     if raw_cfg.resume:
         ckpt = checkpoint.resolve(raw_cfg.resume)
-        state = checkpoint.load(ckpt)
-        raw_cfg = config.resumed_config(state["config"], list(HydraConfig.get().overrides.task))
+        saved = checkpoint.load(ckpt)
+        raw_cfg = config.resumed_config(saved["config"], list(HydraConfig.get().overrides.task))
         run_dir = ckpt.parent.parent if ckpt.parent.name == "checkpoints" else ckpt.parent
     cfg: config.TrainConfig = config.validate(raw_cfg)
     cfg_dict = OmegaConf.to_container(raw_cfg, resolve=True)
-    if state is not None:
-        checkpoint.check_compatible(state["config"], cfg_dict)
+    if saved is not None:
+        checkpoint.check_compatible(saved["config"], cfg_dict)
     device = config.resolve_device(cfg.device)
     torch.manual_seed(cfg.seed)
     ckpt_dir = run_dir / "checkpoints"
 
-    train_env, eval_env = make_envs(cfg, device)
+    lake = make_lake(cfg.benchmark.map, device=device)
+    config.check_fleet(cfg.agents, lake)
+    train_env, eval_env = make_envs(cfg, lake, device)
     b, steps = cfg.algo.num_envs, cfg.benchmark.max_steps
     per_batch = b * steps * cfg.agents  # per-agent transitions collected per batch
     if cfg.algo.buffer_size < per_batch:
@@ -67,48 +70,39 @@ def main(raw_cfg: DictConfig) -> float:
     total_episodes = -(-cfg.experiment.episodes // b) * b  # whole batches of missions
     total_frames = total_episodes * steps  # one frame = one mission-step
 
-    # Model, exploration, buffer, loss, target updater, optimiser.
-    net = dqn.make_qnet(train_env, cfg.model)
+    # Renderer and model, exploration, buffer, loss, target updater, optimiser: one training state.
+    renderer = dqn.make_renderer(lake, cfg.observation)
+    net = dqn.make_qnet(renderer, cfg.model, device)
     exploration = dqn.make_exploration(cfg.algo, total_frames, cfg.seed)
-    policy = dqn.make_fleet_policy(net, exploration)
-    greedy = dqn.make_fleet_policy(net)
-    replay = dqn.make_replay(train_env, cfg.algo, cfg.seed)
-    loss_module = dqn.make_loss(net, cfg.algo)
+    policy = dqn.make_fleet_policy(renderer, net, exploration)
+    greedy = dqn.make_fleet_policy(renderer, net)
+    replay = dqn.make_replay(train_env, cfg.algo, cfg.observation, cfg.seed)
+    loss_module = dqn.make_loss(dqn.make_renderer(lake, cfg.observation, observer="agent"), net, cfg.algo)
     target = dqn.make_target_updater(loss_module, cfg.algo)
     optim = torch.optim.Adam(loss_module.parameters(), lr=cfg.algo.lr)
-    counters = {"frames": 0, "episodes": 0, "updates": 0, "best_nsor": float("inf")}
-    if state is not None:
-        state = checkpoint.to_device(state, device)
-        loss_module.load_state_dict(state["loss"])
-        optim.load_state_dict(state["optim"])
-        exploration.load_state_dict(state["exploration"])
-        counters.update(state["counters"])
-        torch.set_rng_state(state["rng"]["torch"])
-        train_env.rng.set_state(state["rng"]["env"])
-        exploration.generator.set_state(state["rng"]["exploration"])
-        replay.generator.set_state(state["rng"]["replay"])
-        if "replay" in state:
-            replay.load_state_dict(state["replay"])
+    counters = {"frames": 0, "episodes": 0, "updates": 0, "best_nsor": float("inf"), "final_nsor": float("nan")}
+    state = dqn.TrainingState(cfg_dict, loss_module, net, optim, exploration, replay, train_env, counters)
+    if saved is not None:
+        state.load_state_dict(saved)
+        print(f"resuming {run_dir} from {ckpt} at {counters['episodes']} missions", end="")
+        print(" with its replay buffer" if "replay" in saved else
+              f": the replay buffer was not saved (save_buffer=false), so learning waits for "
+              f"{cfg.algo.learning_starts} new missions and the run will not repeat an uninterrupted one")
 
     group = cfg.logger.group or (Path(HydraConfig.get().sweep.dir).name if HydraConfig.get().mode.name == "MULTIRUN" else "single")
     logger = RunLogger(run_dir, cfg.logger.backend, cfg.logger.mode, cfg.logger.project, group=group,
-                       name=run_dir.name, config=cfg_dict, resume_id=state.get("run_id") if state else None)
+                       name=run_dir.name, config=cfg_dict, resume_id=state.run_id)
+    state.run_id = logger.run_id
     remaining = total_frames - counters["frames"]
     if remaining <= 0:
         print(f"run already complete ({counters['episodes']} missions)")
         return counters["best_nsor"]
     collector = dqn.make_collector(train_env, policy, remaining)
     progress = Progress(total_episodes, counters["episodes"], enabled=cfg.logger.progress)
+    eval_csv = EvalCSV(run_dir / "eval.csv")
 
-    def save(name: str) -> None:
-        extra = {"replay": replay.state_dict()} if cfg.save_buffer else {}
-        checkpoint.save(ckpt_dir / name, {
-            "config": cfg_dict, "loss": loss_module.state_dict(), "net": net.state_dict(),
-            "optim": optim.state_dict(), "exploration": exploration.state_dict(), "counters": dict(counters),
-            "rng": {"torch": torch.get_rng_state(), "env": train_env.rng.get_state(),
-                    "exploration": exploration.generator.get_state(), "replay": replay.generator.get_state()},
-            "run_id": logger.run_id, **extra,
-        })
+    def save(name: str, with_buffer: bool = False) -> None:
+        checkpoint.save(ckpt_dir / name, state.state_dict(with_buffer))
 
     session_episodes = 0
     t_start = time.perf_counter()
@@ -152,22 +146,28 @@ def main(raw_cfg: DictConfig) -> float:
         }
         if losses:
             scalars["train/loss"] = torch.stack(losses).mean().item()
-        if counters["episodes"] // cfg.experiment.eval_every > (counters["episodes"] - b) // cfg.experiment.eval_every \
-                or counters["frames"] >= total_frames:
+        finished = counters["frames"] >= total_frames
+        if crossed(counters["episodes"], b, cfg.experiment.eval_every) or finished:
             missions = run_missions(eval_env, greedy, TRAIN_EVAL_SEED + cfg.seed)
             result = summarise(missions.td)
             scalars.update({f"eval/{k}": v for k, v in result.items()})
+            eval_csv.write(counters["episodes"], counters["frames"], result)
             mu, sigma = (to_map(eval_env.lake, m[:1])[0] for m in final_maps(missions.td))
             fig = mission_figure(missions.fields[0], mu, sigma, paths(missions.td), eval_env.lake.nav,
                                  f"{counters['episodes']} missions: nSoR {result['nsor']:.3f}")
-            logger.log_figure("eval/mission", fig, counters["frames"])
+            logger.log_figure("eval/mission", fig, counters["frames"], name=f"{counters['episodes']:06d}_missions")
+            counters["final_nsor"] = result["nsor"]
             if result["nsor"] < counters["best_nsor"]:
                 counters["best_nsor"] = result["nsor"]
                 save("best.pt")
         logger.log(scalars, counters["frames"])
-        save("last.pt")
+        stopping = bool(cfg.experiment.stop_after and session_episodes >= cfg.experiment.stop_after)
+        if not cfg.save_buffer:
+            save("last.pt")
+        elif crossed(counters["episodes"], b, cfg.buffer_every) or finished or stopping:
+            save("last.pt", with_buffer=True)  # the buffer costs seconds to write: every buffer_every missions
         progress.update(b, scalars)
-        if cfg.experiment.stop_after and session_episodes >= cfg.experiment.stop_after:
+        if stopping:
             print(f"stopping after {counters['episodes']} missions; continue with resume={run_dir}")
             break
         t_start = time.perf_counter()
@@ -175,7 +175,51 @@ def main(raw_cfg: DictConfig) -> float:
     collector.shutdown()
     progress.close()
     logger.close()
+    print(f"run dir: {run_dir}\n"
+          f"eval nSoR after {counters['episodes']} missions: {counters['final_nsor']:.3f} "
+          f"(best {counters['best_nsor']:.3f}, kept in checkpoints/best.pt)\n"
+          f"evaluate it: python evaluate.py benchmark={cfg.benchmark.name} agents={cfg.agents} "
+          f"planners=[dqn,lmpp,rwpp,pso] checkpoint={run_dir}")
     return counters["best_nsor"]
+
+
+def crossed(episodes: int, batch: int, every: int) -> bool:
+    """True when the last batch of ``batch`` missions crossed a multiple of ``every``."""
+    return episodes // every > (episodes - batch) // every
+
+
+class EvalCSV:
+    """The in-training evaluations as ``<run dir>/eval.csv``, whatever the logger."""
+
+    COLUMNS = ("missions", "frames", "nsor", "return", "collisions")
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def write(self, missions: int, frames: int, result: dict) -> None:
+        new = not self.path.exists()
+        with open(self.path, "a", newline="") as fh:
+            out = csv.writer(fh)
+            if new:
+                out.writerow(self.COLUMNS)
+            out.writerow([missions, frames, *(f"{result[k]:.6g}" for k in self.COLUMNS[2:])])
+
+
+def discard_if_empty(run_dir: Path) -> None:
+    """Remove a run folder that holds nothing but Hydra's own files (a run refused at start-up)."""
+    if run_dir.is_dir() and all(p.name == ".hydra" or p.suffix == ".log" for p in run_dir.iterdir()):
+        shutil.rmtree(run_dir, ignore_errors=True)
+
+
+@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+def main(raw_cfg: DictConfig) -> float:
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    try:
+        return run(raw_cfg, run_dir)
+    except USER_ERRORS as err:
+        discard_if_empty(run_dir)  # Hydra's folder for this session: a resumed run's own folder is elsewhere
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 if __name__ == "__main__":

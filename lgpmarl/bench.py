@@ -9,7 +9,12 @@ Measures, in one run so the ratios are fair on a shared machine:
   4. local vs global GP: accumulated update time against the number of samples;
   5. the training loop (collection + learning) in frames per second at the default config, and
      the projected hours of `experiment=paper`;
-  6. replay memory: bytes per per-agent transition and resident memory at 500 000 transitions.
+  6. replay memory: bytes per per-agent transition and resident memory at 500 000 transitions;
+  7. collected bytes per mission-step (what the Collector carries) and the peak resident memory
+     of a training run and of a 300-mission evaluation of all four planners.
+
+``--baseline DIR`` runs the training and memory rows of another checkout too (e.g. the commit
+before a change, with ``git worktree add DIR <commit>``), in the same run, so they compare as ratios.
 """
 
 from __future__ import annotations
@@ -91,14 +96,14 @@ def gp_scaling(missions: int, steps: int) -> dict:
                               "sor_ratio_local_over_global_from_40", "final_nsor")}
 
 
-def training_fps(device: str, episodes: int = 48) -> dict:
+def training_fps(device: str, episodes: int = 48, root: Path = ROOT) -> dict:
     """Frames/s of train.py at the default config (learning on from the start), via the real CLI."""
     out = ROOT / "bench" / "train_run"
-    cmd = [sys.executable, str(ROOT / "train.py"), "logger=csv", "logger.progress=false", f"device={device}",
+    cmd = [sys.executable, str(root / "train.py"), "logger=csv", "logger.progress=false", f"device={device}",
            f"experiment.episodes={episodes}", f"experiment.eval_every={episodes}", "experiment.eval_episodes=4",
            "algo.learning_starts=16", f"hydra.run.dir={out}"]
     subprocess.run(["rm", "-rf", str(out)], check=True)
-    subprocess.run(cmd, check=True, capture_output=True, cwd=ROOT)
+    subprocess.run(cmd, check=True, capture_output=True, cwd=root)
     rows = [line.split(",") for line in (out / "csv" / "scalars.csv").read_text().splitlines()[1:]]
     fps = [float(v) for _, k, v in rows if k == "time/frames_per_s"]
     updates = [float(v) for _, k, v in rows if k == "train/updates"]
@@ -111,14 +116,14 @@ def training_fps(device: str, episodes: int = 48) -> dict:
 
 def replay_memory(capacity: int = 500_000) -> dict:
     """Fill a FleetReplay with ``capacity`` transitions (copies of one real batch) and measure RSS."""
-    from lgpmarl.config import AlgoConfig
+    from lgpmarl.config import AlgoConfig, ObservationConfig
     from lgpmarl.dqn import make_replay
 
     env = IPPEnv("algae", agents=3, num_envs=16, seed=0)
     batch = env.rollout(50, random_fleet_policy(), break_when_any_done=False)
     gc.collect()
     rss0 = psutil.Process().memory_info().rss
-    replay = make_replay(env, AlgoConfig(buffer_size=capacity))
+    replay = make_replay(env, AlgoConfig(buffer_size=capacity), ObservationConfig())
     while len(replay) < capacity:
         replay.extend(batch)
     gc.collect()
@@ -130,12 +135,54 @@ def replay_memory(capacity: int = 500_000) -> dict:
             "resident_increase_gb": (rss1 - rss0) / 1e9, "sample_ms": (time.perf_counter() - t0) / 20 * 1e3}
 
 
+def peak_resident_gb(cmd: list[str], cwd: Path) -> float:
+    """Peak resident memory (GB) of ``cmd`` and its children, sampled every 0.2 s."""
+    proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    ps, peak = psutil.Process(proc.pid), 0
+    while proc.poll() is None:
+        try:
+            peak = max(peak, sum(p.memory_info().rss for p in [ps, *ps.children(recursive=True)]))
+        except psutil.Error:
+            pass
+        time.sleep(0.2)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed: {proc.stderr.read().decode()[-2000:]}")
+    return peak / 1e9
+
+
+def memory(root: Path = ROOT, train_episodes: int = 160, eval_episodes: int = 300) -> dict:
+    """Peak resident memory of a training run (experiment=quick's settings, shortened) and of the
+    300-mission evaluation of all four planners (the D-DQL policy from that run)."""
+    run = ROOT / "bench" / "memory_run"
+    subprocess.run(["rm", "-rf", str(run)], check=True)
+    train = [sys.executable, str(root / "train.py"), "experiment=quick", "logger=csv", "logger.progress=false",
+             f"experiment.episodes={train_episodes}", f"experiment.eval_every={train_episodes}",
+             "algo.learning_starts=16", f"hydra.run.dir={run}"]
+    evaluate = [sys.executable, str(root / "evaluate.py"), "agents=3", f"episodes={eval_episodes}",
+                "planners=[dqn,lmpp,rwpp,pso]", f"checkpoint={run}", f"out={ROOT / 'bench' / 'memory_eval'}"]
+    return {"train_peak_gb": peak_resident_gb(train, root), "train_missions": train_episodes,
+            "evaluate_peak_gb": peak_resident_gb(evaluate, root), "evaluate_missions": eval_episodes}
+
+
+def collected_bytes_per_mission_step(agents: int = 3) -> float:
+    """Bytes per mission-step of what a rollout of the training policy carries (state, actions, next state)."""
+    from lgpmarl.config import AlgoConfig, ModelConfig, ObservationConfig
+    from lgpmarl.dqn import make_exploration, make_fleet_policy, make_qnet, make_renderer
+
+    env = IPPEnv("algae", agents=agents, num_envs=2, seed=0, max_steps=3)
+    renderer = make_renderer(env.lake, ObservationConfig())
+    policy = make_fleet_policy(renderer, make_qnet(renderer, ModelConfig()), make_exploration(AlgoConfig(), 10, 0))
+    data = env.rollout(3, policy, break_when_any_done=False)
+    return float(sum(v.element_size() * v[0, 0].numel() for v in data.values(True, True)))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64, 256, 1024])
     p.add_argument("--gp-missions", type=int, default=16)
     p.add_argument("--gp-steps", type=int, default=100)
     p.add_argument("--skip-training", action="store_true")
+    p.add_argument("--baseline", type=Path, help="another checkout: its training and memory rows too")
     p.add_argument("--out", type=Path, default=ROOT / "bench" / "results.json")
     a = p.parse_args()
     torch.manual_seed(0)
@@ -170,6 +217,15 @@ def main() -> None:
             print(f"training {dev.type}:", results[f"training_{dev.type}"])
     results["replay"] = replay_memory()
     print("replay:", results["replay"])
+    results["collected_bytes_per_mission_step"] = collected_bytes_per_mission_step()
+    print("collected bytes per mission-step:", results["collected_bytes_per_mission_step"])
+    if not a.skip_training:
+        results["memory"] = memory()
+        print("memory:", results["memory"])
+        if a.baseline:
+            results["baseline"] = {"root": str(a.baseline), "training_cpu": training_fps("cpu", root=a.baseline),
+                                   "memory": memory(a.baseline)}
+            print("baseline:", results["baseline"])
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(results, indent=2, default=str))
     print(f"wrote {a.out}")

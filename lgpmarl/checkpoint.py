@@ -12,9 +12,9 @@ import torch
 
 FORMAT = "lgpmarl-checkpoint-v1"
 #: Config keys that must match for a checkpoint to be resumed.
-MUST_MATCH = ("model",)
-#: Observation settings added to ``model`` after the first checkpoints: one without them saw the paper's.
-PAPER_OBSERVATION = {"view": "map", "trail": 0, "coverage": False}
+MUST_MATCH = ("observation", "model")
+#: Observation settings that older checkpoints filed under ``model``.
+OBSERVATION_KEYS = ("view", "trail", "coverage")
 
 
 class CheckpointError(RuntimeError):
@@ -47,8 +47,8 @@ def resolve(path: str | Path, name: str = "last.pt") -> Path:
 def load(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Read a checkpoint; a truncated, corrupt or foreign file raises ``CheckpointError``.
 
-    The observation settings an older checkpoint's ``model`` config lacks are filled in with the
-    paper's (``PAPER_OBSERVATION``), so it resumes and evaluates on the observations it saw.
+    An older checkpoint's config is migrated (``migrate``), so it resumes and evaluates on the
+    observations it saw.
     """
     path = resolve(path)
     try:
@@ -57,10 +57,27 @@ def load(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str
         raise CheckpointError(f"checkpoint {path} is corrupt or unreadable: {err}") from None
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not an lgpmarl checkpoint (format {FORMAT!r} expected)")
-    model = state.get("config", {}).get("model")
-    if isinstance(model, dict):
-        state["config"]["model"] = {**PAPER_OBSERVATION, **model}
+    if isinstance(state.get("config"), dict):
+        state["config"] = migrate(state["config"])
     return state
+
+
+def migrate(cfg: dict) -> dict:
+    """A checkpoint config in today's layout.
+
+    The observation settings were first absent (the paper's observation), then filed under
+    ``model``; they now have a group of their own, ``observation``.
+    """
+    from dataclasses import asdict
+
+    from lgpmarl.config import PAPER_OBSERVATION
+
+    cfg = dict(cfg)
+    if "observation" not in cfg and isinstance(cfg.get("model"), dict):
+        model = dict(cfg["model"])
+        old = {k: model.pop(k) for k in OBSERVATION_KEYS if k in model}
+        cfg["observation"], cfg["model"] = {**asdict(PAPER_OBSERVATION), **old}, model
+    return cfg
 
 
 def check_compatible(saved_cfg: dict, cfg: dict, keys: tuple[str, ...] = MUST_MATCH) -> None:

@@ -13,6 +13,12 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
+from lgpmarl.env import REWARDS
+from lgpmarl.fields import BENCHMARKS
+from lgpmarl.gp import KernelConfig
+from lgpmarl.observation import VIEWS
+from lgpmarl.planners import PLANNERS as BASELINES
+
 
 class ConfigError(ValueError):
     """A configuration value that is out of range; the message names the key."""
@@ -23,6 +29,13 @@ def _check(ok: bool, key: str, value: Any, expected: str) -> None:
         raise ConfigError(f"config key '{key}' = {value!r} is invalid: expected {expected}")
 
 
+_KERNEL = KernelConfig()
+
+
+def _one_of(options: tuple[str, ...]) -> str:
+    return "one of " + ", ".join(repr(o) for o in options)
+
+
 @dataclass
 class BenchmarkConfig:
     name: str = "algae"  # ground truth: "algae" (drifting blooms) or "wqp" (Shekel peaks)
@@ -30,7 +43,7 @@ class BenchmarkConfig:
     max_steps: int = 50  # steps per mission: distance budget 100 px / 2 px per step
 
     def __post_init__(self) -> None:
-        _check(self.name in ("algae", "wqp"), "benchmark.name", self.name, "'algae' or 'wqp'")
+        _check(self.name in BENCHMARKS, "benchmark.name", self.name, _one_of(BENCHMARKS))
         _check(self.max_steps >= 1, "benchmark.max_steps", self.max_steps, ">= 1")
 
 
@@ -39,18 +52,20 @@ class RewardConfig:
     kind: str = "mu"  # "mu": change of the model mean; "sigma": change of its uncertainty
 
     def __post_init__(self) -> None:
-        _check(self.kind in ("mu", "sigma"), "reward.kind", self.kind, "'mu' or 'sigma'")
+        _check(self.kind in REWARDS, "reward.kind", self.kind, _one_of(REWARDS))
 
 
 @dataclass
 class GPConfig:
-    lengthscale: float = 10.0  # initial RBF lengthscale (px)
-    lengthscale_min: float = 0.5  # lengthscale bounds (px)
-    lengthscale_max: float = 10.0
-    noise: float = 1e-5  # fixed observation noise variance
-    grid: int = 5  # log-spaced lengthscales tried at each fit (profile likelihood start)
-    steps: int = 1  # Adam steps per fit after the grid start
-    lr: float = 0.25  # Adam learning rate (unconstrained parameters)
+    """The local GPs' kernel and fit; the defaults are ``gp.KernelConfig``'s, read from there."""
+
+    lengthscale: float = _KERNEL.lengthscale  # initial RBF lengthscale (px)
+    lengthscale_min: float = _KERNEL.lengthscale_bounds[0]  # lengthscale bounds (px)
+    lengthscale_max: float = _KERNEL.lengthscale_bounds[1]
+    noise: float = _KERNEL.noise  # fixed observation noise variance
+    grid: int = _KERNEL.grid  # log-spaced lengthscales tried at each fit (profile likelihood start)
+    steps: int = _KERNEL.steps  # Adam steps per fit after the grid start
+    lr: float = _KERNEL.lr  # Adam learning rate (unconstrained parameters)
 
     def __post_init__(self) -> None:
         _check(0 < self.lengthscale_min < self.lengthscale_max, "gp.lengthscale_min/max",
@@ -64,18 +79,33 @@ class GPConfig:
 
 
 @dataclass
-class ModelConfig:
-    name: str = "lean"  # label of the network preset
-    view: str = "centred"  # observation frame: "centred" on the agent or "map" (the paper's)
+class ObservationConfig:
+    """What an agent sees: rendered from the mission state by the policy, stored with the network."""
+
+    view: str = "centred"  # frame: "centred" on the agent or "map" (the paper's)
     trail: int = 10  # past steps of its own path an agent sees (0: its position only, the paper's)
     coverage: bool = True  # a sixth channel: distance to the nearest sample (not in the paper)
+
+    def __post_init__(self) -> None:
+        _check(self.view in VIEWS, "observation.view", self.view, _one_of(VIEWS))
+        _check(0 <= self.trail <= 255, "observation.trail", self.trail, "in [0, 255]")
+
+
+#: The paper's observation (5 channels in the map's frame); also what checkpoints from before
+#: ``observation`` existed were trained on.
+PAPER_OBSERVATION = ObservationConfig(view="map", trail=0, coverage=False)
+
+
+@dataclass
+class ModelConfig:
+    """Sizes of the dueling Q-network (defaults: the lean preset); inputs and outputs come from the specs."""
+
+    name: str = "lean"  # label of the network preset
     convs: list[list[int]] = field(default_factory=lambda: [[16, 4, 4], [32, 3, 2], [32, 3, 1]])  # (out, kernel, stride)
     hidden: list[int] = field(default_factory=lambda: [256, 256, 256])  # fully connected widths
     head: int = 64  # width of the value and advantage heads
 
     def __post_init__(self) -> None:
-        _check(self.view in ("centred", "map"), "model.view", self.view, "'centred' or 'map'")
-        _check(0 <= self.trail <= 255, "model.trail", self.trail, "in [0, 255]")
         _check(len(self.convs) >= 1 and all(len(c) == 3 and min(c) >= 1 for c in self.convs),
                "model.convs", self.convs, "a list of [out_channels, kernel, stride] with values >= 1")
         _check(len(self.hidden) >= 1 and min(self.hidden) >= 1, "model.hidden", self.hidden, "widths >= 1")
@@ -138,7 +168,7 @@ class LoggerConfig:
 
 @dataclass
 class ExperimentConfig:
-    name: str = "default"  # preset label
+    name: str = "paper"  # preset label
     episodes: int = 10_000  # training missions
     eval_every: int = 200  # evaluate every this many training missions
     eval_episodes: int = 50  # held-out missions per evaluation
@@ -157,30 +187,32 @@ class TrainConfig:
     seed: int = 0  # seed of the training missions, networks and exploration
     device: str = "auto"  # "auto" (cuda when present), "cpu", "cuda", "cuda:1", ...
     resume: str | None = None  # run directory (or checkpoint file) to continue from
-    save_buffer: bool = False  # also checkpoint the replay buffer (large), for exact resumes
+    save_buffer: bool = False  # also checkpoint the replay buffer, so a resumed run repeats the uninterrupted one
+    buffer_every: int = 200  # with save_buffer: missions between checkpoints (a kill loses at most these)
     benchmark: BenchmarkConfig = field(default_factory=BenchmarkConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     gp: GPConfig = field(default_factory=GPConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     algo: AlgoConfig = field(default_factory=AlgoConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
 
     def __post_init__(self) -> None:
-        _check(isinstance(self.agents, int) and 1 <= self.agents <= 27, "agents", self.agents,
-               "an integer in [1, 27] (9 cells per deployment zone)")
+        _check(isinstance(self.agents, int) and self.agents >= 1, "agents", self.agents, "an integer >= 1")
+        _check(self.buffer_every >= 1, "buffer_every", self.buffer_every, ">= 1")
         _check(self.device == "auto" or self.device.split(":")[0] in ("cpu", "cuda"), "device",
                self.device, "'auto', 'cpu' or 'cuda[:i]'")
 
 
 def register() -> None:
-    """Register the schemas so conf/*.yaml is merged onto them."""
+    """Register the root schemas (conf/*.yaml and the group files merge onto them, typed) and the
+    observation options, which live here once because checkpoints need the paper's too."""
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="eval_schema", node=EvalConfig)
-    for group, node in (("benchmark", BenchmarkConfig), ("reward", RewardConfig), ("model", ModelConfig),
-                        ("algo", AlgoConfig), ("logger", LoggerConfig), ("experiment", ExperimentConfig)):
-        cs.store(group=group, name=f"{group}_schema", node=node)
+    cs.store(group="observation", name="centred", node=ObservationConfig())
+    cs.store(group="observation", name="paper", node=PAPER_OBSERVATION)
 
 
 def validate(cfg: DictConfig, schema: type = TrainConfig) -> Any:
@@ -199,7 +231,7 @@ def validate(cfg: DictConfig, schema: type = TrainConfig) -> Any:
     return obj
 
 
-PLANNERS = ("dqn", "lmpp", "rwpp", "pso")
+PLANNERS = ("dqn", *BASELINES)
 
 
 @dataclass
@@ -211,15 +243,15 @@ class EvalConfig:
     num_envs: int = 50  # missions stepped at once
     seed: int = 0  # selects the held-out mission stream (never a training stream)
     device: str = "auto"  # auto | cpu | cuda | cuda:i
-    out: str = "results"  # output folder
+    out: str = "results/${benchmark.name}_n${agents}"  # output folder
     benchmark: BenchmarkConfig = field(default_factory=BenchmarkConfig)  # the same group as training's
     reward: RewardConfig = field(default_factory=RewardConfig)  # reward in the rollouts (not in the metrics)
 
     def __post_init__(self) -> None:
-        _check(1 <= self.agents <= 27, "agents", self.agents, "an integer in [1, 27]")
+        _check(isinstance(self.agents, int) and self.agents >= 1, "agents", self.agents, "an integer >= 1")
         _check(len(self.planners) >= 1, "planners", self.planners, "at least one planner")
         for p in self.planners:
-            _check(p in PLANNERS, "planners", p, f"one of {PLANNERS}")
+            _check(p in PLANNERS, "planners", p, _one_of(PLANNERS))
         _check(self.episodes >= 1, "episodes", self.episodes, ">= 1")
         _check(self.num_envs >= 1, "num_envs", self.num_envs, ">= 1")
         _check("dqn" not in self.planners or bool(self.checkpoint), "checkpoint", self.checkpoint,
@@ -234,11 +266,17 @@ class EvalConfig:
 
 def kernel_config(gp: GPConfig | dict):
     """The GP kernel settings of a ``GPConfig`` (or its dict form, as saved in checkpoints)."""
-    from lgpmarl.gp import KernelConfig
-
     g = gp if isinstance(gp, GPConfig) else GPConfig(**gp)
     return KernelConfig(lengthscale=g.lengthscale, lengthscale_bounds=(g.lengthscale_min, g.lengthscale_max),
                         noise=g.noise, grid=g.grid, steps=g.steps, lr=g.lr)
+
+
+def check_fleet(agents: int, lake) -> None:
+    """``agents`` must fit the map's deployment zones (9 distinct start cells each)."""
+    from lgpmarl.navigation import max_agents
+
+    _check(agents <= max_agents(lake), "agents", agents,
+           f"at most {max_agents(lake)} on this map ({lake.zones.shape[0]} deployment zones of 9 cells)")
 
 
 def resolve_device(name: str):
@@ -254,7 +292,7 @@ def resolve_device(name: str):
 
 #: Keys a resumed run may change: its length, its session limit, logging and where it runs.
 RESUMABLE = ("experiment.episodes", "experiment.stop_after", "experiment.eval_every", "experiment.eval_episodes",
-             "logger", "device", "save_buffer")
+             "logger", "device", "save_buffer", "buffer_every")
 
 
 def resumed_config(saved: dict, overrides: list[str]) -> DictConfig:

@@ -12,7 +12,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import Transform
 from torchrl.envs.utils import ExplorationType, exploration_type
 
-from lgpmarl.env import move_targets
+from lgpmarl.navigation import move_targets
 
 VALUE_KEY = ("agents", "action_value")
 ACTION_KEY = ("agents", "action")
@@ -117,7 +117,7 @@ def random_fleet_policy(seed: int = 0):
     """The epsilon = 1 policy: uniform random action values for every agent, then SafeConsensus."""
     from tensordict.nn import TensorDictModule, TensorDictSequential
 
-    zeros = TensorDictModule(lambda obs: torch.zeros(*obs.shape[:-3], 8, device=obs.device),
-                             in_keys=[("agents", "observation")], out_keys=[VALUE_KEY])
+    zeros = TensorDictModule(lambda mask: torch.zeros(mask.shape, device=mask.device),
+                             in_keys=[MASK_KEY], out_keys=[VALUE_KEY])
     return TensorDictSequential(zeros, RandomValues(1.0, 1.0, 1, torch.Generator().manual_seed(seed)),
                                 SafeConsensus())

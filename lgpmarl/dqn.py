@@ -5,33 +5,41 @@ from __future__ import annotations
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import QValueModule
 from torchrl.objectives import DQNLoss, SoftUpdate
 
 from lgpmarl import checkpoint
-from lgpmarl.config import AlgoConfig, ModelConfig
-from lgpmarl.consensus import RandomValues, SafeConsensus
+from lgpmarl.config import AlgoConfig, ModelConfig, ObservationConfig
+from lgpmarl.consensus import ACTION_KEY, VALUE_KEY, RandomValues, SafeConsensus
 from lgpmarl.env import IPPEnv
-from lgpmarl.nets import DuelingQNet, NetConfig
+from lgpmarl.lake import Lake
+from lgpmarl.navigation import N_ACTIONS
+from lgpmarl.nets import DuelingQNet
+from lgpmarl.observation import FRAME_KEY, Renderer
 from lgpmarl.replay import FleetReplay
 
 
-def net_config(cfg: ModelConfig) -> NetConfig:
-    return NetConfig(convs=tuple(tuple(c) for c in cfg.convs), hidden=tuple(cfg.hidden), head=cfg.head)
+def make_renderer(lake: Lake, obs: ObservationConfig, observer: str | None = None) -> Renderer:
+    """The observation renderer for ``obs`` on ``lake``: the fleet's layout, or one agent per row."""
+    return Renderer(lake, obs.view, obs.trail, obs.coverage, observer)
 
 
-def make_qnet(env: IPPEnv, cfg: ModelConfig) -> DuelingQNet:
-    """The shared dueling Q-network, sized from the env's specs."""
-    obs_shape = env.observation_spec["agents", "observation"].shape[-3:]
-    n_actions = env.action_spec["agents", "action"].space.n
-    return DuelingQNet(tuple(obs_shape), n_actions, net_config(cfg)).to(env.device)
+def make_qnet(renderer: Renderer, cfg: ModelConfig, device: torch.device | str = "cpu") -> DuelingQNet:
+    """The shared dueling Q-network, sized from the renderer's frames and the action count."""
+    return DuelingQNet(renderer.shape, N_ACTIONS, cfg).to(device)
 
 
-def make_fleet_policy(net: DuelingQNet, exploration: RandomValues | None = None) -> TensorDictSequential:
-    """Q-network on every agent -> (exploration values) -> SafeConsensus: writes ("agents", "action")."""
-    q = TensorDictModule(net, in_keys=[("agents", "observation")], out_keys=[("agents", "action_value")])
-    modules = [q] + ([exploration] if exploration is not None else []) + [SafeConsensus()]
-    return TensorDictSequential(*modules)
+def make_fleet_policy(renderer: Renderer, net: DuelingQNet,
+                      exploration: RandomValues | None = None) -> TensorDictSequential:
+    """Renderer -> Q-network on every agent -> (exploration values) -> SafeConsensus: writes ("agents", "action").
+
+    The frames are intermediate: only the action values and the action leave the policy, so the
+    Collector and rollouts carry the compact state.
+    """
+    q = TensorDictModule(net, in_keys=[FRAME_KEY], out_keys=[VALUE_KEY])
+    modules = [renderer, q] + ([exploration] if exploration is not None else []) + [SafeConsensus()]
+    return TensorDictSequential(*modules, selected_out_keys=[VALUE_KEY, ACTION_KEY])
 
 
 def make_exploration(algo: AlgoConfig, total_frames: int, seed: int) -> RandomValues:
@@ -39,9 +47,13 @@ def make_exploration(algo: AlgoConfig, total_frames: int, seed: int) -> RandomVa
     return RandomValues(algo.eps_init, algo.eps_end, int(algo.eps_fraction * total_frames), generator=gen)
 
 
-def make_loss(net: DuelingQNet, algo: AlgoConfig) -> DQNLoss:
-    """TorchRL's DQN loss on per-agent transitions; the next-state mask censors the double-DQN argmax."""
+def make_loss(renderer: Renderer, net: DuelingQNet, algo: AlgoConfig) -> DQNLoss:
+    """TorchRL's DQN loss on per-agent transitions; the next-state mask censors the double-DQN argmax.
+
+    ``renderer`` (one agent per row) draws each transition's frames from the compact replay batch.
+    """
     value_net = TensorDictSequential(
+        renderer,
         TensorDictModule(net, in_keys=["observation"], out_keys=["action_value"]),
         QValueModule(action_space="categorical", action_mask_key="action_mask"),
     )
@@ -57,25 +69,23 @@ def make_target_updater(loss: DQNLoss, algo: AlgoConfig) -> SoftUpdate:
     return SoftUpdate(loss, tau=1 - (1 - algo.tau) ** algo.train_every)
 
 
-def make_replay(env: IPPEnv, algo: AlgoConfig, seed: int = 0) -> FleetReplay:
-    return FleetReplay(env.lake, env.n_agents, algo.buffer_size, algo.batch_size, algo.alpha, algo.beta,
-                       algo.priority_eps, device=env.device, seed=seed + 104729, view=env.view,
-                       n_steps=algo.n_steps, gamma=algo.gamma, coverage=env.coverage)
+def make_replay(env: IPPEnv, algo: AlgoConfig, obs: ObservationConfig, seed: int = 0) -> FleetReplay:
+    return FleetReplay(env.n_agents, algo.buffer_size, algo.batch_size, algo.alpha, algo.beta, algo.priority_eps,
+                       device=env.device, seed=seed + 104729, n_steps=algo.n_steps, gamma=algo.gamma,
+                       trail=obs.trail, coverage=obs.coverage)
 
 
 def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int) -> Collector:
-    """Collects whole missions: one batch is one mission of each of the B envs."""
-    frames_per_batch = env.batch_size[0] * env.max_steps
-    return Collector(env, policy, frames_per_batch=frames_per_batch, total_frames=total_frames,
-                     device=env.device, auto_register_policy_transforms=False)
+    """Collects whole missions: one batch is one mission of each of the B envs.
 
-
-def trained_observation(cfg: dict) -> dict:
-    """The observation settings (``view``, ``trail``, ``coverage``) of a loaded checkpoint's config.
-
-    ``checkpoint.load`` gives checkpoints from before these settings existed the paper's.
+    The Collector resets the env and calls the policy once when it is built. That trial call draws
+    no exploration noise and leaves the global RNG as it was, so a resumed run (which builds a new
+    Collector) continues the generators exactly where the killed run left them.
     """
-    return {key: cfg["model"][key] for key in checkpoint.PAPER_OBSERVATION}
+    frames_per_batch = env.batch_size[0] * env.max_steps
+    with torch.random.fork_rng(devices=[]), set_exploration_type(ExplorationType.DETERMINISTIC):
+        return Collector(env, policy, frames_per_batch=frames_per_batch, total_frames=total_frames,
+                         device=env.device, auto_register_policy_transforms=False)
 
 
 def load_policy(path, env: IPPEnv) -> tuple[TensorDictSequential, dict]:
@@ -89,21 +99,68 @@ def load_policy(path, env: IPPEnv) -> tuple[TensorDictSequential, dict]:
 def policy_from_state(state: dict, env: IPPEnv, path="checkpoint") -> tuple[TensorDictSequential, dict]:
     """Greedy fleet policy from a loaded checkpoint ``state`` (``path`` names it in errors).
 
-    The network is egocentric and shared, so a policy trained with N agents runs with any other N;
-    ``env`` must give the observations it was trained on (``trained_observation``).
+    The policy renders the observations it was trained on (``config["observation"]``) from the
+    env's state; the network is egocentric and shared, so a policy trained with N agents runs
+    with any other N. ``env`` must keep a long enough track and be on a map of the trained size.
     Returns the policy and the checkpoint's config.
     """
     cfg = state["config"]
-    seen = trained_observation(cfg)
-    gives = {key: getattr(env, key) for key in checkpoint.PAPER_OBSERVATION}
-    if gives != seen:
-        raise checkpoint.CheckpointError(f"checkpoint {path} was trained on observations {seen}, "
-                                         f"the environment gives {gives}")
-    model = ModelConfig(**cfg["model"])
-    net = make_qnet(env, model)
+    obs = ObservationConfig(**cfg["observation"])
+    if env.trail < obs.trail:
+        raise checkpoint.CheckpointError(f"checkpoint {path} draws a trail of {obs.trail} steps; the environment "
+                                         f"keeps {env.trail}: build it with trail >= {obs.trail}")
+    renderer = make_renderer(env.lake, obs)
+    net = make_qnet(renderer, ModelConfig(**cfg["model"]), env.device)
     try:
         net.load_state_dict(state["net"])
     except RuntimeError as err:
-        raise checkpoint.CheckpointError(f"checkpoint {path} does not fit this environment: {err}") from None
+        trained_map = cfg.get("benchmark", {}).get("map", "?")
+        raise checkpoint.CheckpointError(
+            f"checkpoint {path} was trained on map {trained_map!r} and does not fit this {env.lake.shape[0]}x"
+            f"{env.lake.shape[1]} map (frames {renderer.shape}): retrain on this map ({str(err).splitlines()[0]})"
+        ) from None
     net.eval()
-    return make_fleet_policy(net), cfg
+    return make_fleet_policy(renderer, net), cfg
+
+
+class TrainingState:
+    """Everything a run needs to continue where it stopped, as one ``state_dict`` / ``load_state_dict``.
+
+    Save and resume go through this pair only, so a new piece of state cannot be saved and
+    forgotten on load. With the replay buffer (``with_buffer``), a resumed run repeats the
+    uninterrupted one bit for bit on the CPU: the missions of the next batch are drawn from the
+    env's generator as it was before the collector's reset (``IPPEnv.rng_at_reset``).
+    """
+
+    def __init__(self, config: dict, loss: DQNLoss, net: DuelingQNet, optim: torch.optim.Optimizer,
+                 exploration: RandomValues, replay: FleetReplay, env: IPPEnv, counters: dict, run_id: str | None = None):
+        self.config, self.loss, self.net, self.optim = config, loss, net, optim
+        self.exploration, self.replay, self.env, self.counters, self.run_id = exploration, replay, env, counters, run_id
+
+    def state_dict(self, with_buffer: bool = False) -> dict:
+        state = {
+            "config": self.config, "net": self.net.state_dict(), "loss": self.loss.state_dict(),
+            "optim": self.optim.state_dict(), "exploration": self.exploration.state_dict(),
+            "counters": dict(self.counters), "run_id": self.run_id,
+            "rng": {"torch": torch.get_rng_state(), "env": self.env.rng_at_reset,
+                    "exploration": self.exploration.generator.get_state(), "replay": self.replay.generator.get_state()},
+        }
+        if with_buffer:
+            state["replay"] = self.replay.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore a saved state (tensors are moved to the run's device); the buffer only if it was saved."""
+        device = next(self.net.parameters()).device
+        state = checkpoint.to_device(state, device)
+        self.loss.load_state_dict(state["loss"])
+        self.optim.load_state_dict(state["optim"])
+        self.exploration.load_state_dict(state["exploration"])
+        self.counters.update(state["counters"])
+        self.run_id = state.get("run_id")
+        torch.set_rng_state(state["rng"]["torch"])
+        self.env.rng.set_state(state["rng"]["env"])
+        self.exploration.generator.set_state(state["rng"]["exploration"])
+        self.replay.generator.set_state(state["rng"]["replay"])
+        if "replay" in state:
+            self.replay.load_state_dict(state["replay"])

@@ -217,40 +217,56 @@ def checkpoint_labels(paths: list[str]) -> dict[str, str]:
     return {p: p for p in paths}
 
 
+def trained_differences(trained: dict, cfg) -> list[str]:
+    """The settings (benchmark, map, budget) on which a checkpoint's config differs from the evaluation's."""
+    bench = trained.get("benchmark", {})
+    ours = {"benchmark": cfg.benchmark.name, "map": cfg.benchmark.map, "max_steps": cfg.benchmark.max_steps}
+    theirs = {"benchmark": bench.get("name"), "map": bench.get("map"), "max_steps": bench.get("max_steps")}
+    return [f"{k} {theirs[k]!r} (evaluated on {ours[k]!r})" for k in ours if theirs[k] is not None and theirs[k] != ours[k]]
+
+
 def evaluate(cfg) -> dict:
     """Evaluate every planner (and every checkpoint) of an ``EvalConfig``; write ``cfg.out``.
 
     Checkpoints are loaded before any rollout, so a missing or incompatible one fails at once.
+    Every planner of the table runs with the same local-GP settings: the first checkpoint's (the
+    defaults without one), so the table compares planners, not models.
     """
+    import warnings
+
     from lgpmarl.checkpoint import load
-    from lgpmarl.config import kernel_config, resolve_device
-    from lgpmarl.dqn import policy_from_state, trained_observation
+    from lgpmarl.config import check_fleet, kernel_config, resolve_device
+    from lgpmarl.dqn import policy_from_state
     from lgpmarl.lake import make_lake
     from lgpmarl.planners import make_planner
 
     device = resolve_device(cfg.device)
     lake = make_lake(cfg.benchmark.map, device=device)
-
+    check_fleet(cfg.agents, lake)
     base_seed = TEST_SEED + SEED_STRIDE * cfg.seed
 
-    def env_for(model: str, kernel=None, **observation) -> IPPEnv:
+    states = {path: load(path, map_location=device) for path in (cfg.checkpoints if "dqn" in cfg.planners else [])}
+    gps = [s["config"].get("gp") for s in states.values()]
+    if len({repr(g) for g in gps}) > 1:
+        warnings.warn(f"the checkpoints were trained with different GP settings {gps}; the table uses the first's",
+                      stacklevel=2)
+    kernel = kernel_config(gps[0]) if gps and gps[0] else None
+    trail = max([s["config"]["observation"]["trail"] for s in states.values()], default=0)
+
+    def env_for(model: str) -> IPPEnv:
         return IPPEnv(benchmark=cfg.benchmark.name, agents=cfg.agents, num_envs=min(cfg.num_envs, cfg.episodes),
                       reward=cfg.reward.kind, lake=lake, max_steps=cfg.benchmark.max_steps, model=model,
-                      kernel=kernel, device=device, seed=base_seed, **observation)
+                      kernel=kernel if model == "local" else None, trail=trail, device=device, seed=base_seed)
 
     local_env = env_for("local")
     policies = {}
-    if "dqn" in cfg.planners:
-        names = checkpoint_labels(cfg.checkpoints)
-        for path in cfg.checkpoints:
-            state = load(path, map_location=device)
-            trained = state["config"]
-            # A policy runs on the model it was trained with (its GP settings, its observation frame).
-            kernel = kernel_config(trained["gp"]) if "gp" in trained else None
-            env = env_for("local", kernel, **trained_observation(trained))
-            policy, _ = policy_from_state(state, env, path)
-            label = "D-DQL" if len(cfg.checkpoints) == 1 else f"D-DQL ({names[path]})"
-            policies[label] = (policy, env)
+    names = checkpoint_labels(list(states))
+    for path, state in states.items():
+        for diff in trained_differences(state["config"], cfg):
+            warnings.warn(f"checkpoint {path} was trained on {diff}", stacklevel=2)
+        policy, _ = policy_from_state(state, local_env, path)
+        label = "D-DQL" if len(states) == 1 else f"D-DQL ({names[path]})"
+        policies[label] = (policy, local_env)
     for p in cfg.planners:
         if p != "dqn":
             env = env_for("global") if p == "pso" else local_env

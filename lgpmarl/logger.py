@@ -53,8 +53,9 @@ class RunLogger:
                 self._csv.writerow([step, k, float(v)])
             self._fh.flush()
 
-    def log_figure(self, key: str, fig: plt.Figure, step: int) -> Path:
-        path = self.figures / f"{key.replace('/', '_')}_{step:09d}.png"
+    def log_figure(self, key: str, fig: plt.Figure, step: int, name: str | None = None) -> Path:
+        """Save ``fig`` as ``figures/<key>_<name or step>.png`` (and log it to wandb at ``step``)."""
+        path = self.figures / f"{key.replace('/', '_')}_{name or f'{step:09d}'}.png"
         fig.savefig(path, dpi=80, bbox_inches="tight")
         if self.run is not None:
             import wandb

@@ -2,37 +2,22 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 from torch import nn
 
-
-@dataclass(frozen=True)
-class NetConfig:
-    """Sizes of the dueling CNN. Conv layers are (out_channels, kernel, stride), no padding."""
-
-    convs: tuple[tuple[int, int, int], ...] = ((16, 4, 4), (32, 3, 2), (32, 3, 1))
-    hidden: tuple[int, ...] = (256, 256, 256)
-    head: int = 64
-
-    def __post_init__(self) -> None:
-        if not self.convs or not self.hidden:
-            raise ValueError("the Q-network needs at least one conv and one hidden layer")
-        if any(min(c) < 1 for c in self.convs) or min(self.hidden) < 1 or self.head < 1:
-            raise ValueError(f"all layer sizes must be >= 1, got {self}")
-
-
-#: The public implementation's sizes: 13.6 M weights in the first linear layer.
-PAPER_NET = NetConfig(convs=((64, 3, 1), (32, 3, 1), (16, 3, 1)), hidden=(512, 256, 256, 256), head=64)
+from lgpmarl.config import ModelConfig
 
 
 class DuelingQNet(nn.Module):
-    """Q(s, .) = V(s) + A(s, .) - mean A(s, .) from (..., C, H, W) observations."""
+    """Q(s, .) = V(s) + A(s, .) - mean A(s, .) from (..., C, H, W) observations.
 
-    def __init__(self, in_shape: tuple[int, int, int], n_actions: int, cfg: NetConfig | None = None):
+    ``cfg`` gives the layer sizes (``config.ModelConfig``: conv layers (out, kernel, stride) with
+    no padding, fully connected widths, head width); the input and output sizes come from the
+    renderer and the action spec.
+    """
+
+    def __init__(self, in_shape: tuple[int, int, int], n_actions: int, cfg: ModelConfig):
         super().__init__()
-        cfg = cfg or NetConfig()
         layers: list[nn.Module] = []
         channels = in_shape[0]
         for out, kernel, stride in cfg.convs:

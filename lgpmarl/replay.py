@@ -1,10 +1,12 @@
 """Compact prioritised replay of per-agent transitions.
 
-A collected mission-step holds the model maps that all its agents share. They are stored once,
-quantised to uint8 on the water cells only, in a mission store (a round-robin torchrl buffer),
-and each agent's transition in the prioritised buffer keeps only its slot in that store, its
-agent index, action, reward, flags and move masks. The sampling transform ``RebuildObservation``
-turns a sampled batch back into full (5, H, W) observations for the loss.
+A collected mission-step holds the state that all its agents share: the model maps and the
+distance to the samples on the water cells, and the fleet's recent track. It is stored once,
+the maps quantised to uint8, in a mission store (a round-robin torchrl buffer); each agent's
+transition in the prioritised buffer keeps only its slot in that store, its agent index,
+action, reward, flags and move masks. The sampling transform ``JoinMissionState`` puts the
+shared state back beside each sampled transition, under the env's keys, and the loss's own
+renderer draws the frames: no frame is ever stored.
 
 Bytes per per-agent transition: see ``bytes_per_transition``.
 """
@@ -18,8 +20,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictPrioritizedReplayBuffer
 from torchrl.envs import Transform
 
-from lgpmarl.env import GAP_SCALE, build_observation
-from lgpmarl.lake import Lake
+from lgpmarl.observation import GAP_KEY, GAP_SCALE, MU_KEY, SIGMA_KEY, TRACK_KEY
 
 QUANT = 255.0
 
@@ -57,28 +58,27 @@ def n_step_returns(reward: torch.Tensor, done: torch.Tensor, n: int, gamma: floa
     return ret, last, last - t + 1
 
 
-class RebuildObservation(Transform):
-    """Replay-buffer transform: compact per-agent transitions -> full observations for DQNLoss."""
+class JoinMissionState(Transform):
+    """Replay-buffer transform: each sampled transition gains its mission-step's state (and the next).
 
-    def __init__(self, lake: Lake, missions: ReplayBuffer, view: str, coverage: bool = False):
-        super().__init__(in_keys=["slot", "agent"], out_keys=["observation", ("next", "observation")])
-        self.lake, self.missions, self.view, self.coverage = lake, missions, view, coverage
+    Writes ``model_mu``, ``model_sigma``, (``sample_gap``), ``track`` (the fleet's, (N, L+1, 2))
+    and ``agent`` at the root and under ``next``: what ``Renderer(observer="agent")`` reads.
+    """
+
+    def __init__(self, missions: ReplayBuffer, coverage: bool = False):
+        super().__init__(in_keys=["slot", "agent"], out_keys=[MU_KEY, SIGMA_KEY, "track"])
+        self.missions, self.coverage = missions, coverage
 
     def _call(self, td: TensorDictBase) -> TensorDictBase:
         shared = self.missions.storage[td.get("slot").cpu()].to(td.device)
         agent = td.get("agent").long()
-        lake = self.lake.to(td.device)
         for prefix in ((), ("next",)):
-            obs = build_observation(
-                lake,
-                dequantise(shared.get((*prefix, "mu"))),
-                dequantise(shared.get((*prefix, "sigma"))),
-                shared.get((*prefix, "track")).long(),
-                agent,
-                self.view,
-                dequantise(shared.get((*prefix, "gap"))) * GAP_SCALE if self.coverage else None,
-            )
-            td.set((*prefix, "observation"), obs)
+            td.set((*prefix, MU_KEY), dequantise(shared.get((*prefix, "mu"))))
+            td.set((*prefix, SIGMA_KEY), dequantise(shared.get((*prefix, "sigma"))))
+            td.set((*prefix, "track"), shared.get((*prefix, "track")).long())
+            if self.coverage:
+                td.set((*prefix, GAP_KEY), dequantise(shared.get((*prefix, "gap"))) * GAP_SCALE)
+            td.set((*prefix, "agent"), agent)
         return td
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
@@ -89,29 +89,28 @@ class FleetReplay:
     """Per-agent prioritised replay over a shared, compact mission store.
 
     Args:
-        lake: the map (to rebuild observations).
         agents: fleet size N.
         capacity: per-agent transitions kept (the paper: 500 000).
         batch_size, alpha, beta, eps: prioritised sampling settings.
         device: where sampled batches go.
         seed: seed of the sampling generator.
-        view, coverage: the env's observation frame ("centred" or "map") and whether it shows the
-            fleet's coverage (then stored per mission-step).
+        trail, coverage: what the policy's renderer reads: the last ``trail`` steps of the track,
+            and (``coverage``) the distance to the samples; only that is stored.
         n_steps, gamma: transitions are stored with n-step returns; the loss discounts its
             bootstrap by gamma ** ``steps_to_next_obs``.
     """
 
-    def __init__(self, lake: Lake, agents: int, capacity: int, batch_size: int, alpha: float,
-                 beta: float, eps: float, device: torch.device | str = "cpu", seed: int = 0,
-                 view: str = "centred", n_steps: int = 1, gamma: float = 0.99, coverage: bool = False):
-        self.agents, self.n_steps, self.gamma, self.coverage = agents, n_steps, gamma, coverage
+    def __init__(self, agents: int, capacity: int, batch_size: int, alpha: float, beta: float, eps: float,
+                 device: torch.device | str = "cpu", seed: int = 0, n_steps: int = 1, gamma: float = 0.99,
+                 trail: int = 0, coverage: bool = False):
+        self.agents, self.n_steps, self.gamma, self.trail, self.coverage = agents, n_steps, gamma, trail, coverage
         # A dedicated generator: its state is checkpointed, so a resumed run samples the same batches.
         self.generator = torch.Generator().manual_seed(seed)
         self.missions = ReplayBuffer(storage=LazyTensorStorage(math.ceil(capacity / agents), device="cpu"))
         self.buffer = TensorDictPrioritizedReplayBuffer(
             alpha=alpha, beta=beta, eps=eps, priority_key="td_error",
             storage=LazyTensorStorage(capacity, device="cpu"), batch_size=batch_size,
-            transform=RebuildObservation(lake.to("cpu"), self.missions, view, coverage), generator=self.generator,
+            transform=JoinMissionState(self.missions, coverage), generator=self.generator,
         )
         self.device = torch.device(device)
 
@@ -152,10 +151,10 @@ class FleetReplay:
 
     def _shared(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
         """What all agents of a mission-step share, compact: the model maps, the tracks (the gaps)."""
-        shared = dict(mu=quantise(td.get("model_mu")), sigma=quantise(td.get("model_sigma")),
-                      track=td.get(("agents", "track")).to(torch.int16))
+        shared = dict(mu=quantise(td.get(MU_KEY)), sigma=quantise(td.get(SIGMA_KEY)),
+                      track=td.get(TRACK_KEY)[..., : self.trail + 1, :].to(torch.int16))
         if self.coverage:  # only the clipped range of the distance to the samples reaches the network
-            shared["gap"] = quantise(td.get("sample_gap") / GAP_SCALE)
+            shared["gap"] = quantise(td.get(GAP_KEY) / GAP_SCALE)
         return shared
 
     def sample(self) -> TensorDictBase:
@@ -192,8 +191,23 @@ class FleetReplay:
         return row_bytes(self.buffer.storage) + row_bytes(self.missions.storage) / self.agents
 
     def state_dict(self) -> dict:
-        return {"missions": self.missions.state_dict(), "buffer": self.buffer.state_dict()}
+        """Both stores as far as they are filled (not their allocated capacity), priorities and cursors."""
+        return {"missions": _store_state(self.missions), "buffer": _store_state(self.buffer)}
 
     def load_state_dict(self, state: dict) -> None:
-        self.missions.load_state_dict(state["missions"])
-        self.buffer.load_state_dict(state["buffer"])
+        _load_store(self.missions, state["missions"])
+        _load_store(self.buffer, state["buffer"])
+
+
+def _store_state(buffer: ReplayBuffer) -> dict:
+    """A torchrl buffer's rows as far as it is filled, with its writer's cursor and its sampler."""
+    n = len(buffer.storage)
+    rows = buffer.storage[:n].clone() if n else None
+    return {"rows": rows, "writer": buffer.writer.state_dict(), "sampler": buffer.sampler.state_dict()}
+
+
+def _load_store(buffer: ReplayBuffer, state: dict) -> None:
+    if state["rows"] is not None:
+        buffer.storage.set(torch.arange(state["rows"].shape[0]), state["rows"])
+    buffer.writer.load_state_dict(state["writer"])
+    buffer.sampler.load_state_dict(state["sampler"])

@@ -7,7 +7,8 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from lgpmarl.consensus import RandomValues, SafeConsensus, safe_consensus
-from lgpmarl.env import MOVES, IPPEnv
+from lgpmarl.env import IPPEnv
+from lgpmarl.navigation import MOVES
 from lgpmarl.lake import make_lake
 
 

@@ -3,71 +3,100 @@
 import torch
 from tensordict import TensorDict
 
-from lgpmarl.config import AlgoConfig, ModelConfig
-from lgpmarl.dqn import make_fleet_policy, make_loss, make_qnet, make_replay, make_target_updater
+from lgpmarl.config import AlgoConfig, ModelConfig, ObservationConfig
+from lgpmarl.dqn import make_fleet_policy, make_loss, make_qnet, make_renderer, make_replay, make_target_updater
 from lgpmarl.env import make_env
-from lgpmarl.nets import PAPER_NET, DuelingQNet
+from lgpmarl.nets import DuelingQNet
+
+PAPER_MODEL = ModelConfig(name="paper", convs=[[64, 3, 1], [32, 3, 1], [16, 3, 1]], hidden=[512, 256, 256, 256])
+MAP_FRAME = ObservationConfig(view="map", trail=0, coverage=False)
+SMALL_MAP_NET = ModelConfig(convs=[[16, 5, 1], [32, 3, 2], [32, 3, 2]])
+
+
+def policy_for(env, obs=ObservationConfig(), model=ModelConfig()):
+    renderer = make_renderer(env.lake, obs)
+    net = make_qnet(renderer, model)
+    return net, make_fleet_policy(renderer, net)
+
+
+def learner_frames(env, batch, obs=ObservationConfig()):
+    """The frames the loss's renderer draws from a replay batch (and its next states)."""
+    renderer = make_renderer(env.lake, obs, observer="agent")
+    return renderer(batch.clone())["observation"], renderer(batch["next"].clone())["observation"]
 
 
 def filled(agents=3, num_envs=4, steps=6):
     env = make_env("algae", agents=agents, num_envs=num_envs, max_steps=steps, seed=0)
     algo = AlgoConfig(batch_size=16, buffer_size=1000)
-    net = make_qnet(env, ModelConfig())
-    replay = make_replay(env, algo)
-    replay.extend(env.rollout(steps, make_fleet_policy(net), break_when_any_done=False))
+    net, policy = policy_for(env)
+    replay = make_replay(env, algo, ObservationConfig())
+    replay.extend(env.rollout(steps, policy, break_when_any_done=False))
     return env, algo, net, replay
 
 
 def test_dueling_net_shapes_and_paper_sizes():
-    net = DuelingQNet((5, 115, 75), 8)
+    net = DuelingQNet((5, 115, 75), 8, ModelConfig())
     assert net(torch.rand(2, 3, 5, 115, 75)).shape == (2, 3, 8)
-    paper = DuelingQNet((5, 58, 38), 8, PAPER_NET)
+    paper = DuelingQNet((5, 58, 38), 8, PAPER_MODEL)
     first = paper.body[0]
     assert first.in_features == 16 * 52 * 32 == 26624 and first.out_features == 512
 
 
-def test_replay_stores_every_agent_and_rebuilds_observations():
+def test_replay_stores_compact_state_and_the_loss_renders_it():
     env, algo, net, replay = filled()
     assert len(replay) == 4 * 6 * 3
     batch = replay.sample()
-    assert batch["observation"].shape == (16, 6, 115, 75)
-    assert batch["next", "observation"].shape == (16, 6, 115, 75)
+    assert "observation" not in batch.keys()
+    obs, nxt = learner_frames(env, batch)
+    assert obs.shape == nxt.shape == (16, 6, 115, 75)
     # Centred: the agent at the centre (its fading path around it), the whole lake in view.
-    own = batch["observation"][:, 3]
+    own = obs[:, 3]
     assert torch.all(own[:, 57, 37] == 1) and torch.all((own == 1).sum((-1, -2)) == 1)
-    assert torch.all(batch["observation"][:, 4].sum((-1, -2)) == env.lake.n_water)
+    assert torch.all(obs[:, 4].sum((-1, -2)) == env.lake.n_water)
     assert replay.bytes_per_transition() < 2000
 
 
-def test_replay_rebuilds_map_frame_observations():
-    env = make_env("algae", agents=2, num_envs=2, max_steps=4, seed=0, view="map", trail=0, coverage=False)
-    replay = make_replay(env, AlgoConfig(batch_size=8, buffer_size=100))
-    net = make_qnet(env, ModelConfig(view="map", trail=0, coverage=False, convs=[[16, 5, 1], [32, 3, 2], [32, 3, 2]]))
-    replay.extend(env.rollout(4, make_fleet_policy(net), break_when_any_done=False))
-    batch = replay.sample()
-    assert batch["observation"].shape == (8, 5, 58, 38)
-    assert torch.all(batch["observation"][:, 4] == env.lake.nav.float())
-    assert torch.all(batch["observation"][:, 3].sum((-1, -2)) == 1)  # the paper's 'own' channel
+def test_replay_renders_map_frame_observations():
+    env = make_env("algae", agents=2, num_envs=2, max_steps=4, seed=0, trail=0)
+    replay = make_replay(env, AlgoConfig(batch_size=8, buffer_size=100), MAP_FRAME)
+    _, policy = policy_for(env, MAP_FRAME, SMALL_MAP_NET)
+    replay.extend(env.rollout(4, policy, break_when_any_done=False))
+    obs, _ = learner_frames(env, replay.sample(), MAP_FRAME)
+    assert obs.shape == (8, 5, 58, 38)
+    assert torch.all(obs[:, 4] == env.lake.nav.float())
+    assert torch.all(obs[:, 3].sum((-1, -2)) == 1)  # the paper's 'own' channel
 
 
-def test_replay_rebuilds_the_coverage_channel():
-    env = make_env("algae", agents=2, num_envs=2, max_steps=5, seed=1, coverage=True)
-    replay = make_replay(env, AlgoConfig(batch_size=64, buffer_size=100))
-    data = env.rollout(5, make_fleet_policy(make_qnet(env, ModelConfig(coverage=True))), break_when_any_done=False)
+def test_learner_frames_equal_the_acting_frames_within_quantisation():
+    """What the loss sees of a transition is what the policy saw when it acted (8-bit maps aside)."""
+    env = make_env("algae", agents=2, num_envs=2, max_steps=5, seed=1)
+    replay = make_replay(env, AlgoConfig(batch_size=64, buffer_size=100), ObservationConfig())
+    _, policy = policy_for(env)
+    data = env.rollout(5, policy, break_when_any_done=False)
     replay.extend(data)
     batch = replay.sample()
-    assert batch["observation"].shape == (64, 6, 115, 75)
+    renderer = make_renderer(env.lake, ObservationConfig())
     step, agent = batch["slot"] % 5, batch["agent"].long()  # slots run mission-major, 5 steps each
     mission = batch["slot"] // 5
-    for prefix in ((), ("next",)):
-        stored = data[(*prefix, "agents", "observation")][mission, step, agent]
-        # The gap is stored as 8 bits of its clipped range.
-        assert (batch[(*prefix, "observation")] - stored).abs().max() <= 1.0 / 255 + 1e-6
+    for prefix, seen in zip(((), ("next",)), learner_frames(env, batch), strict=True):
+        acted = renderer(data[prefix].clone() if prefix else data.clone())["agents", "observation"]
+        stored = acted[mission, step, agent]
+        assert (seen - stored).abs().max() <= 1.0 / 255 + 1e-6
+
+
+def test_collected_state_is_compact():
+    """Bytes per collected mission-step: the state, not the frames (20x fewer at least)."""
+    env = make_env("algae", agents=3, num_envs=2, max_steps=3, seed=0)
+    _, policy = policy_for(env)
+    data = env.rollout(3, policy, break_when_any_done=False).exclude(("agents", "action_value"))
+    per_step = sum(v.element_size() * v[0, 0].numel() for v in data.values(True, True))
+    frames = 2 * 3 * 6 * 115 * 75 * 4  # what observation and next observation held as frames
+    assert per_step * 20 < frames, per_step
 
 
 def test_loss_updates_priorities_and_target_moves():
     env, algo, net, replay = filled()
-    loss_module = make_loss(net, algo)
+    loss_module = make_loss(make_renderer(env.lake, ObservationConfig(), "agent"), net, algo)
     target = make_target_updater(loss_module, AlgoConfig(tau=0.5))
     optim = torch.optim.Adam(loss_module.parameters(), lr=1e-3)
     before_target = loss_module.target_value_network_params.clone()
@@ -97,24 +126,27 @@ def test_loss_updates_priorities_and_target_moves():
 
 
 def test_double_dqn_argmax_respects_next_action_mask():
-    """The next-state mask censors the online argmax: a masked best action never bootstraps."""
+    """Through DQNLoss itself: the next-state mask censors the argmax, so a masked best move never bootstraps."""
     torch.manual_seed(0)
     env, algo, net, replay = filled()
-    loss_module = make_loss(net, AlgoConfig(gamma=1.0))
+    loss_module = make_loss(make_renderer(env.lake, ObservationConfig(), "agent"), net, AlgoConfig(gamma=1.0))
     batch = replay.sample()
+    obs, next_frames = learner_frames(env, batch)
     with torch.no_grad():
-        q_next = net(batch["next", "observation"])
+        q, q_next = net(obs), net(next_frames)
     best = q_next.argmax(-1)
     mask = torch.ones_like(batch["next", "action_mask"])
     mask[torch.arange(len(best)), best] = False
-    batch["next", "done"] = torch.zeros_like(batch["next", "done"])
-    batch["next", "terminated"] = torch.zeros_like(batch["next", "terminated"])
+    for key in ("done", "terminated"):
+        batch["next", key] = torch.zeros_like(batch["next", key])
+    batch["next", "reward"] = torch.zeros_like(batch["next", "reward"])
     batch["next", "action_mask"] = mask
-    value_net = loss_module.value_network
-    td = TensorDict(observation=batch["next", "observation"], action_mask=mask, batch_size=batch.batch_size)
-    with torch.no_grad():
-        chosen = value_net(td)["action"]
-    assert not (chosen == best).any()
+    loss_module(batch)
+    q_taken = q.gather(-1, batch["action"][:, None])[:, 0]
+    masked = q_next.masked_fill(~mask, -torch.inf).amax(-1)  # the target net equals the online one at start
+    td_error = batch["td_error"].reshape(-1)
+    assert torch.allclose(td_error, (q_taken - masked) ** 2, atol=1e-5)
+    assert not torch.allclose(td_error, (q_taken - q_next.amax(-1)) ** 2, atol=1e-5)
 
 
 def test_replay_sampling_follows_its_own_generator():
@@ -140,8 +172,8 @@ def test_n_step_returns_stop_at_mission_ends():
 
 def test_replay_stores_n_step_transitions():
     env = make_env("algae", agents=2, num_envs=2, max_steps=6, seed=0)
-    replay = make_replay(env, AlgoConfig(batch_size=24, buffer_size=24, n_steps=3, gamma=0.9))
-    data = env.rollout(6, make_fleet_policy(make_qnet(env, ModelConfig())), break_when_any_done=False)
+    replay = make_replay(env, AlgoConfig(batch_size=24, buffer_size=24, n_steps=3, gamma=0.9), ObservationConfig())
+    data = env.rollout(6, policy_for(env)[1], break_when_any_done=False)
     replay.extend(data)
     batch = replay.buffer.storage[:]  # rows in (mission, step, agent) order
     rewards = data["next", "agents", "reward"]

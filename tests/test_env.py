@@ -5,8 +5,8 @@ import torch
 from torchrl.envs.utils import check_env_specs
 
 from lgpmarl.consensus import random_fleet_policy
-from lgpmarl.env import MOVES, IPPEnv, build_observation, make_env, on_water
-from lgpmarl.gp.local import RADIUS
+from lgpmarl.env import IPPEnv, make_env
+from lgpmarl.navigation import MOVES, on_water, resolve_moves
 
 
 @pytest.mark.parametrize("benchmark", ["algae", "wqp"])
@@ -15,71 +15,25 @@ def test_check_env_specs(benchmark, agents):
     env = make_env(benchmark, agents=agents, num_envs=2, max_steps=5)
     check_env_specs(env)
     td = env.reset()
-    assert td["agents", "observation"].shape == (2, agents, 6, 115, 75)
     assert td["agents"].batch_size == (2, agents)
 
 
-def test_map_view_keeps_the_map_frame():
-    env = make_env("wqp", agents=2, num_envs=2, max_steps=5, view="map", coverage=False)
-    check_env_specs(env)
-    obs = env.reset()["agents", "observation"]
-    assert obs.shape == (2, 2, 5, 58, 38)
-    assert torch.all(obs[:, :, 4] == env.lake.nav.float())
+def test_env_emits_compact_state_only():
+    """No frames in the env's output: the policy renders them (lgpmarl.observation)."""
+    env = make_env("algae", agents=3, num_envs=2, max_steps=5, trail=4)
+    td = env.reset()
+    assert "observation" not in td["agents"].keys()
+    assert td["agents", "track"].shape == (2, 3, 5, 2)
+    assert td["model_mu"].shape == td["sample_gap"].shape == (2, env.lake.n_water)
 
 
-def test_centred_view_is_the_map_view_shifted():
-    """Every channel of the centred frame is the map frame moved so the agent sits at (H-1, W-1)."""
-    env = make_env("algae", agents=3, num_envs=3, seed=4)
-    td = env.rollout(7, random_fleet_policy(), break_when_any_done=False)[:, -1]["next"]
-    pos, track = td["agents", "position"], td["agents", "track"]
-    frame = build_observation(env.lake, td["model_mu"], td["model_sigma"], track, view="map", gap=td["sample_gap"])
-    (h, w), obs = env.lake.shape, td["agents", "observation"]
-    for b in range(3):
-        for i in range(3):
-            r, c = pos[b, i].tolist()
-            rows, cols = slice(h - 1 - r, 2 * h - 1 - r), slice(w - 1 - c, 2 * w - 1 - c)
-            assert torch.equal(obs[b, i, :, rows, cols], frame[b, i])
-            rest = obs[b, i].clone()
-            rest[:, rows, cols] = 0
-            assert not rest.any()  # nothing outside the map's window
-    one = build_observation(env.lake, td["model_mu"], td["model_sigma"], track, torch.tensor([2, 0, 1]),
-                            gap=td["sample_gap"])
-    assert torch.equal(one, obs[torch.arange(3), torch.tensor([2, 0, 1])])
-
-
-def test_trail_shows_the_recent_path_fading():
-    env = make_env("algae", agents=2, num_envs=2, seed=0, trail=3)
-    td = env.rollout(5, random_fleet_policy(), break_when_any_done=False)
-    track, pos = td[:, -1]["next", "agents", "track"], td["next", "agents", "position"]
-    assert torch.equal(track[:, :, :4], torch.stack([pos[:, -1 - k] for k in range(4)], 2))
-    (h, w), own = env.lake.shape, td[:, -1]["next", "agents", "observation"][:, :, 3]
-    for b in range(2):
-        for i in range(2):
-            seen = {}
-            for k in range(3, -1, -1):  # a revisited cell keeps its most recent value
-                r, c = (track[b, i, k] - track[b, i, 0]).tolist()
-                seen[(r, c)] = 1 - k / 4
-            for (r, c), value in seen.items():
-                assert own[b, i, h - 1 + r, w - 1 + c] == value
-            assert (own[b, i] > 0).sum() == len(seen)
-
-
-def test_coverage_channel_is_the_scaled_distance_to_the_samples():
-    """With ``coverage``, a sixth channel shows gap / 2r, the gap being the distance to the nearest sample."""
-    env = make_env("algae", agents=2, num_envs=2, seed=3, trail=8, coverage=True, view="map")
+def test_sample_gap_is_the_distance_to_the_nearest_sample():
+    env = make_env("algae", agents=2, num_envs=2, seed=3, trail=8)
     td = env.rollout(6, random_fleet_policy(), break_when_any_done=False)[:, -1]["next"]
     water = env.lake.water.float()
     for b in range(2):
         sampled = td["agents", "track"][b, :, :7].reshape(-1, 2).float()  # every sample: trail 8 >= 6 steps
-        gap = torch.cdist(water, sampled).amin(1)
-        assert torch.allclose(td["sample_gap"][b], gap)
-        for i in range(2):
-            channel = td["agents", "observation"][b, i, 5]
-            expected = torch.zeros_like(channel)
-            expected[env.lake.water[:, 0], env.lake.water[:, 1]] = (gap / (2 * RADIUS)).clamp(0, 1)
-            assert torch.allclose(channel, expected)
-    paper = make_env("algae", agents=2, num_envs=2, coverage=False)
-    assert paper.reset()["agents", "observation"].shape[-3] == 5
+        assert torch.allclose(td["sample_gap"][b], torch.cdist(water, sampled).amin(1))
 
 
 def test_safe_consensus_never_collides():
@@ -109,7 +63,7 @@ def test_rejected_moves_counted_without_consensus():
     for _ in range(30):
         action = torch.randint(0, 8, (16, 3), generator=gen)
         before = env.positions.clone()
-        _, valid = env.resolve_moves(before, action)
+        _, valid = resolve_moves(env.lake, before, action)
         land = ~on_water(env.lake, before + MOVES[action])
         assert not (valid & land).any()  # a land move is never executed
         expected += (~valid).long()
@@ -124,7 +78,7 @@ def test_same_cell_moves_rejected():
     env = make_env("algae", agents=2, num_envs=1, seed=0)
     env.reset()
     env.positions[:] = torch.tensor([[[20, 10], [20, 14]]])
-    new, valid = env.resolve_moves(env.positions, torch.tensor([[2, 6]]))  # both onto (20, 12)
+    new, valid = resolve_moves(env.lake, env.positions, torch.tensor([[2, 6]]))  # both onto (20, 12)
     assert not valid.any()
     assert torch.equal(new, env.positions)
 
@@ -208,7 +162,6 @@ def test_budget_ends_missions_and_auto_resets():
 @pytest.mark.parametrize("kwargs, key", [
     ({"agents": 0}, "agents"), ({"num_envs": 0}, "num_envs"), ({"benchmark": "sea"}, "benchmark"),
     ({"reward": "foo"}, "reward"), ({"agents": 28}, "agents"), ({"max_steps": 0}, "max_steps"),
-    ({"view": "ego"}, "view"),
 ])
 def test_bad_arguments_fail_at_construction(kwargs, key):
     with pytest.raises(ValueError, match=key):

@@ -17,7 +17,8 @@ import torch
 from tensordict import TensorDict
 
 from lgpmarl.consensus import ACTION_KEY, VALUE_KEY
-from lgpmarl.env import MOVES, IPPEnv, on_water
+from lgpmarl.env import IPPEnv
+from lgpmarl.navigation import MOVES, on_water
 from lgpmarl.gp import KernelConfig
 from lgpmarl.lake import make_lake
 from lgpmarl.metrics import checkpoint_metrics

@@ -2,8 +2,10 @@
 
 import os
 import re
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -85,15 +87,52 @@ def test_resume_continues_counters_and_schedules_exactly(tmp_path):
     assert episodes == [4.0, 8.0, 12.0]  # the log continues where the killed session stopped
 
 
-def test_checkpoint_from_before_the_observation_settings_reads_as_the_papers(tmp_path, smoke_run):
+def test_killed_run_resumed_with_its_buffer_repeats_the_uninterrupted_run(tmp_path):
+    """SIGKILL at whatever batch it reaches, resume with save_buffer=true: the same weights, counters, evaluation."""
+    full, part = tmp_path / "full", tmp_path / "part"
+    common = ["experiment=smoke", "logger=csv", "experiment.episodes=24", "save_buffer=true", "buffer_every=4"]
+    train(*common, f"hydra.run.dir={full}", cwd=tmp_path)
+    env = dict(os.environ, WANDB_MODE="offline")
+    proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *common, f"hydra.run.dir={part}"], cwd=tmp_path,
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    last = part / "checkpoints" / "last.pt"
+    for _ in range(6000):
+        if last.exists() or proc.poll() is not None:
+            break
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    killed_at = checkpoint.load(part)["counters"]["episodes"]
+    out = train(f"resume={part}", f"hydra.run.dir={tmp_path / 'session2'}", cwd=tmp_path).stdout
+    assert f"at {killed_at} missions with its replay buffer" in out
+    a, b = checkpoint.load(full), checkpoint.load(part)
+    assert a["counters"] == b["counters"]
+    for key, value in a["net"].items():
+        assert torch.equal(value, b["net"][key]), key
+    assert (full / "eval.csv").read_text().splitlines()[-1] == (part / "eval.csv").read_text().splitlines()[-1]
+
+
+def test_buffer_checkpoint_holds_only_the_filled_rows(tmp_path):
+    train("experiment=smoke", "logger=csv", "save_buffer=true", f"hydra.run.dir={tmp_path / 'r'}", cwd=tmp_path)
+    state = checkpoint.load(tmp_path / "r")
+    rows = state["replay"]["buffer"]["rows"].shape[0]
+    assert rows == 8 * 10 * 3 < 5000  # 8 missions x 10 steps x 3 agents, not the 5000 allocated
+
+
+def test_old_checkpoints_migrate_their_observation_settings(tmp_path, smoke_run):
+    """First no observation settings (the paper's), then under ``model``; now a group of their own."""
     state = checkpoint.load(smoke_run)
-    for key in checkpoint.PAPER_OBSERVATION:
-        del state["config"]["model"][key]
-    checkpoint.save(tmp_path / "old.pt", state)
-    model = checkpoint.load(tmp_path / "old.pt")["config"]["model"]
-    assert {k: model[k] for k in checkpoint.PAPER_OBSERVATION} == {"view": "map", "trail": 0, "coverage": False}
-    with pytest.raises(checkpoint.CheckpointError, match="trained on observations"):
-        load_policy(tmp_path / "old.pt", make_env("algae", agents=3, num_envs=2))  # the smoke net saw more
+    observation = state["config"].pop("observation")
+    nested = {**state, "config": {**state["config"], "model": {**state["config"]["model"], **observation}}}
+    checkpoint.save(tmp_path / "nested.pt", nested)
+    assert checkpoint.load(tmp_path / "nested.pt")["config"]["observation"] == observation
+    assert "view" not in checkpoint.load(tmp_path / "nested.pt")["config"]["model"]
+    checkpoint.save(tmp_path / "oldest.pt", state)
+    assert checkpoint.load(tmp_path / "oldest.pt")["config"]["observation"] == \
+        {"view": "map", "trail": 0, "coverage": False}
+    policy, _ = load_policy(tmp_path / "nested.pt", make_env("algae", agents=3, num_envs=2))
+    with pytest.raises(checkpoint.CheckpointError, match="does not fit"):  # the smoke net saw more than the paper's
+        load_policy(tmp_path / "oldest.pt", make_env("algae", agents=3, num_envs=2))
 
 
 def test_corrupt_checkpoint_fails_clearly(tmp_path, smoke_run):
@@ -102,6 +141,8 @@ def test_corrupt_checkpoint_fails_clearly(tmp_path, smoke_run):
     (bad / "last.pt").write_bytes((smoke_run / "checkpoints" / "last.pt").read_bytes()[:1000])
     proc = train(f"resume={tmp_path / 'run'}", f"hydra.run.dir={tmp_path / 's'}", cwd=tmp_path, check=False)
     assert proc.returncode != 0 and "corrupt" in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1].startswith("error: checkpoint") and "Traceback" not in proc.stderr
+    assert not (tmp_path / "s").exists()
     with pytest.raises(checkpoint.CheckpointError, match="no checkpoint"):
         checkpoint.load(tmp_path / "nowhere")
 
@@ -115,11 +156,9 @@ def test_mismatched_checkpoint_fails_clearly(smoke_run):
         load_policy(smoke_run, wrong_map)
 
 
-def test_policy_needs_the_observations_it_was_trained_on(smoke_run):
-    kinds = ({"trail": 0}, {"view": "map"}, {"coverage": False})
-    for env in (make_env("algae", agents=3, num_envs=2, **kind) for kind in kinds):
-        with pytest.raises(checkpoint.CheckpointError, match="trained on observations"):
-            load_policy(smoke_run, env)
+def test_policy_needs_the_track_it_draws(smoke_run):
+    with pytest.raises(checkpoint.CheckpointError, match="trail >= 10"):
+        load_policy(smoke_run, make_env("algae", agents=3, num_envs=2, trail=3))
 
 
 @pytest.mark.parametrize("override, key", [
@@ -127,10 +166,30 @@ def test_policy_needs_the_observations_it_was_trained_on(smoke_run):
     ("algo.gamma=2", "algo.gamma"), ("algo.typo=1", "typo"),
 ])
 def test_bad_config_fails_at_start_up(tmp_path, override, key):
-    proc = train("experiment=smoke", override, f"hydra.run.dir={tmp_path}", cwd=tmp_path, check=False)
+    proc = train("experiment=smoke", override, f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path, check=False)
     assert proc.returncode != 0
     assert key in proc.stderr, proc.stderr[-2000:]
-    assert not (tmp_path / "checkpoints").exists()
+    assert not (tmp_path / "run").exists()  # no run folder left behind
+
+
+@pytest.mark.parametrize("override, message", [
+    ("agents=0", "error: config key 'agents'"),
+    ("agents=28", "error: config key 'agents' = 28 is invalid: expected at most 27"),
+    ("benchmark.map=nowhere.csv", "error: map 'nowhere.csv'"),
+])
+def test_user_errors_are_one_line_without_traceback(tmp_path, override, message):
+    proc = train("experiment=smoke", override, f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path, check=False)
+    assert proc.returncode != 0
+    assert proc.stderr.strip().splitlines()[-1].startswith(message), proc.stderr[-1500:]
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_unknown_group_option_lists_only_real_options(tmp_path):
+    proc = train("reward=foo", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path, check=False)
+    assert "Could not find 'reward/foo'" in proc.stderr
+    listed = proc.stderr.split("Available options in 'reward':")[1].split("Config search path")[0]
+    assert listed.split() == ["mu", "sigma"]
 
 
 def test_policy_runs_other_fleet_sizes(smoke_run):

@@ -1,5 +1,2 @@
-defaults:
-  - benchmark_schema
-name: algae     # drifting algae blooms
-map: 58x38      # navigation map (shipped name or csv path)
-max_steps: 50   # distance budget 100 px at 2 px per step
+# Drifting algae blooms on the 58x38 map, 50 steps: the defaults of BenchmarkConfig (lgpmarl/config.py).
+{}

@@ -4,9 +4,6 @@
 experiment:
   name: quick
   episodes: 2000
-  eval_every: 200
-  eval_episodes: 50
-  stop_after: null  # end the session early (time-boxed jobs); resume continues
 algo:
   learning_starts: 50
   lr: 5.0e-4

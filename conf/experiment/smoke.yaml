@@ -5,7 +5,6 @@ experiment:
   episodes: 8
   eval_every: 4
   eval_episodes: 4
-  stop_after: null
 algo:
   num_envs: 4
   learning_starts: 2

@@ -1,3 +1,2 @@
-defaults:
-  - reward_schema
-kind: mu   # reward the change of the model mean
+# Reward the change of the model mean: the default of RewardConfig (lgpmarl/config.py).
+{}

@@ -1,3 +1,2 @@
-defaults:
-  - reward_schema
-kind: sigma   # reward the change of the model uncertainty
+# Reward the change of the model uncertainty.
+kind: sigma

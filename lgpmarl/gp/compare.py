@@ -25,11 +25,11 @@ import torch  # noqa: E402
 from sklearn.neighbors import KNeighborsRegressor  # noqa: E402
 from sklearn.tree import DecisionTreeRegressor  # noqa: E402
 
-from lgpmarl.env import MOVES, on_water  # noqa: E402
 from lgpmarl.fields import make_fields  # noqa: E402
 from lgpmarl.gp import GLOBAL_KERNEL, GlobalGP, LocalGPs  # noqa: E402
 from lgpmarl.gp.core import REFERENCE_KERNEL  # noqa: E402
 from lgpmarl.lake import Lake, make_lake  # noqa: E402
+from lgpmarl.navigation import MOVES, on_water  # noqa: E402
 
 
 def bounce_paths(lake: Lake, missions: int, agents: int, steps: int, seed: int) -> torch.Tensor:

@@ -20,7 +20,7 @@ import torch
 from tensordict import TensorDictBase
 
 from lgpmarl.consensus import POSITION_KEY
-from lgpmarl.env import MOVES
+from lgpmarl.navigation import MOVES
 from lgpmarl.planners import MEASUREMENT_KEY, Planner
 
 #: (w, c1, c2, c3, c4) of the paper's EG-PSO.
