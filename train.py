@@ -21,7 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from lgpmarl import checkpoint, config, dqn
 from lgpmarl.env import IPPEnv
-from lgpmarl.evaluation import TRAIN_EVAL_SEED, final_maps, paths, run_missions, summarise
+from lgpmarl.evaluation import SEED_STRIDE, TRAIN_EVAL_SEED, final_maps, paths, run_missions, summarise
 from lgpmarl.gp import to_map
 from lgpmarl.lake import Lake, MapError, make_lake
 from lgpmarl.logger import RunLogger
@@ -33,11 +33,11 @@ USER_ERRORS = (config.ConfigError, MapError, checkpoint.CheckpointError)
 
 
 def make_envs(cfg: config.TrainConfig, lake: Lake, device: torch.device) -> tuple[IPPEnv, IPPEnv]:
-    common = dict(benchmark=cfg.benchmark.name, agents=cfg.agents, reward=cfg.reward.kind, lake=lake,
+    common = dict(benchmark=cfg.benchmark.name, scenario=cfg.benchmark.scenario, agents=cfg.agents, reward=cfg.reward.kind, lake=lake,
                   max_steps=cfg.benchmark.max_steps, kernel=config.kernel_config(cfg.gp), trail=cfg.observation.trail,
                   device=device)
     train_env = IPPEnv(num_envs=cfg.algo.num_envs, seed=cfg.seed, **common)
-    eval_env = IPPEnv(num_envs=cfg.experiment.eval_episodes, seed=TRAIN_EVAL_SEED + cfg.seed, **common)
+    eval_env = IPPEnv(num_envs=cfg.experiment.eval_episodes, seed=TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed, **common)
     return train_env, eval_env
 
 
@@ -148,7 +148,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
             scalars["train/loss"] = torch.stack(losses).mean().item()
         finished = counters["frames"] >= total_frames
         if crossed(counters["episodes"], b, cfg.experiment.eval_every) or finished:
-            missions = run_missions(eval_env, greedy, TRAIN_EVAL_SEED + cfg.seed)
+            missions = run_missions(eval_env, greedy, TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed)
             result = summarise(missions.td)
             scalars.update({f"eval/{k}": v for k, v in result.items()})
             eval_csv.write(counters["episodes"], counters["frames"], result)
@@ -178,7 +178,8 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     print(f"run dir: {run_dir}\n"
           f"eval nSoR after {counters['episodes']} missions: {counters['final_nsor']:.3f} "
           f"(best {counters['best_nsor']:.3f}, kept in checkpoints/best.pt)\n"
-          f"evaluate it: python evaluate.py benchmark={cfg.benchmark.name} agents={cfg.agents} "
+          f"evaluate it: python evaluate.py benchmark={cfg.benchmark.name} "
+          f"benchmark.scenario={cfg.benchmark.scenario} agents={cfg.agents} "
           f"planners=[dqn,lmpp,rwpp,pso] checkpoint={run_dir}")
     return counters["best_nsor"]
 

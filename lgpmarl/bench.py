@@ -5,7 +5,8 @@ Measures, in one run so the ratios are fair on a shared machine:
      update included, for several batch sizes B;
   2. the reference mode: one mission at a time, every touched local GP refitted from its initial
      hyper-parameters to convergence with L-BFGS at every step (the public implementation's way);
-  3. the accuracy price: final nSoR of the fast model and of the reference fit on the same paths;
+  3. the accuracy of the default fit: final nSoR on the same samples as converged fits started
+     from lengthscale 5 (the authors') and 10 (the paper's), per benchmark and scenario;
   4. local vs global GP: accumulated update time against the number of samples;
   5. the training loop (collection + learning) in frames per second at the default config, and
      the projected hours of `experiment=paper`;
@@ -20,6 +21,7 @@ before a change, with ``git worktree add DIR <commit>``), in the same run, so th
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import json
 import platform
@@ -35,11 +37,12 @@ from torchrl.envs.utils import step_mdp
 
 from lgpmarl.consensus import random_fleet_policy
 from lgpmarl.env import IPPEnv
-from lgpmarl.fields import make_fields
+from lgpmarl.fields import BENCHMARKS, SCENARIOS, make_fields
 from lgpmarl.gp import LocalGPs
 from lgpmarl.gp.compare import bounce_paths
 from lgpmarl.gp.core import REFERENCE_KERNEL
 from lgpmarl.lake import make_lake
+from lgpmarl.metrics import nsor
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -71,20 +74,41 @@ def reference_steps_per_second(missions: int = 2, steps: int = 50) -> float:
     return sum(rates) / len(rates)
 
 
-def accuracy_price(missions: int = 16, steps: int = 50) -> dict:
-    """Final nSoR of the fast model and of the reference fit on the same fields and paths."""
-    lake = make_lake()
-    fields = make_fields("algae", lake, missions, 0)
+def converged_kernel(lengthscale: float):
+    """A local-GP fit to convergence from ``lengthscale`` at every step (L-BFGS, no warm start)."""
+    return dataclasses.replace(REFERENCE_KERNEL, lengthscale=lengthscale)
+
+
+#: The fits of the accuracy row: the default schedule, and converged fits started from the
+#: authors' lengthscale (5) and the paper's (10).
+ACCURACY_FITS = {"default": None, "converged from 5": converged_kernel(5.0), "converged from 10": converged_kernel(10.0)}
+
+
+def final_nsor(lake, fields: torch.Tensor, paths: torch.Tensor, kernel=None) -> float:
+    """Mean final nSoR of local GPs fed the samples along ``paths`` (T+1, M, N, 2) of ``fields``."""
     truth = fields[:, lake.water[:, 0], lake.water[:, 1]]
-    paths = bounce_paths(lake, missions, 3, steps, 1)
-    rows = torch.arange(missions)[:, None]
+    rows = torch.arange(fields.shape[0])[:, None]
+    gp = LocalGPs(lake, fields.shape[0], **({"kernel": kernel} if kernel else {}))
+    for cells in paths:
+        gp.observe(cells, fields[rows, cells[..., 0], cells[..., 1]])
+    return float(nsor(truth, gp.mu).mean())
+
+
+def accuracy(missions: int = 32, steps: int = 50) -> dict:
+    """Final nSoR of each fit in ``ACCURACY_FITS`` on the same fields and paths, per benchmark and scenario.
+
+    ``default_vs_best`` is (default - best) / best: at most 0.02 is the target.
+    """
+    lake = make_lake()
     out = {}
-    for name, kernel in (("fast", None), ("reference", REFERENCE_KERNEL)):
-        gp = LocalGPs(lake, missions, **({"kernel": kernel} if kernel else {}))
-        for cells in paths:
-            gp.observe(cells, fields[rows, cells[..., 0], cells[..., 1]])
-        out[name] = float(((gp.mu - truth).abs().sum(1) / truth.sum(1)).mean())
-    out["relative_difference"] = (out["fast"] - out["reference"]) / out["reference"]
+    for bench in BENCHMARKS:
+        for scenario in SCENARIOS:
+            fields = make_fields(bench, lake, missions, 0, scenario)
+            paths = bounce_paths(lake, missions, 3, steps, 1)
+            row = {name: final_nsor(lake, fields, paths, kernel) for name, kernel in ACCURACY_FITS.items()}
+            best = min(v for k, v in row.items() if k != "default")
+            row["default_vs_best"] = (row["default"] - best) / best
+            out[f"{bench}/{scenario}"] = row
     return out
 
 
@@ -207,8 +231,8 @@ def main() -> None:
     best = max(results["env_steps_per_s_cpu"].values())
     results["speedup_cpu_vs_reference"] = best / ref
     print(f"reference mode: {ref:.1f} steps/s; batched CPU best {best:.0f} -> {best / ref:.0f}x")
-    results["accuracy_price"] = accuracy_price()
-    print("accuracy price:", results["accuracy_price"])
+    results["accuracy"] = accuracy()
+    print("accuracy (final nSoR on the same samples):", json.dumps(results["accuracy"], indent=1))
     results["local_vs_global_gp"] = gp_scaling(a.gp_missions, a.gp_steps)
     print("local vs global GP:", results["local_vs_global_gp"])
     if not a.skip_training:

@@ -66,7 +66,8 @@ def migrate(cfg: dict) -> dict:
     """A checkpoint config in today's layout.
 
     The observation settings were first absent (the paper's observation), then filed under
-    ``model``; they now have a group of their own, ``observation``.
+    ``model``; they now have a group of their own, ``observation``. Checkpoints from before
+    ``benchmark.scenario`` existed were trained on today's ``open`` generators.
     """
     from dataclasses import asdict
 
@@ -77,6 +78,8 @@ def migrate(cfg: dict) -> dict:
         model = dict(cfg["model"])
         old = {k: model.pop(k) for k in OBSERVATION_KEYS if k in model}
         cfg["observation"], cfg["model"] = {**asdict(PAPER_OBSERVATION), **old}, model
+    if isinstance(cfg.get("benchmark"), dict) and "scenario" not in cfg["benchmark"]:
+        cfg["benchmark"] = {**cfg["benchmark"], "scenario": "open"}
     return cfg
 
 

@@ -14,7 +14,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from lgpmarl.env import REWARDS
-from lgpmarl.fields import BENCHMARKS
+from lgpmarl.fields import BENCHMARKS, SCENARIOS
 from lgpmarl.gp import KernelConfig
 from lgpmarl.observation import VIEWS
 from lgpmarl.planners import PLANNERS as BASELINES
@@ -39,11 +39,13 @@ def _one_of(options: tuple[str, ...]) -> str:
 @dataclass
 class BenchmarkConfig:
     name: str = "algae"  # ground truth: "algae" (drifting blooms) or "wqp" (Shekel peaks)
+    scenario: str = "paper"  # "paper": the generators behind the paper's tables; "open": anywhere, any stage
     map: str = "58x38"  # navigation map: a shipped map name or a path to a 0/1 csv
     max_steps: int = 50  # steps per mission: distance budget 100 px / 2 px per step
 
     def __post_init__(self) -> None:
         _check(self.name in BENCHMARKS, "benchmark.name", self.name, _one_of(BENCHMARKS))
+        _check(self.scenario in SCENARIOS, "benchmark.scenario", self.scenario, _one_of(SCENARIOS))
         _check(self.max_steps >= 1, "benchmark.max_steps", self.max_steps, ">= 1")
 
 

@@ -15,7 +15,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from lgpmarl.fields import BENCHMARKS, make_fields
+from lgpmarl.fields import BENCHMARKS, SCENARIOS, make_fields
 from lgpmarl.gp import GLOBAL_KERNEL, GlobalGP, KernelConfig, LocalGPs
 from lgpmarl.gp.local import RADIUS
 from lgpmarl.lake import Lake, make_lake
@@ -40,6 +40,8 @@ class IPPEnv(EnvBase):
 
     Args:
         benchmark: ground truth, "wqp" (Shekel) or "algae".
+        scenario: how the ground truths are drawn: "paper" (the generators behind the paper's
+            tables) or "open" (blooms and peaks anywhere); see ``lgpmarl.fields``.
         agents: fleet size N (>= 1); agent i deploys in zone i mod Z, distinct cells per zone.
         num_envs: number of missions B stepped at once.
         reward: "mu" (change of the mean) or "sigma" (change of the uncertainty).
@@ -51,6 +53,10 @@ class IPPEnv(EnvBase):
         trail: past steps of the fleet's track kept in the state (``("agents", "track")`` holds
             the positions now and in the last ``trail`` steps), for policies that draw a trail.
         device, seed: torch device and the seed of the missions.
+
+    Missions are drawn from the env's generator, so they depend on the batch size. Setting
+    ``mission_seeds`` (B,) before a reset draws each mission from its own seed instead: mission
+    seed s is then the same mission whatever the batch it runs in (``evaluation.run_missions``).
     """
 
     batch_locked = True
@@ -69,9 +75,12 @@ class IPPEnv(EnvBase):
         trail: int = 10,
         device: torch.device | str = "cpu",
         seed: int = 0,
+        scenario: str = "paper",
     ):
         if benchmark not in BENCHMARKS:
             raise ValueError(f"benchmark must be one of {BENCHMARKS}, got {benchmark!r}")
+        if scenario not in SCENARIOS:
+            raise ValueError(f"scenario must be one of {SCENARIOS}, got {scenario!r}")
         if reward not in REWARDS:
             raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
         if not isinstance(agents, int) or agents < 1:
@@ -90,7 +99,7 @@ class IPPEnv(EnvBase):
         if agents > max_agents(self.lake):
             raise ValueError(f"agents must be <= {max_agents(self.lake)} (9 cells per deployment zone), got {agents}")
         check_movable(self.lake)
-        self.benchmark, self.n_agents, self.reward_kind = benchmark, agents, reward
+        self.benchmark, self.scenario, self.n_agents, self.reward_kind = benchmark, scenario, agents, reward
         self.max_steps, self.max_collisions = max_steps, max_collisions
         self.model_kind, self.trail = model, trail
         b = num_envs
@@ -101,6 +110,7 @@ class IPPEnv(EnvBase):
         self.rng = torch.Generator()
         self._set_seed(seed)
         self.rng_at_reset = self.rng.get_state()
+        self.mission_seeds: torch.Tensor | None = None
         h, w = self.lake.shape
         n = agents
         self.track = torch.zeros(b, n, trail + 1, 2, dtype=torch.long, device=device)  # now, 1, ..., L steps ago
@@ -168,11 +178,10 @@ class IPPEnv(EnvBase):
         if idx.numel() > 0:
             # The generator before this draw: a resumed run that restores it draws the same missions.
             self.rng_at_reset = self.rng.get_state()
-            k = idx.numel()
-            fields = make_fields(self.benchmark, self.lake, k, self.rng).to(dev)
+            fields, starts = self._draw(idx)
             self.fields[idx] = fields
             self.truth[idx] = fields[:, self.lake.water[:, 0], self.lake.water[:, 1]]
-            self.track[idx] = start_cells(self.lake, k, self.n_agents, self.rng)[:, :, None]
+            self.track[idx] = starts[:, :, None]
             self.steps[idx] = 0
             self.distance[idx] = 0.0
             self.collisions[idx] = 0
@@ -183,6 +192,20 @@ class IPPEnv(EnvBase):
         out = self._observe()
         out.update({"done": false, "terminated": false.clone(), "truncated": false.clone()})
         return out
+
+    def _draw(self, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Ground truths (K, H, W) and start cells (K, N, 2) of the missions ``idx`` being reset."""
+        if self.mission_seeds is None:
+            k = idx.numel()
+            fields = make_fields(self.benchmark, self.lake, k, self.rng, self.scenario)
+            return fields.to(self.device), start_cells(self.lake, k, self.n_agents, self.rng)
+        drawn = []
+        for seed in self.mission_seeds.reshape(-1)[idx.cpu()].tolist():
+            g = torch.Generator().manual_seed(int(seed))
+            drawn.append((make_fields(self.benchmark, self.lake, 1, g, self.scenario),
+                          start_cells(self.lake, 1, self.n_agents, g)))
+        fields, starts = zip(*drawn, strict=True)
+        return torch.cat(fields).to(self.device), torch.cat(starts)
 
     def _gap_to(self, positions: torch.Tensor) -> torch.Tensor:
         """(K, n_water) distance from every water cell to the nearest of ``positions`` (K, N, 2)."""

@@ -16,10 +16,11 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from lgpmarl.env import IPPEnv
 from lgpmarl.metrics import CHECKPOINTS, METRIC_KEYS, budget_checkpoints, mission_metrics
 
-#: Seed offsets of the mission streams, so they never coincide with a training seed's stream.
+#: First mission seeds of the held-out streams. Evaluation mission i of seed s is drawn from
+#: mission seed ``BASE + SEED_STRIDE * s + i``, never from a training env's generator.
 TRAIN_EVAL_SEED = 1_000_003  # periodic evaluation during training
-TEST_SEED = 2_000_003  # evaluate.py
-SEED_STRIDE = 10_000  # batches per evaluation seed
+TEST_SEED = 50_000_003  # evaluate.py
+SEED_STRIDE = 1_000_000  # missions per evaluation (or training) seed
 
 
 @dataclass
@@ -33,13 +34,18 @@ class Missions:
 
 @torch.no_grad()
 def run_missions(env: IPPEnv, policy, seed: int) -> Missions:
-    """One greedy mission per env slot, from the missions that ``seed`` draws.
+    """One greedy mission per env slot: the missions of mission seeds ``seed, ..., seed + B - 1``.
 
-    The missions depend only on ``seed`` (fields first, then start cells, from the env's
-    generator), never on the policy: every planner run with the same seed sees the same missions.
+    Each mission (its ground truth and start cells) is drawn from its own seed, so it depends
+    neither on the policy nor on the batch size: every planner sees the same missions, and
+    mission s is the same whether it runs in a batch of 1 or of 50.
     """
     env.set_seed(seed)
-    td0 = env.reset()
+    env.mission_seeds = seed + torch.arange(env.batch_size[0])
+    try:
+        td0 = env.reset()
+    finally:
+        env.mission_seeds = None
     fields, truth = env.fields.clone(), env.truth.clone()
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         td = env.rollout(env.max_steps, policy, auto_reset=False, tensordict=td0, break_when_any_done=False)
@@ -179,15 +185,15 @@ def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake,
 
 
 def evaluate_policy(env: IPPEnv, policy, label: str, episodes: int, seed: int) -> PlannerResult:
-    """Run ``episodes`` missions in batches of the env's size; batch i uses seed ``seed + i``.
+    """Run the ``episodes`` missions of mission seeds ``seed, seed + 1, ...`` in batches of the env's size.
 
-    Callers space their base seeds by ``SEED_STRIDE`` so different evaluation seeds never share a batch.
+    Callers space their base seeds by ``SEED_STRIDE`` so different evaluation seeds never share a mission.
     """
     b = env.batch_size[0]
     metrics: dict[str, list[torch.Tensor]] = {}
     collisions, example = [], None
     for i in range(math.ceil(episodes / b)):
-        missions = run_missions(env, policy, seed + i)
+        missions = run_missions(env, policy, seed + i * b)
         take = min(b, episodes - i * b)
         for k, v in step_metrics(env, missions).items():
             metrics.setdefault(k, []).append(v[:take])
@@ -218,11 +224,12 @@ def checkpoint_labels(paths: list[str]) -> dict[str, str]:
 
 
 def trained_differences(trained: dict, cfg) -> list[str]:
-    """The settings (benchmark, map, budget) on which a checkpoint's config differs from the evaluation's."""
+    """The settings (benchmark, scenario, map, budget) on which a checkpoint's config differs from the evaluation's."""
     bench = trained.get("benchmark", {})
-    ours = {"benchmark": cfg.benchmark.name, "map": cfg.benchmark.map, "max_steps": cfg.benchmark.max_steps}
-    theirs = {"benchmark": bench.get("name"), "map": bench.get("map"), "max_steps": bench.get("max_steps")}
-    return [f"{k} {theirs[k]!r} (evaluated on {ours[k]!r})" for k in ours if theirs[k] is not None and theirs[k] != ours[k]]
+    keys = ("name", "scenario", "map", "max_steps")
+    ours = {k: getattr(cfg.benchmark, k) for k in keys}
+    theirs = {k: bench.get(k) for k in keys}
+    return [f"{'benchmark' if k == 'name' else k} {theirs[k]!r} (evaluated on {ours[k]!r})" for k in ours if theirs[k] is not None and theirs[k] != ours[k]]
 
 
 def evaluate(cfg) -> dict:
@@ -254,7 +261,7 @@ def evaluate(cfg) -> dict:
     trail = max([s["config"]["observation"]["trail"] for s in states.values()], default=0)
 
     def env_for(model: str) -> IPPEnv:
-        return IPPEnv(benchmark=cfg.benchmark.name, agents=cfg.agents, num_envs=min(cfg.num_envs, cfg.episodes),
+        return IPPEnv(benchmark=cfg.benchmark.name, scenario=cfg.benchmark.scenario, agents=cfg.agents, num_envs=min(cfg.num_envs, cfg.episodes),
                       reward=cfg.reward.kind, lake=lake, max_steps=cfg.benchmark.max_steps, model=model,
                       kernel=kernel if model == "local" else None, trail=trail, device=device, seed=base_seed)
 
@@ -274,9 +281,9 @@ def evaluate(cfg) -> dict:
 
     results = []
     for label, (policy, env) in policies.items():
-        print(f"evaluating {label} on {cfg.episodes} {cfg.benchmark.name} missions with {cfg.agents} agent(s)")
+        print(f"evaluating {label} on {cfg.episodes} {cfg.benchmark.name} ({cfg.benchmark.scenario}) missions with {cfg.agents} agent(s)")
         results.append(evaluate_policy(env, policy, label, cfg.episodes, base_seed))
-    title = f"{cfg.benchmark.name}, {cfg.agents} agent(s), {cfg.episodes} missions"
+    title = f"{cfg.benchmark.name} ({cfg.benchmark.scenario} scenario), {cfg.agents} agent(s), {cfg.episodes} missions"
     summ = write_outputs(results, Path(cfg.out), cfg.benchmark.max_steps, lake.to("cpu"), title)
     print((Path(cfg.out) / "table.md").read_text())
     return summ

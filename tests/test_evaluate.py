@@ -32,6 +32,21 @@ def test_every_planner_gets_the_same_missions():
         assert torch.equal(f, fields[0]) and torch.equal(s, starts[0])
 
 
+@pytest.mark.parametrize("benchmark", ["wqp", "algae"])
+def test_held_out_missions_do_not_depend_on_the_batch_size(benchmark):
+    """Mission seed s draws the same field and start cells in a batch of 2 or of 5."""
+    def missions(num_envs: int, first: int):
+        env = IPPEnv(benchmark, agents=3, num_envs=num_envs, max_steps=2, seed=0)
+        m = run_missions(env, make_planner("lmpp", env, seed=0), first)
+        return m.fields, m.td["agents", "position"][:, 0]
+
+    five = missions(5, TEST_SEED)
+    pairs = [missions(2, TEST_SEED), missions(2, TEST_SEED + 2)]
+    for i, (fields, starts) in enumerate(pairs):
+        assert torch.equal(fields, five[0][2 * i:2 * i + 2]) and torch.equal(starts, five[1][2 * i:2 * i + 2])
+    assert not torch.equal(five[0][0], five[0][1])
+
+
 def test_checkpoint_labels_are_distinct_and_short():
     assert checkpoint_labels(["/x/a/run", "/x/b/run"]) == {"/x/a/run": "a/run", "/x/b/run": "b/run"}
     assert checkpoint_labels(["/x/s0", "/x/s1"]) == {"/x/s0": "s0", "/x/s1": "s1"}

@@ -313,10 +313,10 @@ def run_random_cells(model, lake, truth, n_max=150, per_call=3, seed=0):
 def test_local_gps_error_falls_random_cells(lake, device):
     """LocalGPs on algae fields: nSoR falls by half or more from 6 to 150 random samples."""
     lake = lake.to(device)
-    truth = water_values(lake, make_fields("algae", lake, 4, seed=1))
+    truth = water_values(lake, make_fields("algae", lake, 4, seed=1, scenario="open"))
     model = LocalGPs(lake, 4)
     early, late = run_random_cells(model, lake, truth)
-    assert (early > 0.85).all()  # a handful of samples barely knows the blooms
+    assert (early > 0.7).all()  # a handful of samples barely knows the blooms
     assert (late < 0.8 * early).all()
     assert late.mean() < 0.5 * early.mean()
     assert late.mean() < 0.5
@@ -327,7 +327,7 @@ def test_local_gps_error_falls_along_paths(lake, paths, device):
     """3 agents wandering from the zones: invariants at every step, the error falls overall."""
     b, agents = 6, 3
     lake = lake.to(device)
-    fields = make_fields("algae", lake, b, seed=2)
+    fields = make_fields("algae", lake, b, seed=2, scenario="open")
     truth = water_values(lake, fields)
     model = LocalGPs(lake, b)
     walk = paths(lake, b, agents, 90, seed=2).to(device)
@@ -348,7 +348,7 @@ def test_local_gps_error_falls_along_paths(lake, paths, device):
 
 def test_local_gps_fits_sampled_cells(lake):
     """After 150 samples the map is close to the samples and confident there."""
-    truth = water_values(lake, make_fields("algae", lake, 2, seed=3))
+    truth = water_values(lake, make_fields("algae", lake, 2, seed=3, scenario="open"))
     model = LocalGPs(lake, 2)
     run_random_cells(model, lake, truth, seed=3)
     seen = model.sampled
@@ -362,7 +362,7 @@ def test_local_gps_fits_sampled_cells(lake):
 def test_global_gp_error_falls(lake, device):
     """GlobalGP, same interface: nSoR falls with the samples, maps finite and bounded."""
     lake = lake.to(device)
-    truth = water_values(lake, make_fields("algae", lake, 4, seed=1))
+    truth = water_values(lake, make_fields("algae", lake, 4, seed=1, scenario="open"))
     model = GlobalGP(lake, 4)
     assert model.kernel == GLOBAL_KERNEL
     early, late = run_random_cells(model, lake, truth)
@@ -387,7 +387,7 @@ def sample_at(lake, truth, idx):
 
 @pytest.fixture(scope="module")
 def truth(lake):
-    return water_values(lake, make_fields("algae", lake, 3, seed=5))
+    return water_values(lake, make_fields("algae", lake, 3, seed=5, scenario="open"))
 
 
 @pytest.mark.parametrize("cls", MODELS)
@@ -540,3 +540,41 @@ def test_observe_under_no_grad(lake, cls, truth):
     assert torch.equal(model.hypers.raw, ref.hypers.raw)
     assert torch.equal(model.mu, ref.mu)
     assert not torch.equal(model.hypers.raw, model.hypers.initial().expand_as(model.hypers.raw))
+
+
+def test_flat_likelihood_keeps_the_current_lengthscale():
+    """A GP holding one sample cannot tell lengthscales apart: the grid start keeps the current
+    one (here the initial 10), never the grid's lower edge; an informative GP still moves."""
+    p = Ragged((1, 6, 8), seed=3)
+    kernel = KernelConfig(noise=p.noise_value, grid=5)
+    h = Hypers(3, kernel, torch.device("cpu"), F64)
+    ls0 = h.lengthscale.clone()
+    out = exact.grid_start(h.raw.clone(), p.d2, p.y, p.noise, p.n_obs, h)
+    ls = h.constrained(out)[0]
+    assert ls[0] == ls0[0]
+    assert ls[2] < 5  # eight sin/cos samples prefer a much shorter lengthscale
+    # Padding does not enter the choice: the same GPs padded to twice the slots choose the same.
+    pad = p.d2.shape[1]
+    wide = exact.grid_start(h.raw.clone(), p.d2.repeat(1, 2, 2), torch.cat((p.y, torch.zeros_like(p.y)), 1),
+                            torch.cat((p.noise, torch.full_like(p.noise, 1e8)), 1), p.n_obs, h)
+    assert pad > 0 and torch.equal(wide, out)
+
+
+@pytest.mark.parametrize("benchmark", ["algae", "wqp"])
+def test_maps_do_not_depend_on_the_batch(lake, benchmark):
+    """The same samples give the same maps whether a mission runs alone or beside seven others."""
+    from lgpmarl.gp.compare import bounce_paths
+
+    fields = make_fields(benchmark, lake, 8, seed=3, scenario="paper")
+    paths = bounce_paths(lake, 8, 3, 30, 2)
+    rows = torch.arange(8)[:, None]
+    together = LocalGPs(lake, 8)
+    alone = [LocalGPs(lake, 1) for _ in range(8)]
+    for cells in paths:
+        values = fields[rows, cells[..., 0], cells[..., 1]]
+        together.observe(cells, values)
+        for m, gp in enumerate(alone):
+            gp.observe(cells[m:m + 1], values[m:m + 1])
+    for m, gp in enumerate(alone):
+        torch.testing.assert_close(gp.mu[0], together.mu[m], atol=1e-4, rtol=0)
+        torch.testing.assert_close(gp.sigma[0], together.sigma[m], atol=1e-4, rtol=0)

@@ -43,9 +43,9 @@ def make_env(benchmark: str, agents: int, model: str = "local", seed: int = 0, *
 
 
 @cache
-def mission(benchmark: str, agents: int, planner: str):
-    """One full mission of NUM_ENVS envs; the same missions (env seed) for every planner."""
-    env = make_env(benchmark, agents, seed=10 * agents + len(benchmark))
+def mission(benchmark: str, agents: int, planner: str, num_envs: int = NUM_ENVS):
+    """One full mission of ``num_envs`` envs; the same missions (env seed) for every planner."""
+    env = make_env(benchmark, agents, seed=10 * agents + len(benchmark), num_envs=num_envs)
     policy = make_planner(planner, env, seed=agents)
     with torch.no_grad():
         td = env.rollout(env.max_steps, policy, break_when_any_done=False)
@@ -87,8 +87,9 @@ def test_full_mission_is_safe(benchmark: str, agents: int, planner: str) -> None
 
 
 def test_lawn_mower_covers_more_than_wanderer() -> None:
-    lmpp = torch.cat([distinct_cells(mission(b, n, "lmpp")[1]) for b in BENCHMARKS for n in (1, 2, 3)])
-    rwpp = torch.cat([distinct_cells(mission(b, n, "rwpp")[1]) for b in BENCHMARKS for n in (1, 2, 3)])
+    """Over 96 missions (the planners ignore the field, so one benchmark serves)."""
+    lmpp = torch.cat([distinct_cells(mission("wqp", n, "lmpp", 32)[1]) for n in (1, 2, 3)])
+    rwpp = torch.cat([distinct_cells(mission("wqp", n, "rwpp", 32)[1]) for n in (1, 2, 3)])
     assert lmpp.float().mean() > rwpp.float().mean()
 
 

@@ -16,6 +16,9 @@ from gpytorch.constraints import GreaterThan, Interval
 from lgpmarl.gp.core import PAD_NOISE, KernelConfig
 
 JITTERS = (1e-8, 1e-6, 1e-4)  # relative to the output scale, tried in turn when a Cholesky fails
+#: A grid lengthscale must beat the current one by this much NLL (nats) to replace it: closer
+#: than that, the samples cannot tell them apart, and float32 rounding would pick at random.
+TIE_NLL = 1e-3
 
 
 class Hypers:
@@ -57,6 +60,20 @@ def sq_dist(x1: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
 def rbf(d2: torch.Tensor, ls: torch.Tensor, os_: torch.Tensor) -> torch.Tensor:
     """os * exp(-d2 / (2 ls^2)) from squared distances (G, n, m); ls, os (G,)."""
     return os_[:, None, None] * torch.exp(d2 * (-0.5 / ls[:, None, None] ** 2))
+
+
+def real_slots(noise: torch.Tensor) -> torch.Tensor:
+    """(G, n) which training slots hold a real sample (padding carries ``PAD_NOISE``)."""
+    return noise < PAD_NOISE / 2
+
+
+def decoupled(k: torch.Tensor, real: torch.Tensor) -> torch.Tensor:
+    """Kernel matrix (G, n, n) with the padded slots cut off from the real ones (zero covariance).
+
+    The real block then factorises exactly as it would unpadded, so a GP's posterior and fit do
+    not depend on how much padding its batch needs (the number of GPs and missions beside it).
+    """
+    return k * (real[:, :, None] & real[:, None, :]).to(k.dtype)
 
 
 def safe_cholesky(k: torch.Tensor, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -114,11 +131,12 @@ def fit(
         raw = grid_start(raw, d2, y, noise, n_obs, h)
     raw.requires_grad_(True)
     eye_noise = torch.diag_embed(noise)
+    real = real_slots(noise)
 
     def closure() -> torch.Tensor:
         opt.zero_grad(set_to_none=False)
         ls, os_ = h.constrained(raw)
-        k = rbf(d2, ls, os_) + eye_noise
+        k = decoupled(rbf(d2, ls, os_), real) + eye_noise
         loss = (_ExactNLL.apply(k, y, os_.detach()) / n_obs.clamp_min(1)).sum()
         loss.backward()
         return loss
@@ -141,31 +159,36 @@ def fit(
 def grid_start(
     raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, n_obs: torch.Tensor, h: Hypers
 ) -> torch.Tensor:
-    """Pick each GP's lengthscale from a log grid (plus its current value) by profile likelihood.
+    """Pick each GP's lengthscale from its current value and a log grid by profile likelihood.
 
     For a lengthscale l, the output scale that maximises the likelihood is close to
-    s = y^T (R_l + N/s_prev)^-1 y / n (R the unit-scale RBF, N the fixed noise); the grid point
-    with the lowest profile NLL n/2 log s + 1/2 log|R_l + N/s_prev| is kept. One batched Cholesky
-    of (grid+1) x G matrices: it moves a GP across the whole bounded range in one update, where a
-    few gradient steps from l=10 would not.
+    s = y^T (R_l + N/s_prev)^-1 y / n (R the unit-scale RBF, N the fixed noise); a grid point
+    replaces the current lengthscale only when its profile NLL n/2 log s + 1/2 log|R_l + N/s_prev|
+    is lower by more than ``TIE_NLL``. One batched Cholesky of (grid+1) x G matrices: it moves a GP
+    across the whole bounded range in one update, where a few gradient steps from l=10 would not.
+    A GP whose likelihood cannot tell lengthscales apart (one sample, or samples too far apart to
+    correlate) keeps its current lengthscale instead of the grid's lower edge, and the padded
+    slots do not enter the comparison, so the choice does not depend on how many GPs share the batch.
     """
     g = d2.shape[0]
     lo, hi = h.kernel.lengthscale_bounds
     ls0, os0 = h.constrained(raw)
     grid = torch.logspace(torch.log10(torch.tensor(lo * 1.01)), torch.log10(torch.tensor(hi * 0.99)),
                           h.kernel.grid, dtype=raw.dtype, device=raw.device)
-    cand = torch.cat((grid.expand(g, -1), ls0[:, None]), 1)  # (G, C)
+    cand = torch.cat((ls0[:, None], grid.expand(g, -1)), 1)  # (G, C), the current value first
     c = cand.shape[1]
     rep = lambda t: t.repeat_interleave(c, 0)  # noqa: E731
-    r = torch.exp(rep(d2) * (-0.5 / cand.reshape(-1, 1, 1) ** 2))
+    real = rep(real_slots(noise))
+    r = decoupled(torch.exp(rep(d2) * (-0.5 / cand.reshape(-1, 1, 1) ** 2)), real)
     r = r + torch.diag_embed(rep(noise) / rep(os0)[:, None])
     chol, ok = safe_cholesky(r, torch.ones(g * c, dtype=raw.dtype, device=raw.device))
     alpha = torch.cholesky_solve(rep(y)[..., None], chol)[..., 0]
     nobs = rep(n_obs).clamp_min(1).to(raw.dtype)
     scale = ((rep(y) * alpha).sum(-1) / nobs).clamp_min(h.kernel.outputscale_min * 1.01)
-    nll = 0.5 * nobs * scale.log() + chol.diagonal(dim1=-2, dim2=-1).log().sum(-1)
-    nll = torch.where(ok, nll, torch.inf).reshape(g, c)
+    logdet = torch.where(real, chol.diagonal(dim1=-2, dim2=-1).log(), 0.0).sum(-1)
+    nll = torch.where(ok, 0.5 * nobs * scale.log() + logdet, torch.inf).reshape(g, c)
     best = nll.argmin(1)
+    best = torch.where(nll[:, 0] - nll.min(1).values > TIE_NLL, best, 0)
     ls = torch.gather(cand, 1, best[:, None])[:, 0]
     os_ = torch.gather(scale.reshape(g, c), 1, best[:, None])[:, 0]
     new = torch.stack((h.ls_c.inverse_transform(ls), h.os_c.inverse_transform(os_)), -1)
@@ -183,9 +206,10 @@ def predict(
         d2: (G, n, n) squared distances between training inputs; d2_star: (G, n, T) to the tests.
     """
     ls, os_ = h.constrained(raw)
-    chol, ok = safe_cholesky(rbf(d2, ls, os_) + torch.diag_embed(noise), os_)
+    real = real_slots(noise)
+    chol, ok = safe_cholesky(decoupled(rbf(d2, ls, os_), real) + torch.diag_embed(noise), os_)
     alpha = torch.cholesky_solve(y[..., None], chol)
-    k_star = rbf(d2_star, ls, os_)  # (G, n, T)
+    k_star = rbf(d2_star, ls, os_) * real[:, :, None].to(os_.dtype)  # (G, n, T)
     mean = (k_star * alpha).sum(1)
     v = torch.linalg.solve_triangular(chol, k_star, upper=False)
     var = (os_[:, None] - (v * v).sum(1)).clamp_min(1e-12)

@@ -111,8 +111,11 @@ class LocalGPs(SampleModel):
         batch: number of missions B.
         kernel: kernel settings and fit schedule.
         radius: training radius r; a GP predicts on the water cells within 2r.
-        dtype: floating type of the GP algebra. float32 (default) fits as well as float64 here (same
-            final nSoR to 1e-3 on 64 algae missions) at 1.6x the speed; a failing Cholesky gets jitter.
+        dtype: floating type of the GP algebra. float64 (default): the fitted GPs are often
+            ill-conditioned (an output scale of hundreds over a lengthscale twice the radius,
+            with noise 1e-5), and in float32 a mission's maps then change by up to 0.02 with the
+            batch it runs in; in float64 they agree exactly, at ~15 % of the env's throughput at
+            B = 16.
     """
 
     def __init__(
@@ -122,7 +125,7 @@ class LocalGPs(SampleModel):
         kernel: KernelConfig = DEFAULT_KERNEL,
         radius: float = RADIUS,
         spacing: int = SPACING,
-        dtype: torch.dtype = torch.float32,
+        dtype: torch.dtype = torch.float64,
     ):
         self._init_store(lake, batch, dtype)
         self.kernel = kernel
