@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint train sweep evaluate bench compare-gp paper-grid clean
+.PHONY: install test test-slow lint train sweep evaluate reproduce bench compare-gp clean
 
 install: $(STAMP)
 
@@ -31,6 +31,9 @@ sweep: install  ## fleet sizes x rewards x benchmarks, two runs at a time
 
 evaluate: install  ## baselines on held-out missions (add checkpoint=<run dir> for the DQN policy)
 	$(PY) evaluate.py
+
+reproduce: install  ## the results tables from the shipped policies (policies/) -> results/grid/
+	$(PY) -m lgpmarl.grid --episodes 300 --out results/grid
 
 bench: install  ## throughput benchmarks -> bench/results.json
 	$(PY) -m lgpmarl.bench

@@ -21,7 +21,14 @@ from omegaconf import DictConfig, OmegaConf
 
 from lgpmarl import checkpoint, config, dqn
 from lgpmarl.env import IPPEnv
-from lgpmarl.evaluation import SEED_STRIDE, TRAIN_EVAL_SEED, final_maps, paths, run_missions, summarise
+from lgpmarl.evaluation import (
+    SEED_STRIDE,
+    TRAIN_EVAL_SEED,
+    final_maps,
+    paths,
+    run_missions,
+    summarise,
+)
 from lgpmarl.gp import to_map
 from lgpmarl.lake import Lake, MapError, make_lake
 from lgpmarl.logger import RunLogger
@@ -132,6 +139,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
                 losses.append(loss.detach())
                 counters["updates"] += 1
         t_trained = time.perf_counter()
+        state.train_seconds += t_trained - t_start
 
         scalars = {
             "train/reward": data.get(("next", "agents", "reward")).sum(1).mean().item(),

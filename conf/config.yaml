@@ -5,6 +5,7 @@ defaults:
   - train_schema          # typed schema: unknown keys, wrong types and bad values fail at start-up
   - benchmark: algae      # ground truth: algae | wqp
   - reward: mu            # reward: mu | sigma
+  - gp: fast              # the local GPs: fast (closed-form solver) | gpytorch (GPyTorch exact inference)
   - observation: centred  # what an agent sees: centred (with trail and coverage) | paper
   - model: lean           # Q-network sizes: lean | paper
   - algo: dqn             # Double Dueling DQN hyper-parameters

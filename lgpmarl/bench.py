@@ -7,6 +7,7 @@ Measures, in one run so the ratios are fair on a shared machine:
      hyper-parameters to convergence with L-BFGS at every step (the public implementation's way);
   3. the accuracy of the default fit: final nSoR on the same samples as converged fits started
      from lengthscale 5 (the authors') and 10 (the paper's), per benchmark and scenario;
+  3b. the closed-form solver against GPyTorch exact inference (gp.backend) on the same samples;
   4. local vs global GP: accumulated update time against the number of samples;
   5. the training loop (collection + learning) in frames per second at the default config, and
      the projected hours of `experiment=paper`;
@@ -40,7 +41,7 @@ from lgpmarl.env import IPPEnv
 from lgpmarl.fields import BENCHMARKS, SCENARIOS, make_fields
 from lgpmarl.gp import LocalGPs
 from lgpmarl.gp.compare import bounce_paths
-from lgpmarl.gp.core import REFERENCE_KERNEL
+from lgpmarl.gp.core import DEFAULT_KERNEL, REFERENCE_KERNEL
 from lgpmarl.lake import make_lake
 from lgpmarl.metrics import nsor
 
@@ -109,6 +110,20 @@ def accuracy(missions: int = 32, steps: int = 50) -> dict:
             best = min(v for k, v in row.items() if k != "default")
             row["default_vs_best"] = (row["default"] - best) / best
             out[f"{bench}/{scenario}"] = row
+    return out
+
+
+def backends(missions: int = 16, steps: int = 50) -> dict:
+    """The local GPs' two backends on the same samples: time per mission-step and final nSoR."""
+    lake = make_lake()
+    fields = make_fields("algae", lake, missions, 0)
+    paths = bounce_paths(lake, missions, 3, steps, 1)
+    out = {}
+    for backend in ("closed_form", "gpytorch"):
+        t0 = time.perf_counter()
+        value = final_nsor(lake, fields, paths, dataclasses.replace(DEFAULT_KERNEL, backend=backend))
+        out[backend] = {"final_nsor": value, "ms_per_mission_step": 1e3 * (time.perf_counter() - t0) / (missions * steps)}
+    out["speedup"] = out["gpytorch"]["ms_per_mission_step"] / out["closed_form"]["ms_per_mission_step"]
     return out
 
 
@@ -231,6 +246,8 @@ def main() -> None:
     best = max(results["env_steps_per_s_cpu"].values())
     results["speedup_cpu_vs_reference"] = best / ref
     print(f"reference mode: {ref:.1f} steps/s; batched CPU best {best:.0f} -> {best / ref:.0f}x")
+    results["backends"] = backends()
+    print("local-GP backends on the same samples:", results["backends"])
     results["accuracy"] = accuracy()
     print("accuracy (final nSoR on the same samples):", json.dumps(results["accuracy"], indent=1))
     results["local_vs_global_gp"] = gp_scaling(a.gp_missions, a.gp_steps)

@@ -16,6 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 from lgpmarl.env import REWARDS
 from lgpmarl.fields import BENCHMARKS, SCENARIOS
 from lgpmarl.gp import KernelConfig
+from lgpmarl.gp.core import BACKENDS
 from lgpmarl.observation import VIEWS
 from lgpmarl.planners import PLANNERS as BASELINES
 
@@ -68,8 +69,10 @@ class GPConfig:
     grid: int = _KERNEL.grid  # log-spaced lengthscales tried at each fit (profile likelihood start)
     steps: int = _KERNEL.steps  # Adam steps per fit after the grid start
     lr: float = _KERNEL.lr  # Adam learning rate (unconstrained parameters)
+    backend: str = _KERNEL.backend  # "closed_form" (fast batched solver) or "gpytorch" (GPyTorch exact inference)
 
     def __post_init__(self) -> None:
+        _check(self.backend in BACKENDS, "gp.backend", self.backend, _one_of(BACKENDS))
         _check(0 < self.lengthscale_min < self.lengthscale_max, "gp.lengthscale_min/max",
                (self.lengthscale_min, self.lengthscale_max), "0 < min < max")
         _check(self.lengthscale_min <= self.lengthscale <= self.lengthscale_max, "gp.lengthscale",
@@ -270,7 +273,7 @@ def kernel_config(gp: GPConfig | dict):
     """The GP kernel settings of a ``GPConfig`` (or its dict form, as saved in checkpoints)."""
     g = gp if isinstance(gp, GPConfig) else GPConfig(**gp)
     return KernelConfig(lengthscale=g.lengthscale, lengthscale_bounds=(g.lengthscale_min, g.lengthscale_max),
-                        noise=g.noise, grid=g.grid, steps=g.steps, lr=g.lr)
+                        noise=g.noise, grid=g.grid, steps=g.steps, lr=g.lr, backend=g.backend)
 
 
 def check_fleet(agents: int, lake) -> None:

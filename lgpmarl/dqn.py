@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector
@@ -123,6 +125,23 @@ def policy_from_state(state: dict, env: IPPEnv, path="checkpoint") -> tuple[Tens
     return make_fleet_policy(renderer, net), cfg
 
 
+@functools.cache
+def code_commit() -> str | None:
+    """The short git commit of the code being run (with ``+dirty`` for uncommitted changes), or None."""
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10)
+    except OSError:
+        return None
+    commit = head.stdout.strip()
+    return (commit + ("+dirty" if dirty.stdout.strip() else "")) if commit else None
+
+
 class TrainingState:
     """Everything a run needs to continue where it stopped, as one ``state_dict`` / ``load_state_dict``.
 
@@ -136,12 +155,14 @@ class TrainingState:
                  exploration: RandomValues, replay: FleetReplay, env: IPPEnv, counters: dict, run_id: str | None = None):
         self.config, self.loss, self.net, self.optim = config, loss, net, optim
         self.exploration, self.replay, self.env, self.counters, self.run_id = exploration, replay, env, counters, run_id
+        self.train_seconds = 0.0  # collection and learning, evaluations excluded; metadata, not learning state
 
     def state_dict(self, with_buffer: bool = False) -> dict:
         state = {
             "config": self.config, "net": self.net.state_dict(), "loss": self.loss.state_dict(),
             "optim": self.optim.state_dict(), "exploration": self.exploration.state_dict(),
             "counters": dict(self.counters), "run_id": self.run_id,
+            "meta": {"commit": code_commit(), "train_seconds": self.train_seconds},
             "rng": {"torch": torch.get_rng_state(), "env": self.env.rng_at_reset,
                     "exploration": self.exploration.generator.get_state(), "replay": self.replay.generator.get_state()},
         }
@@ -158,6 +179,7 @@ class TrainingState:
         self.exploration.load_state_dict(state["exploration"])
         self.counters.update(state["counters"])
         self.run_id = state.get("run_id")
+        self.train_seconds = state.get("meta", {}).get("train_seconds", 0.0)
         torch.set_rng_state(state["rng"]["torch"])
         self.env.rng.set_state(state["rng"]["env"])
         self.exploration.generator.set_state(state["rng"]["exploration"])

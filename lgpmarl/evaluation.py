@@ -144,6 +144,24 @@ def wilcoxon_tests(results: list[PlannerResult], metric: str = "nsor") -> dict:
     return {"metric": f"{metric} at 100%", "best": best, "against": tests}
 
 
+def paired_tests(results: list[PlannerResult], metric: str = "nsor") -> dict:
+    """Wilcoxon signed-rank tests, paired by mission, for every pair of planners at 33/66/100 %.
+
+    ``out[a][b][point]`` = {"p_value", "mean_difference" (a - b; negative: a is lower)}.
+    """
+    from scipy.stats import wilcoxon
+
+    out: dict = {}
+    for i, a in enumerate(results):
+        for b in results[i + 1:]:
+            for point in CHECKPOINTS:
+                diff = a.at(metric, point) - b.at(metric, point)
+                p = float("nan") if np.allclose(diff, 0) else float(wilcoxon(diff).pvalue)
+                out.setdefault(a.label, {}).setdefault(b.label, {})[point] = {
+                    "p_value": p, "mean_difference": float(diff.mean())}
+    return out
+
+
 def table_markdown(results: list[PlannerResult], title: str = "") -> str:
     """The paper's comparison layout: nSoR at 33/66/100 % of the budget plus peak error and sigma."""
     cols = [("nsor", "33%"), ("nsor", "66%"), ("nsor", "100%"), ("peak_error_mean", "100%"),
@@ -169,13 +187,14 @@ def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake,
 
     out.mkdir(parents=True, exist_ok=True)
     write_step_csv(results, out / "metrics.csv", max_steps)
-    summ = {"planners": summary(results), "wilcoxon": wilcoxon_tests(results)}
+    summ = {"planners": summary(results), "wilcoxon": wilcoxon_tests(results), "paired": paired_tests(results)}
     (out / "summary.json").write_text(json.dumps(summ, indent=2))
     table = table_markdown(results, title)
     tests = summ["wilcoxon"]
-    table += f"\nWilcoxon signed-rank, final nSoR, best = {tests['best']}:\n\n"
-    for label, t in tests["against"].items():
-        table += f"- vs {label}: p = {t['p_value']:.3g}\n"
+    if tests["against"]:  # one planner: nothing to test
+        table += f"\nWilcoxon signed-rank, final nSoR, best = {tests['best']}:\n\n"
+        for label, t in tests["against"].items():
+            table += f"- vs {label}: p = {t['p_value']:.3g}\n"
     (out / "table.md").write_text(table)
     plots.error_vs_distance(results, out / "error_vs_distance.png", max_steps)
     plots.final_error_boxes(results, out / "final_error_box.png")

@@ -1,22 +1,25 @@
-"""The paper's full comparison grid: both benchmarks x 1-3 agents x all planners, one combined table.
+"""The paper's comparison grid from the shipped policies: `make reproduce` or
 
-    python -m lgpmarl.grid --checkpoints outputs/ --episodes 300 --out results/grid
+    python -m lgpmarl.grid [--scenario paper] [--reward mu] [--episodes 300] [--seed 0] [--out results/grid]
 
-``--checkpoints`` is searched recursively for run directories (``checkpoints/best.pt``); a run is
-used for the (benchmark, agents) it was trained on. Cells without a checkpoint evaluate the
-baselines only. Writes one folder per cell (see evaluate.py) and ``table.md`` next to the paper's
-numbers.
+For every (benchmark, fleet size) cell, the policies of ``policies/index.json`` trained on that
+benchmark, scenario, fleet size and reward (every training seed) are evaluated with the three
+baselines on the same held-out missions, on the map and budget they were trained on. Cells
+without a policy evaluate the baselines only. Writes one folder per cell (see evaluate.py),
+``table.md`` (ours beside the paper's numbers and relative margins) and ``summary.json``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
-from lgpmarl import checkpoint
+from lgpmarl import policies
 from lgpmarl.config import BenchmarkConfig, EvalConfig
 from lgpmarl.evaluation import evaluate
+from lgpmarl.metrics import CHECKPOINTS
 
 #: The paper's final nSoR (mean over 300 missions): D-DQL 33/66/100 %, PSO, LMPP, RWPP at 100 %.
 PAPER = {
@@ -27,33 +30,66 @@ PAPER = {
     ("algae", 2): ((0.23, 0.10, 0.07), 0.38, 0.14, 0.16),
     ("algae", 3): ((0.13, 0.06, 0.04), 0.35, 0.10, 0.09),
 }
+BASELINES = ("EG-PSO", "LMPP", "RWPP")
 
 
-def find_checkpoints(folder: Path | None) -> dict[tuple[str, int], Path]:
-    """(benchmark, agents) -> best checkpoint of the most recent matching run under ``folder``."""
-    found: dict[tuple[str, int], Path] = {}
-    if folder is None:
-        return found
-    for best in sorted(Path(folder).rglob("checkpoints/best.pt")):
-        try:
-            cfg = checkpoint.load(best)["config"]
-        except checkpoint.CheckpointError as err:
-            print(f"skipping {best}: {err}")
-            continue
-        found[(cfg["benchmark"]["name"], int(cfg["agents"]))] = best
-    return found
+def paper_margin(bench: str, n: int) -> float:
+    """The paper's relative margin of D-DQL over its best baseline at 100 % of the budget."""
+    dqn, *base = PAPER[bench, n]
+    return (min(base) - dqn[2]) / min(base)
 
 
-def _cell(summary: dict, label: str, point: str) -> str:
-    entry = summary["planners"].get(label)
-    return "-" if entry is None else f"{entry[point]['nsor']['mean']:.2f}"
+def cell_policies(folder: Path, bench: str, scenario: str, n: int, reward: str) -> dict[str, Path]:
+    """name -> file of the shipped policies of one cell, ordered by training seed."""
+    found = policies.find(folder, benchmark=bench, scenario=scenario, agents=n, reward=reward)
+    index = policies.read_index(folder)
+    return dict(sorted(found.items(), key=lambda kv: index[kv[0]]["seed"]))
+
+
+def cell_benchmark(folder: Path, names: list[str], bench: str, scenario: str) -> BenchmarkConfig:
+    """The map and budget the cell's policies were trained on (they must agree)."""
+    index = policies.read_index(folder)
+    setups = {(index[k]["map"], index[k]["max_steps"]) for k in names}
+    if len(setups) > 1:
+        raise ValueError(f"the {bench} policies {names} were trained on different maps or budgets: {setups}")
+    map_name, steps = setups.pop() if setups else (BenchmarkConfig.map, BenchmarkConfig.max_steps)
+    return BenchmarkConfig(name=bench, scenario=scenario, map=map_name, max_steps=steps)
+
+
+def verdict(summ: dict, labels: list[str]) -> dict:
+    """Per D-DQL label: its nSoR at each point, the best baseline's, the margin and whether it wins.
+
+    It wins a point when its mean is lower than every baseline's with Wilcoxon p < 0.05 each.
+    """
+    planners, paired = summ["planners"], summ["paired"]
+    out = {}
+    for label in labels:
+        row = {"nsor": {}, "best_baseline": {}, "margin": {}, "wins": {}}
+        for point in CHECKPOINTS:
+            ours = planners[label][point]["nsor"]["mean"]
+            base = {b: planners[b][point]["nsor"]["mean"] for b in BASELINES if b in planners}
+            best = min(base.values())
+            tests = [paired[label][b][point] for b in base]
+            row["nsor"][point] = ours
+            row["best_baseline"][point] = best
+            row["margin"][point] = (best - ours) / best
+            row["wins"][point] = all(t["mean_difference"] < 0 and t["p_value"] < 0.05 for t in tests)
+        out[label] = row
+    return out
+
+
+def _fmt(x: float) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.2f}"
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--checkpoints", type=Path, default=None, help="folder with training runs")
+    p.add_argument("--policies", type=Path, default=policies.POLICY_DIR, help="folder with index.json")
+    p.add_argument("--scenario", default="paper", choices=["paper", "open"])
+    p.add_argument("--reward", default="mu", choices=["mu", "sigma"])
     p.add_argument("--episodes", type=int, default=300)
     p.add_argument("--num-envs", type=int, default=50)
+    p.add_argument("--seed", type=int, default=0, help="held-out mission stream")
     p.add_argument("--benchmarks", nargs="+", default=["wqp", "algae"])
     p.add_argument("--agents", type=int, nargs="+", default=[1, 2, 3])
     p.add_argument("--device", default="auto")
@@ -61,25 +97,43 @@ def main() -> None:
     a = p.parse_args()
     if a.episodes < 1:
         p.error("--episodes must be >= 1")
-    ckpts = find_checkpoints(a.checkpoints)
-    rows = ["| benchmark | N | D-DQL 33/66/100 % | EG-PSO | LMPP | RWPP | paper D-DQL 33/66/100 % | paper PSO | paper LMPP | paper RWPP |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
+    a.out.mkdir(parents=True, exist_ok=True)
+    rows = ["| benchmark | N | policy | D-DQL 33/66/100 % | EG-PSO | LMPP | RWPP | margin | wins 33/66/100 % "
+            "| paper D-DQL 33/66/100 % | paper PSO / LMPP / RWPP | paper margin |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    results = {}
     for bench in a.benchmarks:
         for n in a.agents:
-            ck = ckpts.get((bench, n))
-            planners = (["dqn"] if ck else []) + ["lmpp", "rwpp", "pso"]
-            cfg = EvalConfig(benchmark=BenchmarkConfig(name=bench), agents=n, planners=planners, checkpoint=str(ck) if ck else None,
-                             episodes=a.episodes, num_envs=a.num_envs, device=a.device,
-                             out=str(a.out / f"{bench}_n{n}"))
-            s = evaluate(cfg)
-            dqn = "/".join(_cell(s, "D-DQL", q) for q in ("33%", "66%", "100%")) if ck else "-"
+            found = cell_policies(a.policies, bench, a.scenario, n, a.reward)
+            names = list(found)
+            cfg = EvalConfig(benchmark=cell_benchmark(a.policies, names, bench, a.scenario), agents=n,
+                             planners=(["dqn"] if found else []) + ["lmpp", "rwpp", "pso"],
+                             checkpoint=[str(f) for f in found.values()] or None, episodes=a.episodes,
+                             num_envs=a.num_envs, seed=a.seed, device=a.device, out=str(a.out / f"{bench}_n{n}"))
+            summ = evaluate(cfg)
+            labels = [lab for lab in summ["planners"] if lab.startswith("D-DQL")]
+            cell = verdict(summ, labels) if labels else {}
+            results[f"{bench}_n{n}"] = {"policies": names, "planners": summ["planners"], "verdict": cell}
+            base = [_fmt(summ["planners"][b]["100%"]["nsor"]["mean"]) for b in BASELINES]
             paper = PAPER.get((bench, n))
-            ours = [dqn] + [_cell(s, lab, "100%") for lab in ("EG-PSO", "LMPP", "RWPP")]
-            ref = ["/".join(f"{v:.2f}" for v in paper[0]), *(f"{v:.2f}" for v in paper[1:])] if paper else ["-"] * 4
-            rows.append(f"| {bench} | {n} | " + " | ".join(ours + ref) + " |")
-            (a.out / "table.md").write_text("\n".join(rows) + "\n")
-    print("\n".join(rows))
-    (a.out / "checkpoints.json").write_text(json.dumps({f"{k[0]}_n{k[1]}": str(v) for k, v in ckpts.items()}, indent=2))
+            ref = (["/".join(f"{v:.2f}" for v in paper[0]), " / ".join(f"{v:.2f}" for v in paper[1:]),
+                    f"{paper_margin(bench, n):.0%}"] if paper else ["-"] * 3)
+            for label, name in zip(labels, names, strict=True) if labels else [(None, "-")]:
+                v = cell.get(label)
+                ours = "/".join(_fmt(v["nsor"][q]) for q in CHECKPOINTS) if v else "-"
+                margin = f"{v['margin']['100%']:.0%}" if v else "-"
+                wins = "/".join("yes" if v["wins"][q] else "no" for q in CHECKPOINTS) if v else "-"
+                rows.append(f"| {bench} | {n} | {name} | {ours} | " + " | ".join(base) + f" | {margin} | {wins} | "
+                            + " | ".join(ref) + " |")
+            (a.out / "table.md").write_text(_header(a) + "\n".join(rows) + "\n")
+            (a.out / "summary.json").write_text(json.dumps(results, indent=2))
+    print(_header(a) + "\n".join(rows))
+
+
+def _header(a) -> str:
+    return (f"nSoR, mean over {a.episodes} held-out missions (evaluation seed {a.seed}), {a.scenario} scenario, "
+            f"{a.reward} reward. margin = (best baseline - D-DQL) / best baseline at 100 %; wins = lower than "
+            f"every baseline with Wilcoxon p < 0.05.\n\n")
 
 
 if __name__ == "__main__":

@@ -35,14 +35,18 @@ def mission_figure(field: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor, p
 
 
 def error_vs_distance(results, path, max_steps: int, metric: str = "nsor") -> None:
-    """Mean error against the fraction of the distance budget, with a std band per planner."""
+    """Mean error against the fraction of the distance budget, with the interquartile band per planner.
+
+    Quartiles, not mean +- std: a few missions where a model diverges (EG-PSO's global GP can end
+    above nSoR 2) would otherwise stretch every band over the whole axis.
+    """
     fig, ax = plt.subplots(figsize=(6, 4))
     for i, r in enumerate(results):
         m = r.metrics[metric]
         x = np.arange(m.shape[1]) / max_steps * 100
-        mean, std = m.mean(0), m.std(0)
-        ax.plot(x, mean, label=r.label, color=f"C{i}")
-        ax.fill_between(x, mean - std, mean + std, color=f"C{i}", alpha=0.15)
+        lo, hi = np.percentile(m, [25, 75], axis=0)
+        ax.plot(x, m.mean(0), label=f"{r.label} (mean, IQR band)", color=f"C{i}")
+        ax.fill_between(x, lo, hi, color=f"C{i}", alpha=0.15)
     ax.set_xlabel("distance budget spent (%)")
     ax.set_ylabel("nSoR" if metric == "nsor" else metric)
     ax.grid(alpha=0.3)
@@ -52,8 +56,16 @@ def error_vs_distance(results, path, max_steps: int, metric: str = "nsor") -> No
 
 
 def final_error_boxes(results, path, metric: str = "nsor") -> None:
+    """Box plots of the final error; the axis stops at the largest 99th percentile, outliers above are counted."""
     fig, ax = plt.subplots(figsize=(1.6 * len(results) + 2, 4))
-    ax.boxplot([r.metrics[metric][:, -1] for r in results], showfliers=True)
+    finals = [r.metrics[metric][:, -1] for r in results]
+    ax.boxplot(finals, showfliers=True)
+    top = 1.1 * max(np.percentile(f, 99) for f in finals)
+    ax.set_ylim(bottom=0, top=top)
+    for j, f in enumerate(finals, start=1):
+        above = int((f > top).sum())
+        if above:
+            ax.annotate(f"{above} above", (j, top), ha="center", va="top", fontsize=8)
     ax.set_xticks(range(1, len(results) + 1), [r.label for r in results], rotation=20)
     ax.set_ylabel("final nSoR" if metric == "nsor" else metric)
     ax.grid(alpha=0.3, axis="y")

@@ -8,8 +8,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from lgpmarl.consensus import RandomValues, SafeConsensus, safe_consensus
 from lgpmarl.env import IPPEnv
-from lgpmarl.navigation import MOVES
 from lgpmarl.lake import make_lake
+from lgpmarl.navigation import MOVES
 
 
 def test_higher_max_value_decides_first_and_claims_its_cell():

@@ -1,25 +1,33 @@
 """DQN pieces: network shapes, the loss updates priorities, the target network moves, masks, replay."""
 
 import torch
-from tensordict import TensorDict
 
 from lgpmarl.config import AlgoConfig, ModelConfig, ObservationConfig
-from lgpmarl.dqn import make_fleet_policy, make_loss, make_qnet, make_renderer, make_replay, make_target_updater
+from lgpmarl.dqn import (
+    make_fleet_policy,
+    make_loss,
+    make_qnet,
+    make_renderer,
+    make_replay,
+    make_target_updater,
+)
 from lgpmarl.env import make_env
 from lgpmarl.nets import DuelingQNet
 
 PAPER_MODEL = ModelConfig(name="paper", convs=[[64, 3, 1], [32, 3, 1], [16, 3, 1]], hidden=[512, 256, 256, 256])
 MAP_FRAME = ObservationConfig(view="map", trail=0, coverage=False)
 SMALL_MAP_NET = ModelConfig(convs=[[16, 5, 1], [32, 3, 2], [32, 3, 2]])
+CENTRED = ObservationConfig()
+LEAN = ModelConfig()
 
 
-def policy_for(env, obs=ObservationConfig(), model=ModelConfig()):
+def policy_for(env, obs=CENTRED, model=LEAN):
     renderer = make_renderer(env.lake, obs)
     net = make_qnet(renderer, model)
     return net, make_fleet_policy(renderer, net)
 
 
-def learner_frames(env, batch, obs=ObservationConfig()):
+def learner_frames(env, batch, obs=CENTRED):
     """The frames the loss's renderer draws from a replay batch (and its next states)."""
     renderer = make_renderer(env.lake, obs, observer="agent")
     return renderer(batch.clone())["observation"], renderer(batch["next"].clone())["observation"]

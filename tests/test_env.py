@@ -104,10 +104,15 @@ def test_reward_hand_computed():
 
 
 def test_sigma_reward_is_nonnegative_gain():
+    """With the sigma reward, what an agent gains (its reward plus the proximity penalty) is >= 0."""
     env = make_env("wqp", agents=3, num_envs=4, reward="sigma", max_steps=10, seed=5)
     td = env.rollout(10, random_fleet_policy(), break_when_any_done=False)
-    r = td["next", "agents", "reward"]
-    assert (r > -3).all() and r.max() > 0
+    r = td["next", "agents", "reward"][..., 0]
+    pos = td["next", "agents", "position"].float()
+    others_close = (torch.cdist(pos, pos) <= 2.0).sum(-1) - 1
+    gain = r + others_close
+    assert (td["next", "agents", "collisions"] == 0).all()
+    assert (gain >= -1e-6).all() and gain.max() > 0
 
 
 def test_partial_reset_touches_only_masked_missions():

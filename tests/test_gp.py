@@ -578,3 +578,23 @@ def test_maps_do_not_depend_on_the_batch(lake, benchmark):
     for m, gp in enumerate(alone):
         torch.testing.assert_close(gp.mu[0], together.mu[m], atol=1e-4, rtol=0)
         torch.testing.assert_close(gp.sigma[0], together.sigma[m], atol=1e-4, rtol=0)
+
+
+def test_gpytorch_backend_gives_the_closed_form_maps(lake):
+    """gp.backend=gpytorch fits and predicts with GPyTorch's exact inference: the same maps."""
+    from lgpmarl.gp.compare import bounce_paths
+
+    fields = make_fields("algae", lake, 3, seed=0)
+    paths = bounce_paths(lake, 3, 3, 15, 1)
+    rows = torch.arange(3)[:, None]
+    models = {b: LocalGPs(lake, 3, KernelConfig(backend=b)) for b in ("closed_form", "gpytorch")}
+    for cells in paths:
+        for m in models.values():
+            m.observe(cells, fields[rows, cells[..., 0], cells[..., 1]])
+    fast, ref = models["closed_form"], models["gpytorch"]
+    torch.testing.assert_close(ref.mu, fast.mu, atol=1e-3, rtol=0)
+    torch.testing.assert_close(ref.sigma, fast.sigma, atol=1e-3, rtol=0)
+    torch.testing.assert_close(ref.lengthscales, fast.lengthscales, atol=1e-2, rtol=1e-3)
+    assert fast.mu.abs().max() > 0.1  # not trivial: the model learned something
+    with pytest.raises(ValueError, match="backend must be one of"):
+        KernelConfig(backend="sklearn")

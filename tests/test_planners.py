@@ -18,10 +18,10 @@ from tensordict import TensorDict
 
 from lgpmarl.consensus import ACTION_KEY, VALUE_KEY
 from lgpmarl.env import IPPEnv
-from lgpmarl.navigation import MOVES, on_water
 from lgpmarl.gp import KernelConfig
 from lgpmarl.lake import make_lake
 from lgpmarl.metrics import checkpoint_metrics
+from lgpmarl.navigation import MOVES, on_water
 from lgpmarl.planners import PLANNERS, make_planner
 from lgpmarl.planners.lawnmower import LawnMower
 from lgpmarl.planners.pso import EGPSO

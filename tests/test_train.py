@@ -163,7 +163,8 @@ def test_policy_needs_the_track_it_draws(smoke_run):
 
 @pytest.mark.parametrize("override, key", [
     ("agents=0", "agents"), ("algo.lr=-1", "algo.lr"), ("reward=foo", "reward"),
-    ("algo.gamma=2", "algo.gamma"), ("algo.typo=1", "typo"),
+    ("algo.gamma=2", "algo.gamma"), ("algo.typo=1", "typo"), ("benchmark.scenario=calm", "benchmark.scenario"),
+    ("gp.backend=sklearn", "gp.backend"),
 ])
 def test_bad_config_fails_at_start_up(tmp_path, override, key):
     proc = train("experiment=smoke", override, f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path, check=False)
@@ -200,6 +201,15 @@ def test_policy_runs_other_fleet_sizes(smoke_run):
         assert cfg["agents"] == 3
         result = summarise(rollout(env, policy, seed=123))
         assert result["collisions"] == 0 and 0 < result["nsor"] < 2
+
+
+def test_gpytorch_backend_trains(tmp_path):
+    """The gp group: gp=gpytorch trains with GPyTorch's exact inference and records it."""
+    run = tmp_path / "run"
+    train("experiment=smoke", "logger=csv", "experiment.episodes=4", "gp=gpytorch", "benchmark.scenario=open",
+          f"hydra.run.dir={run}", cwd=tmp_path)
+    cfg = checkpoint.load(run)["config"]
+    assert cfg["gp"]["backend"] == "gpytorch" and cfg["benchmark"]["scenario"] == "open"
 
 
 def test_joblib_multirun(tmp_path):

@@ -17,6 +17,9 @@ from gpytorch.constraints import GreaterThan, Interval
 from linear_operator.utils.errors import NanError, NotPSDError
 
 PAD_NOISE = 1e8
+#: How the local GPs are fitted and predicted: the closed-form batched solver (``gp.exact``, the
+#: fast default) or GPyTorch's exact inference (``BatchExactGP``) on the same padded batches.
+BACKENDS = ("closed_form", "gpytorch")
 FIT_ERRORS = (NotPSDError, NanError, RuntimeError, ValueError)
 
 
@@ -28,12 +31,14 @@ class KernelConfig:
     lengthscale_bounds: tuple[float, float] = (0.5, 10.0)
     outputscale: float = 1.0  # initial output scale (variance)
     outputscale_min: float = 1e-5
+    outputscale_max: float | None = None  # None: unbounded above (the local GPs); the global GP's is 1e5
     noise: float = 1e-5  # fixed observation noise variance
     lr: float = 0.25  # Adam learning rate of the hyper-parameter fit (raw, unconstrained space)
     steps: int = 1  # Adam steps per update, after the grid start
     grid: int = 5  # log-spaced lengthscales tried before the Adam steps (0: gradient steps only)
     optimizer: str = "adam"  # "adam": a few steps per update; "lbfgs": to convergence (the reference fit)
     warm_start: bool = True  # start each fit from the last hyper-parameters (else from the initial ones)
+    backend: str = "closed_form"  # "closed_form" (gp.exact) or "gpytorch" (BatchExactGP): see BACKENDS
 
     def __post_init__(self) -> None:
         lo, hi = self.lengthscale_bounds
@@ -43,8 +48,20 @@ class KernelConfig:
             raise ValueError(f"initial lengthscale {self.lengthscale} is outside its bounds {self.lengthscale_bounds}")
         if self.noise <= 0 or self.outputscale <= 0 or self.steps < 0 or self.grid < 0 or self.lr <= 0:
             raise ValueError("noise, outputscale and lr must be > 0 and steps >= 0")
+        if self.outputscale_max is not None and not self.outputscale_min < self.outputscale <= self.outputscale_max:
+            raise ValueError(f"initial outputscale {self.outputscale} is outside ({self.outputscale_min}, "
+                             f"{self.outputscale_max}]")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.optimizer not in ("adam", "lbfgs"):
             raise ValueError(f"optimizer must be 'adam' or 'lbfgs', got {self.optimizer!r}")
+
+
+def outputscale_constraint(kernel: KernelConfig) -> GreaterThan | Interval:
+    """``[outputscale_min, outputscale_max]`` as a GPyTorch constraint (GreaterThan when unbounded above)."""
+    if kernel.outputscale_max is None:
+        return GreaterThan(kernel.outputscale_min)
+    return Interval(kernel.outputscale_min, kernel.outputscale_max)
 
 
 class BatchExactGP(gpytorch.models.ExactGP):
@@ -58,7 +75,7 @@ class BatchExactGP(gpytorch.models.ExactGP):
         # The bounds are hard: an Interval constraint keeps the lengthscale strictly inside them.
         rbf = gpytorch.kernels.RBFKernel(batch_shape=batch, lengthscale_constraint=Interval(lo, hi))
         self.covar_module = gpytorch.kernels.ScaleKernel(
-            rbf, batch_shape=batch, outputscale_constraint=GreaterThan(kernel.outputscale_min)
+            rbf, batch_shape=batch, outputscale_constraint=outputscale_constraint(kernel)
         )
         self.mean_module = gpytorch.means.ZeroMean(batch_shape=batch)
         self.kernel = kernel
@@ -148,6 +165,31 @@ class BatchExactGP(gpytorch.models.ExactGP):
             mean = torch.zeros(x.shape[:-1], dtype=x.dtype, device=x.device)
             var = self.outputscale[:, None].expand_as(mean)
         return mean, var.clamp_min(0).sqrt()
+
+
+@torch.enable_grad()
+def gpytorch_update(raw: torch.Tensor, x: torch.Tensor, y: torch.Tensor, valid: torch.Tensor,
+                    x_star: torch.Tensor, kernel: KernelConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Fit and predict G GPs with GPyTorch: the ``gpytorch`` backend of ``LocalGPs.update``.
+
+    Args:
+        raw: (G, 2) raw lengthscale and output scale to start from (the closed-form solver's
+            parameterisation: the same GPyTorch constraints).
+        x, y, valid: (G, n, 2) packed training inputs, (G, n) targets and which slots are real.
+        x_star: (G, T, 2) test inputs.
+    Returns the fitted raw hyper-parameters (G, 2) and the posterior mean and std (G, T).
+    """
+    noise = torch.where(valid, kernel.noise, PAD_NOISE).to(x.dtype)
+    model = BatchExactGP(x, y, noise, kernel).to(x.dtype)
+    model.set_data(y, valid)
+    with torch.no_grad():
+        model.covar_module.base_kernel.raw_lengthscale.copy_(raw[:, 0].reshape(-1, 1, 1))
+        model.covar_module.raw_outputscale.copy_(raw[:, 1])
+    model.fit(torch.ones(x.shape[0], dtype=torch.bool, device=x.device))
+    mean, std = model.predict(x_star)
+    fitted = torch.stack((model.covar_module.base_kernel.raw_lengthscale.reshape(-1),
+                          model.covar_module.raw_outputscale.reshape(-1)), -1).detach()
+    return fitted, mean.detach(), std.detach()
 
 
 #: The method's local-GP kernel and the fast fit schedule.

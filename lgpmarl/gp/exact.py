@@ -11,9 +11,9 @@ checks both agree.
 from __future__ import annotations
 
 import torch
-from gpytorch.constraints import GreaterThan, Interval
+from gpytorch.constraints import Interval
 
-from lgpmarl.gp.core import PAD_NOISE, KernelConfig
+from lgpmarl.gp.core import PAD_NOISE, KernelConfig, outputscale_constraint
 
 JITTERS = (1e-8, 1e-6, 1e-4)  # relative to the output scale, tried in turn when a Cholesky fails
 #: A grid lengthscale must beat the current one by this much NLL (nats) to replace it: closer
@@ -27,7 +27,7 @@ class Hypers:
     def __init__(self, n: int, kernel: KernelConfig, device: torch.device, dtype: torch.dtype):
         self.kernel = kernel
         self.ls_c = Interval(*kernel.lengthscale_bounds)
-        self.os_c = GreaterThan(kernel.outputscale_min)
+        self.os_c = outputscale_constraint(kernel)
         self.raw = torch.zeros(n, 2, device=device, dtype=dtype)
         self.reset(torch.ones(n, dtype=torch.bool, device=device))
 
@@ -184,7 +184,8 @@ def grid_start(
     chol, ok = safe_cholesky(r, torch.ones(g * c, dtype=raw.dtype, device=raw.device))
     alpha = torch.cholesky_solve(rep(y)[..., None], chol)[..., 0]
     nobs = rep(n_obs).clamp_min(1).to(raw.dtype)
-    scale = ((rep(y) * alpha).sum(-1) / nobs).clamp_min(h.kernel.outputscale_min * 1.01)
+    scale = ((rep(y) * alpha).sum(-1) / nobs).clamp(h.kernel.outputscale_min * 1.01,
+                                                    (h.kernel.outputscale_max or torch.inf) * 0.99)
     logdet = torch.where(real, chol.diagonal(dim1=-2, dim2=-1).log(), 0.0).sum(-1)
     nll = torch.where(ok, 0.5 * nobs * scale.log() + logdet, torch.inf).reshape(g, c)
     best = nll.argmin(1)

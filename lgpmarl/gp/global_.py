@@ -13,7 +13,8 @@ from lgpmarl.lake import Lake
 #: The global GP of the PSO baseline: C(1.0) * RBF(100, bounds (0.5, 1e4)), noise 1e-3. Its fit is
 #: finer than the local GPs' (8-point grid over a 2e4-wide range, 3 Adam steps): one GP per mission
 #: is cheap to fit well, and the comparison with the local GPs must not handicap it.
-GLOBAL_KERNEL = KernelConfig(lengthscale=100.0, lengthscale_bounds=(0.5, 1e4), noise=1e-3, grid=8, steps=3)
+GLOBAL_KERNEL = KernelConfig(lengthscale=100.0, lengthscale_bounds=(0.5, 1e4), noise=1e-3, grid=8, steps=3,
+                             outputscale_max=1e5)
 
 
 class GlobalGP(SampleModel):

@@ -14,7 +14,7 @@ import math
 import torch
 
 from lgpmarl.gp import exact
-from lgpmarl.gp.core import DEFAULT_KERNEL, KernelConfig
+from lgpmarl.gp.core import DEFAULT_KERNEL, KernelConfig, gpytorch_update
 from lgpmarl.gp.exact import Hypers
 from lgpmarl.lake import Lake
 
@@ -199,9 +199,16 @@ class LocalGPs(SampleModel):
         raw = self.hypers.raw[gps]
         if not self.kernel.warm_start:
             raw = self.hypers.initial().expand_as(raw)
-        raw = exact.fit(raw, d2, y, noise, n_obs, self.hypers, self.kernel.steps, self.kernel.lr)
+        if self.kernel.backend == "gpytorch":
+            if self.kernel.grid > 0:  # the same profile-likelihood start, then GPyTorch's Adam and posterior
+                raw = exact.grid_start(raw, d2, y, noise, n_obs, self.hypers)
+            water = self.lake.water.to(self.dtype)
+            x_star = water[self.test_cells[k]]
+            raw, mean, std = gpytorch_update(raw, water[cells], y, valid, x_star, self.kernel)
+        else:
+            raw = exact.fit(raw, d2, y, noise, n_obs, self.hypers, self.kernel.steps, self.kernel.lr)
+            mean, std = exact.predict(raw, d2, y, noise, d2_star, self.hypers)
         self.hypers.raw[gps] = raw
-        mean, std = exact.predict(raw, d2, y, noise, d2_star, self.hypers)
         empty = (n_obs == 0)[:, None]
         self.gp_mean[gps] = torch.where(empty, 0.0, mean)
         self.gp_std[gps] = torch.where(empty, 1.0, std)

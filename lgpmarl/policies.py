@@ -1,0 +1,127 @@
+"""Shipped policies: trained networks with their settings, small enough to live in the repository.
+
+    python -m lgpmarl.policies ship outputs/grid/algae_n3_mu_s0 [--name algae_paper_n3_mu_s0]
+    python -m lgpmarl.policies list
+
+A shipped policy is a checkpoint file (``checkpoint.load`` reads it, so ``evaluate.py
+checkpoint=policies/<name>.pt`` works) holding the network and the whole training config
+(benchmark, scenario, observation, model, seed...) and a ``meta`` record: missions trained, eval
+nSoR, the commit it was trained at and its wall time. No optimiser, target network or buffer.
+``policies/index.json`` lists them; ``lgpmarl.grid`` picks its cells from it by metadata.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from lgpmarl import checkpoint
+from lgpmarl.dqn import code_commit
+
+ROOT = Path(__file__).resolve().parents[1]
+POLICY_DIR = ROOT / "policies"
+INDEX = "index.json"
+#: What a grid cell is made of: a policy is picked by these, never by its file name.
+CELL_KEYS = ("benchmark", "scenario", "agents", "reward", "seed")
+
+
+def describe(cfg: dict) -> dict[str, Any]:
+    """The cell of a training config: benchmark, scenario, agents, reward, seed (plus map and budget)."""
+    bench = cfg["benchmark"]
+    return {"benchmark": bench["name"], "scenario": bench.get("scenario", "open"), "agents": int(cfg["agents"]),
+            "reward": cfg["reward"]["kind"], "seed": int(cfg["seed"]), "map": bench["map"],
+            "max_steps": int(bench["max_steps"])}
+
+
+def default_name(cell: dict) -> str:
+    return f"{cell['benchmark']}_{cell['scenario']}_n{cell['agents']}_{cell['reward']}_s{cell['seed']}"
+
+
+def read_index(folder: Path = POLICY_DIR) -> dict[str, dict]:
+    """name -> entry of ``folder/index.json`` (empty when there is none)."""
+    path = Path(folder) / INDEX
+    if not path.is_file():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise checkpoint.CheckpointError(f"{path} is not valid JSON: {err}") from None
+
+
+def ship(run: str | Path, name: str | None = None, folder: Path = POLICY_DIR, which: str = "best.pt",
+         commit: str | None = None) -> Path:
+    """Write the ``which`` checkpoint of training run ``run`` as ``folder/<name>.pt`` and index it.
+
+    The commit and training time are the run's own when it recorded them, else ``commit`` and
+    the span between the run's config and its last checkpoint.
+    """
+    run = Path(run)
+    path = checkpoint.resolve(run, which)
+    state = checkpoint.load(path)
+    last = checkpoint.load(checkpoint.resolve(run, "last.pt")) if which != "last.pt" else state
+    cell = describe(state["config"])
+    name = name or default_name(cell)
+    recorded = last.get("meta", {})
+    wall = recorded.get("train_seconds")
+    if wall is None:
+        started = run / ".hydra" / "config.yaml"
+        ended = checkpoint.resolve(run, "last.pt")
+        wall = ended.stat().st_mtime - started.stat().st_mtime if started.is_file() else None
+    counters = state["counters"]
+    meta = {
+        **cell,
+        "missions_trained": int(counters["episodes"]),
+        "missions_total": int(state["config"]["experiment"]["episodes"]),
+        "experiment": state["config"]["experiment"]["name"],
+        "checkpoint": which,
+        "eval_nsor": float(counters["final_nsor"]),
+        "best_eval_nsor": float(counters["best_nsor"]),
+        "commit": recorded.get("commit") or commit or code_commit(),
+        "train_seconds": None if wall is None else round(float(wall)),
+        "source": str(run),
+    }
+    folder = Path(folder)
+    out = checkpoint.save(folder / f"{name}.pt", {"config": state["config"], "net": state["net"], "meta": meta})
+    index = read_index(folder)
+    index[name] = {"file": out.name, **meta}
+    (folder / INDEX).write_text(json.dumps(dict(sorted(index.items())), indent=2) + "\n")
+    return out
+
+
+def find(folder: Path = POLICY_DIR, **cell) -> dict[str, Path]:
+    """name -> file of the indexed policies whose metadata match every given key of ``CELL_KEYS``."""
+    unknown = set(cell) - set(CELL_KEYS) - {"map", "max_steps"}
+    if unknown:
+        raise ValueError(f"unknown policy keys {sorted(unknown)}; expected some of {CELL_KEYS}")
+    folder = Path(folder)
+    return {name: folder / entry["file"] for name, entry in read_index(folder).items()
+            if all(entry.get(k) == v for k, v in cell.items())}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("ship", help="copy a run's policy into policies/ and index it")
+    s.add_argument("run", type=Path)
+    s.add_argument("--name", default=None)
+    s.add_argument("--which", default="best.pt", choices=["best.pt", "last.pt"])
+    s.add_argument("--commit", default=None, help="the commit it was trained at, if the run did not record it")
+    s.add_argument("--folder", type=Path, default=POLICY_DIR)
+    ls = sub.add_parser("list", help="the indexed policies")
+    ls.add_argument("--folder", type=Path, default=POLICY_DIR)
+    a = p.parse_args()
+    try:
+        if a.command == "ship":
+            out = ship(a.run, a.name, a.folder, a.which, a.commit)
+            print(f"shipped {out} ({out.stat().st_size / 1e6:.1f} MB)")
+        else:
+            for name, e in read_index(a.folder).items():
+                print(f"{name}: {e['missions_trained']} missions, eval nSoR {e['eval_nsor']:.3f}, commit {e['commit']}")
+    except checkpoint.CheckpointError as err:
+        raise SystemExit(f"error: {err}") from None
+
+
+if __name__ == "__main__":
+    main()

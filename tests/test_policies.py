@@ -1,0 +1,102 @@
+"""Shipped policies: shipping a run, the index, picking by metadata, and every policy in policies/."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from lgpmarl import checkpoint, policies
+from lgpmarl.dqn import policy_from_state
+from lgpmarl.env import IPPEnv
+from lgpmarl.evaluation import run_missions
+from lgpmarl.grid import cell_benchmark, cell_policies, paper_margin
+from lgpmarl.lake import make_lake
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def smoke(tmp_path: Path, name: str, *args: str) -> Path:
+    run = tmp_path / name
+    env = dict(os.environ, WANDB_MODE="offline", HYDRA_FULL_ERROR="1")
+    subprocess.run([sys.executable, str(ROOT / "train.py"), "experiment=smoke", "logger=csv", *args,
+                    f"hydra.run.dir={run}"], cwd=tmp_path, env=env, check=True, capture_output=True, timeout=600)
+    return run
+
+
+@pytest.fixture(scope="module")
+def shipped(tmp_path_factory) -> Path:
+    """Two smoke runs (seeds 0 and 1, 2 agents, wqp) shipped into one folder, seed 1 first."""
+    tmp = tmp_path_factory.mktemp("policies")
+    folder = tmp / "policies"
+    for seed in (1, 0):
+        run = smoke(tmp, f"s{seed}", "agents=2", "benchmark=wqp", f"seed={seed}")
+        policies.ship(run, folder=folder)
+    return folder
+
+
+def test_ship_keeps_the_network_and_settings_only(shipped):
+    index = policies.read_index(shipped)
+    assert set(index) == {"wqp_paper_n2_mu_s0", "wqp_paper_n2_mu_s1"}
+    entry = index["wqp_paper_n2_mu_s0"]
+    assert entry["benchmark"] == "wqp" and entry["scenario"] == "paper" and entry["agents"] == 2
+    assert entry["seed"] == 0 and entry["reward"] == "mu" and entry["missions_total"] == 8
+    assert 0 < entry["missions_trained"] <= 8  # best.pt: the weights of the best periodic evaluation
+    assert entry["train_seconds"] is not None and entry["train_seconds"] >= 0
+    assert entry["commit"]
+    state = checkpoint.load(shipped / entry["file"])
+    assert set(state) == {"format", "config", "net", "meta"}  # no optimiser, target network or buffer
+    assert state["config"]["benchmark"]["scenario"] == "paper"
+
+
+def test_policies_are_picked_by_metadata_not_by_name(shipped):
+    found = cell_policies(shipped, "wqp", "paper", 2, "mu")
+    assert list(found) == ["wqp_paper_n2_mu_s0", "wqp_paper_n2_mu_s1"]  # ordered by training seed
+    assert cell_policies(shipped, "wqp", "open", 2, "mu") == {}
+    assert cell_policies(shipped, "algae", "paper", 2, "mu") == {}
+    assert cell_benchmark(shipped, list(found), "wqp", "paper").max_steps == 10  # the smoke budget it trained on
+    with pytest.raises(ValueError, match="unknown policy keys"):
+        policies.find(shipped, fleet=2)
+
+
+def test_evaluate_reads_a_shipped_policy(shipped, tmp_path):
+    out = tmp_path / "res"
+    policy = shipped / "wqp_paper_n2_mu_s0.pt"
+    proc = subprocess.run([sys.executable, str(ROOT / "evaluate.py"), "benchmark=wqp", "benchmark.max_steps=10",
+                           "agents=2", "planners=[dqn]", f"checkpoint={policy}", "episodes=3", "num_envs=3",
+                           f"out={out}"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    table = (out / "table.md").read_text()
+    assert "D-DQL" in table and "Wilcoxon" not in table  # one planner: no empty test section
+
+
+def test_paper_margins():
+    assert paper_margin("wqp", 3) == pytest.approx((0.33 - 0.24) / 0.33)
+    assert paper_margin("algae", 3) == pytest.approx((0.09 - 0.04) / 0.09)
+
+
+SHIPPED = policies.read_index()
+
+
+def test_the_index_lists_every_shipped_file():
+    files = {p.name for p in policies.POLICY_DIR.glob("*.pt")}
+    assert files == {e["file"] for e in SHIPPED.values()}
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED))
+def test_every_shipped_policy_loads_and_flies(name):
+    """Each policy in policies/ loads on its own map and runs a short mission safely."""
+    entry = SHIPPED[name]
+    state = checkpoint.load(policies.POLICY_DIR / entry["file"])
+    bench = state["config"]["benchmark"]
+    env = IPPEnv(bench["name"], scenario=bench["scenario"], agents=entry["agents"], num_envs=2, max_steps=5,
+                 lake=make_lake(bench["map"]), trail=state["config"]["observation"]["trail"], seed=0)
+    policy, cfg = policy_from_state(state, env, name)
+    assert cfg["seed"] == entry["seed"]
+    td = run_missions(env, policy, 7).td
+    assert td.get(("next", "agents", "collisions")).sum() == 0
+    assert torch.isfinite(td.get(("next", "nsor"))).all()
