@@ -64,7 +64,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     torch.manual_seed(cfg.seed)
     ckpt_dir = run_dir / "checkpoints"
 
-    lake = make_lake(cfg.benchmark.map, device=device)
+    lake = make_lake(cfg.benchmark.map, zones=cfg.benchmark.zones, device=device)
     config.check_fleet(cfg.agents, lake)
     train_env, eval_env = make_envs(cfg, lake, device)
     b, steps = cfg.algo.num_envs, cfg.benchmark.max_steps
@@ -187,9 +187,20 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
           f"eval nSoR after {counters['episodes']} missions: {counters['final_nsor']:.3f} "
           f"(best {counters['best_nsor']:.3f}, kept in checkpoints/best.pt)\n"
           f"evaluate it: python evaluate.py benchmark={cfg.benchmark.name} "
-          f"benchmark.scenario={cfg.benchmark.scenario} agents={cfg.agents} "
+          f"benchmark.scenario={cfg.benchmark.scenario} agents={cfg.agents} " + own_lake(cfg) +
           f"planners=[dqn,lmpp,rwpp,pso] checkpoint={run_dir}")
     return counters["best_nsor"]
+
+
+def own_lake(cfg) -> str:
+    """The evaluate.py overrides of a run's map, zones and budget where they are not the defaults."""
+    default = config.BenchmarkConfig()
+    parts = []
+    for key in ("map", "zones", "max_steps"):
+        value = getattr(cfg.benchmark, key)
+        if value != getattr(default, key):
+            parts.append(f"benchmark.{key}={str(value).replace(' ', '')} ")
+    return "".join(parts)
 
 
 def crossed(episodes: int, batch: int, every: int) -> bool:

@@ -41,13 +41,16 @@ def _one_of(options: tuple[str, ...]) -> str:
 class BenchmarkConfig:
     name: str = "algae"  # ground truth: "algae" (drifting blooms) or "wqp" (Shekel peaks)
     scenario: str = "paper"  # "paper": the generators behind the paper's tables; "open": anywhere, any stage
-    map: str = "58x38"  # navigation map: a shipped map name or a path to a 0/1 csv
+    map: str = "58x38"  # navigation map: a shipped map name, or a 0/1 .csv (commas, spaces or tabs), .npy or .png (light = water)
+    zones: list[list[int]] | None = None  # deployment-zone centres [[row, col], ...] (default: the paper's, rescaled)
     max_steps: int = 50  # steps per mission: distance budget 100 px / 2 px per step
 
     def __post_init__(self) -> None:
         _check(self.name in BENCHMARKS, "benchmark.name", self.name, _one_of(BENCHMARKS))
         _check(self.scenario in SCENARIOS, "benchmark.scenario", self.scenario, _one_of(SCENARIOS))
         _check(self.max_steps >= 1, "benchmark.max_steps", self.max_steps, ">= 1")
+        _check(self.zones is None or (len(self.zones) >= 1 and all(len(z) == 2 for z in self.zones)),
+               "benchmark.zones", self.zones, "a list of [row, col] centres")
 
 
 @dataclass

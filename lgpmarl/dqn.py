@@ -98,8 +98,9 @@ def load_policy(path, env: IPPEnv) -> tuple[TensorDictSequential, dict]:
     return policy_from_state(checkpoint.load(path, map_location=env.device), env, path)
 
 
-def policy_from_state(state: dict, env: IPPEnv, path="checkpoint") -> tuple[TensorDictSequential, dict]:
-    """Greedy fleet policy from a loaded checkpoint ``state`` (``path`` names it in errors).
+def policy_from_state(state: dict, env: IPPEnv, path="checkpoint", map_name: str | None = None
+                      ) -> tuple[TensorDictSequential, dict]:
+    """Greedy fleet policy from a loaded checkpoint ``state`` (``path`` and ``map_name`` name it and the env's map in errors).
 
     The policy renders the observations it was trained on (``config["observation"]``) from the
     env's state; the network is egocentric and shared, so a policy trained with N agents runs
@@ -118,8 +119,9 @@ def policy_from_state(state: dict, env: IPPEnv, path="checkpoint") -> tuple[Tens
     except RuntimeError as err:
         trained_map = cfg.get("benchmark", {}).get("map", "?")
         raise checkpoint.CheckpointError(
-            f"checkpoint {path} was trained on map {trained_map!r} and does not fit this {env.lake.shape[0]}x"
-            f"{env.lake.shape[1]} map (frames {renderer.shape}): retrain on this map ({str(err).splitlines()[0]})"
+            f"checkpoint {path} was trained on map {trained_map!r} and does not fit "
+            f"{'map ' + repr(map_name) if map_name else 'this map'} ({env.lake.shape[0]}x{env.lake.shape[1]}, "
+            f"frames {renderer.shape}): retrain on this map ({str(err).splitlines()[0]})"
         ) from None
     net.eval()
     return make_fleet_policy(renderer, net), cfg

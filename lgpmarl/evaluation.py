@@ -267,7 +267,7 @@ def evaluate(cfg) -> dict:
     from lgpmarl.planners import make_planner
 
     device = resolve_device(cfg.device)
-    lake = make_lake(cfg.benchmark.map, device=device)
+    lake = make_lake(cfg.benchmark.map, zones=cfg.benchmark.zones, device=device)
     check_fleet(cfg.agents, lake)
     base_seed = TEST_SEED + SEED_STRIDE * cfg.seed
 
@@ -290,7 +290,7 @@ def evaluate(cfg) -> dict:
     for path, state in states.items():
         for diff in trained_differences(state["config"], cfg):
             warnings.warn(f"checkpoint {path} was trained on {diff}", stacklevel=2)
-        policy, _ = policy_from_state(state, local_env, path)
+        policy, _ = policy_from_state(state, local_env, path, map_name=cfg.benchmark.map)
         label = "D-DQL" if len(states) == 1 else f"D-DQL ({names[path]})"
         policies[label] = (policy, local_env)
     for p in cfg.planners:

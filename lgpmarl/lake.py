@@ -5,6 +5,7 @@ Coordinates are (row, col) on the navigation grid, one pixel is about 290 m.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,20 +26,36 @@ class MapError(ValueError):
 
 
 def read_map(source: str | Path = "58x38") -> np.ndarray:
-    """Read a navigation map (1 = water, 0 = land) as a boolean array.
+    """Read a navigation map (1 = water, 0 = land) as a boolean array, any size.
 
-    ``source`` is a shipped map's name (see ``MAPS``) or a path to a whitespace-separated 0/1 file.
+    ``source`` is a shipped map's name (see ``MAPS``) or a path to a 0/1 grid: a text file with
+    values separated by commas, spaces or tabs (``.csv``, ``.txt``, ...), a NumPy array (``.npy``)
+    or an image (``.png``: light pixels are water, dark ones land).
     """
     if str(source) in MAPS:
-        text = (DATA_DIR / MAPS[str(source)]).read_text()
-        origin = f"package map {source!r}"
-    else:
-        path = Path(source)
-        if not path.is_file():
-            raise MapError(f"map {source!r} is neither a shipped map {sorted(MAPS)} nor a file")
+        return _parse_text((DATA_DIR / MAPS[str(source)]).read_text(), f"package map {source!r}")
+    path = Path(source)
+    if not path.is_file():
+        raise MapError(f"map {source!r} is neither a shipped map {sorted(MAPS)} nor a file")
+    suffix = path.suffix.lower()
+    if suffix == ".npy":
+        try:
+            grid = np.load(path, allow_pickle=False)
+        except (ValueError, OSError) as err:
+            raise MapError(f"{path}: not a readable .npy array ({err})") from None
+        return validate_map(grid.astype(float) if grid.dtype == bool else grid, str(path))
+    if suffix == ".png":
+        return validate_map(_png_mask(path), str(path))
+    try:
         text = path.read_text()
-        origin = str(path)
-    rows = [line.split() for line in text.strip().splitlines() if line.strip()]
+    except UnicodeDecodeError:
+        raise MapError(f"{path}: not a text map; use a 0/1 .csv, a .npy array or a .png mask") from None
+    return _parse_text(text, str(path))
+
+
+def _parse_text(text: str, origin: str) -> np.ndarray:
+    """A 0/1 grid written as text, one row per line, values separated by commas, spaces or tabs."""
+    rows = [[v for v in re.split(r"[,\s]+", line.strip()) if v] for line in text.strip().splitlines() if line.strip()]
     if not rows:
         raise MapError(f"{origin}: the map is empty")
     widths = {len(r) for r in rows}
@@ -49,6 +66,21 @@ def read_map(source: str | Path = "58x38") -> np.ndarray:
     except ValueError as err:
         raise MapError(f"{origin}: non-numeric entry ({err})") from None
     return validate_map(grid, origin)
+
+
+def _png_mask(path: Path) -> np.ndarray:
+    """Water (1) where a PNG is light: grey level above half of the image's range; alpha ignored."""
+    import matplotlib.image
+
+    try:
+        img = np.asarray(matplotlib.image.imread(path), dtype=float)
+    except (ValueError, OSError, SyntaxError) as err:
+        raise MapError(f"{path}: not a readable PNG ({err})") from None
+    grey = img[..., :3].mean(-1) if img.ndim == 3 else img
+    lo, hi = grey.min(), grey.max()
+    if hi <= lo:
+        raise MapError(f"{path}: the image is uniform; water must be light and land dark")
+    return (grey > (lo + hi) / 2).astype(float)
 
 
 def validate_map(grid: np.ndarray | torch.Tensor, origin: str = "map") -> np.ndarray:
@@ -101,7 +133,7 @@ class Lake:
 
 def make_lake(
     source: str | Path | np.ndarray = "58x38",
-    zones: tuple[tuple[int, int], ...] | None = None,
+    zones: tuple[tuple[int, int], ...] | list[list[int]] | None = None,
     device: torch.device | str = "cpu",
 ) -> Lake:
     """Build a ``Lake`` from a shipped map name, a file or an array.
@@ -118,11 +150,15 @@ def make_lake(
         raise MapError("at least one deployment zone is needed")
     offsets = np.array([(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)])
     cells = []
-    for i, (r, c) in enumerate(zones):
+    for i, zone in enumerate(zones):
+        if len(zone) != 2:
+            raise MapError(f"deployment zone {i + 1} is {list(zone)}; a zone is its centre [row, col]")
+        r, c = (int(v) for v in zone)
         block = np.array([r, c]) + offsets
         inside = (block[:, 0] >= 0) & (block[:, 0] < h) & (block[:, 1] >= 0) & (block[:, 1] < w)
         if not inside.all() or not grid[block[:, 0], block[:, 1]].all():
-            raise MapError(f"deployment zone {i + 1} centred at ({r}, {c}) is not all water on a {h}x{w} map")
+            raise MapError(f"deployment zone {i + 1} centred at ({r}, {c}) is not all water on a {h}x{w} map: "
+                           f"set benchmark.zones to centres of 3x3 water blocks, e.g. [[{h // 2}, {w // 2}]]")
         cells.append(block)
     nav = torch.as_tensor(grid, device=device)
     water = torch.nonzero(nav).long()

@@ -7,13 +7,14 @@ A shipped policy is a checkpoint file (``checkpoint.load`` reads it, so ``evalua
 checkpoint=policies/<name>.pt`` works) holding the network and the whole training config
 (benchmark, scenario, observation, model, seed...) and a ``meta`` record: missions trained, eval
 nSoR, the commit it was trained at and its wall time. No optimiser, target network or buffer.
-``policies/index.json`` lists them; ``lgpmarl.grid`` picks its cells from it by metadata.
+``<name>.eval.csv`` beside it is the run's in-training evaluation curve. ``policies/index.json`` lists them; ``lgpmarl.grid`` picks its cells from it by metadata.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -84,6 +85,8 @@ def ship(run: str | Path, name: str | None = None, folder: Path = POLICY_DIR, wh
     }
     folder = Path(folder)
     out = checkpoint.save(folder / f"{name}.pt", {"config": state["config"], "net": state["net"], "meta": meta})
+    if (run / "eval.csv").is_file():  # the in-training evaluations, the policy's learning curve
+        shutil.copyfile(run / "eval.csv", folder / f"{name}.eval.csv")
     index = read_index(folder)
     index[name] = {"file": out.name, **meta}
     (folder / INDEX).write_text(json.dumps(dict(sorted(index.items())), indent=2) + "\n")

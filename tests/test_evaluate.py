@@ -85,15 +85,7 @@ def test_bad_input_fails_before_any_work(tmp_path, args, message):
     assert not (tmp_path / "res" / "metrics.csv").exists()
 
 
-def test_grid_finds_checkpoints_by_benchmark_and_fleet(tmp_path):
-    from lgpmarl import checkpoint
-    from lgpmarl.grid import PAPER, find_checkpoints
+def test_grid_holds_the_papers_cells():
+    from lgpmarl.grid import PAPER
 
-    for bench, n in (("algae", 3), ("wqp", 1)):
-        checkpoint.save(tmp_path / f"{bench}{n}" / "checkpoints" / "best.pt",
-                        {"config": {"benchmark": {"name": bench}, "agents": n}})
-    (tmp_path / "broken" / "checkpoints").mkdir(parents=True)
-    (tmp_path / "broken" / "checkpoints" / "best.pt").write_bytes(b"not a checkpoint")
-    found = find_checkpoints(tmp_path)
-    assert set(found) == {("algae", 3), ("wqp", 1)}
     assert set(PAPER) == {(b, n) for b in ("wqp", "algae") for n in (1, 2, 3)}

@@ -142,3 +142,41 @@ def test_missing_file(tmp_path):
         make_lake(tmp_path / "nope.csv")
     with pytest.raises(MapError, match="neither a shipped map"):
         make_lake("100x100")
+
+
+@pytest.mark.parametrize("delimiter", [",", " ", "\t", ", "])
+def test_text_maps_with_any_separator(lake, tmp_path, delimiter):
+    """A 0/1 grid written with commas (the usual CSV), spaces or tabs reads the same."""
+    path = tmp_path / "map.csv"
+    np.savetxt(path, lake.nav.numpy().astype(int), fmt="%d", delimiter=delimiter)
+    assert np.array_equal(read_map(path), lake.nav.numpy())
+
+
+def test_npy_and_png_masks(tmp_path):
+    """A .npy array (bool or 0/1) and a .png mask (light = water) of any size read as the grid."""
+    import matplotlib.image
+
+    grid = _small_map(30, 40)
+    grid[10:14, 20:25] = 0  # an island
+    np.save(tmp_path / "a.npy", grid.astype(bool))
+    np.save(tmp_path / "b.npy", grid)
+    matplotlib.image.imsave(tmp_path / "c.png", grid, cmap="gray")
+    for name in ("a.npy", "b.npy", "c.png"):
+        assert np.array_equal(read_map(tmp_path / name), grid.astype(bool)), name
+    matplotlib.image.imsave(tmp_path / "flat.png", np.ones((8, 8)), cmap="gray", vmin=0, vmax=1)
+    with pytest.raises(MapError, match="uniform"):
+        read_map(tmp_path / "flat.png")
+    (tmp_path / "bad.npy").write_bytes(b"not numpy")
+    with pytest.raises(MapError, match="not a readable .npy"):
+        read_map(tmp_path / "bad.npy")
+
+
+def test_zones_from_config_lists():
+    """Zones as the config gives them ([[row, col], ...]); a zone on land names the key to set."""
+    grid = _small_map(30, 40)
+    lake = make_lake(grid, zones=[[5, 5], [20, 30]])
+    assert lake.zones[:, 4].tolist() == [[5, 5], [20, 30]]
+    with pytest.raises(MapError, match="benchmark.zones"):
+        make_lake(grid, zones=[[0, 0]])
+    with pytest.raises(MapError, match=r"centre \[row, col\]"):
+        make_lake(grid, zones=[[5, 5, 5]])

@@ -51,6 +51,7 @@ def test_ship_keeps_the_network_and_settings_only(shipped):
     state = checkpoint.load(shipped / entry["file"])
     assert set(state) == {"format", "config", "net", "meta"}  # no optimiser, target network or buffer
     assert state["config"]["benchmark"]["scenario"] == "paper"
+    assert (shipped / "wqp_paper_n2_mu_s0.eval.csv").read_text().startswith("missions,")
 
 
 def test_policies_are_picked_by_metadata_not_by_name(shipped):

@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -236,3 +237,27 @@ def test_resume_refuses_to_change_the_experiment(tmp_path, smoke_run):
 def test_buffer_smaller_than_a_batch_is_refused(tmp_path):
     proc = train("experiment=smoke", "algo.buffer_size=10", f"hydra.run.dir={tmp_path}", cwd=tmp_path, check=False)
     assert proc.returncode != 0 and "algo.buffer_size" in proc.stderr
+
+
+def test_a_lake_of_ones_own_trains_and_evaluates(tmp_path, smoke_run):
+    """A 30x40 comma-separated lake with its own zones: train, evaluate; the 58x38 policy refuses it."""
+    grid = np.zeros((30, 40), dtype=int)
+    grid[2:-2, 3:-3] = 1
+    grid[12:16, 18:24] = 0  # an island
+    path = tmp_path / "pond.csv"
+    np.savetxt(path, grid, fmt="%d", delimiter=",")
+    lake = [f"benchmark.map={path}", "benchmark.zones=[[6,8],[22,8]]", "agents=2"]
+    run = tmp_path / "run"
+    train("experiment=smoke", "logger=csv", *lake, f"hydra.run.dir={run}", cwd=tmp_path)
+    out = tmp_path / "res"
+    proc = subprocess.run([sys.executable, str(ROOT / "evaluate.py"), *lake, "benchmark.max_steps=10",
+                           "planners=[dqn,lmpp]", f"checkpoint={run}", "episodes=2", "num_envs=2", f"out={out}"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "D-DQL" in (out / "table.md").read_text()
+    proc = subprocess.run([sys.executable, str(ROOT / "evaluate.py"), *lake, "planners=[dqn]",
+                           f"checkpoint={smoke_run}", "episodes=2", "num_envs=2", f"out={tmp_path / 'x'}"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert proc.returncode != 0
+    assert f"trained on map '58x38' and does not fit map '{path}'" in proc.stderr
+    assert "retrain on this map" in proc.stderr
