@@ -27,7 +27,7 @@ from sklearn.tree import DecisionTreeRegressor  # noqa: E402
 
 from lgpmarl.fields import make_fields  # noqa: E402
 from lgpmarl.gp import GLOBAL_KERNEL, GlobalGP, LocalGPs  # noqa: E402
-from lgpmarl.gp.core import REFERENCE_KERNEL  # noqa: E402
+from lgpmarl.gp.core import DEFAULT_KERNEL, REFERENCE_KERNEL  # noqa: E402
 from lgpmarl.lake import Lake, make_lake  # noqa: E402
 from lgpmarl.navigation import MOVES, on_water  # noqa: E402
 
@@ -80,14 +80,18 @@ PAPER_GLOBAL = dataclasses.replace(GLOBAL_KERNEL, optimizer="lbfgs", steps=100, 
 
 
 def run(missions: int, benchmark: str, agents: int, steps: int, seed: int, out: Path,
-        models: tuple[str, ...] = ALL_MODELS) -> dict:
+        models: tuple[str, ...] = ALL_MODELS, scenario: str = "paper", lengthscale_max: float | None = None) -> dict:
+    """Every model of ``models`` on the same fields and paths; ``lengthscale_max`` replaces the
+    local GPs' upper lengthscale bound (10; the paper's histogram used 100)."""
     lake = make_lake()
-    fields = make_fields(benchmark, lake, missions, seed)
+    fields = make_fields(benchmark, lake, missions, seed, scenario)
+    local = DEFAULT_KERNEL if lengthscale_max is None else dataclasses.replace(
+        DEFAULT_KERNEL, lengthscale_bounds=(DEFAULT_KERNEL.lengthscale_bounds[0], lengthscale_max))
     truth = fields[:, lake.water[:, 0], lake.water[:, 1]]
     paths = bounce_paths(lake, missions, agents, steps, seed + 1)
     rows = torch.arange(missions)[:, None]
     makers = {
-        "local GP": lambda: LocalGPs(lake, missions),
+        "local GP": lambda: LocalGPs(lake, missions, local),
         "global GP": lambda: GlobalGP(lake, missions),
         "local GP (paper fit)": lambda: LocalGPs(lake, missions, REFERENCE_KERNEL),
         "global GP (paper fit)": lambda: GlobalGP(lake, missions, PAPER_GLOBAL),
@@ -121,7 +125,8 @@ def run(missions: int, benchmark: str, agents: int, steps: int, seed: int, out: 
         writer.writeheader()
         writer.writerows(records)
     summary = summarise(records, models, agents)
-    summary.update(missions=missions, benchmark=benchmark, agents=agents, steps=steps, seed=seed)
+    summary.update(missions=missions, benchmark=benchmark, scenario=scenario, agents=agents, steps=steps, seed=seed,
+                   local_lengthscale_max=local.lengthscale_bounds[1])
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     plot(records, models, out)
     return summary
@@ -207,6 +212,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--missions", type=int, default=50)
     p.add_argument("--benchmark", default="algae", choices=("algae", "wqp"))
+    p.add_argument("--scenario", default="paper", choices=("paper", "open"))
+    p.add_argument("--lengthscale-max", type=float, default=None, help="local GPs' upper lengthscale bound (default 10)")
     p.add_argument("--agents", type=int, default=3)
     p.add_argument("--steps", type=int, default=100, help="steps per mission (3 agents x 100 = 300 samples)")
     p.add_argument("--paper-fits", action="store_true",
@@ -217,7 +224,7 @@ def main() -> None:
     if a.missions < 1 or a.agents < 1 or a.steps < 1:
         p.error("--missions, --agents and --steps must be >= 1")
     models = ALL_MODELS[:2] + (PAPER_FITS if a.paper_fits else ()) + ALL_MODELS[2:]
-    summary = run(a.missions, a.benchmark, a.agents, a.steps, a.seed, a.out, models)
+    summary = run(a.missions, a.benchmark, a.agents, a.steps, a.seed, a.out, models, a.scenario, a.lengthscale_max)
     print(json.dumps({k: v for k, v in summary.items() if k != "final_lengthscales"}, indent=2))
 
 
