@@ -196,10 +196,10 @@ def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake,
         for label, t in tests["against"].items():
             table += f"- vs {label}: p = {t['p_value']:.3g}\n"
     (out / "table.md").write_text(table)
-    plots.error_vs_distance(results, out / "error_vs_distance.png", max_steps)
-    plots.final_error_boxes(results, out / "final_error_box.png")
-    plots.paths_per_planner(results, lake, out / "paths.png")
-    plots.local_gp_panels(results[0].example, lake, out / "local_gp.png")
+    plots.error_vs_distance(results, out / "error_vs_distance.png", max_steps, title=title)
+    plots.final_error_boxes(results, out / "final_error_box.png", title=title)
+    plots.paths_per_planner(results, lake, out / "paths.png", title)
+    plots.local_gp_panels(results[0].example, lake, out / "local_gp.png", title)
     return summ
 
 

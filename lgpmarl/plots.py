@@ -34,7 +34,7 @@ def mission_figure(field: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor, p
     return fig
 
 
-def error_vs_distance(results, path, max_steps: int, metric: str = "nsor") -> None:
+def error_vs_distance(results, path, max_steps: int, metric: str = "nsor", title: str = "") -> None:
     """Mean error against the fraction of the distance budget, with the interquartile band per planner.
 
     Quartiles, not mean +- std: a few missions where a model diverges (EG-PSO's global GP can end
@@ -47,6 +47,8 @@ def error_vs_distance(results, path, max_steps: int, metric: str = "nsor") -> No
         lo, hi = np.percentile(m, [25, 75], axis=0)
         ax.plot(x, m.mean(0), label=f"{r.label} (mean, IQR band)", color=f"C{i}")
         ax.fill_between(x, lo, hi, color=f"C{i}", alpha=0.15)
+    if title:
+        ax.set_title(title, fontsize=9)
     ax.set_xlabel("distance budget spent (%)")
     ax.set_ylabel("nSoR" if metric == "nsor" else metric)
     ax.grid(alpha=0.3)
@@ -55,11 +57,13 @@ def error_vs_distance(results, path, max_steps: int, metric: str = "nsor") -> No
     plt.close(fig)
 
 
-def final_error_boxes(results, path, metric: str = "nsor") -> None:
+def final_error_boxes(results, path, metric: str = "nsor", title: str = "") -> None:
     """Box plots of the final error; the axis stops at the largest 99th percentile, outliers above are counted."""
     fig, ax = plt.subplots(figsize=(1.6 * len(results) + 2, 4))
     finals = [r.metrics[metric][:, -1] for r in results]
     ax.boxplot(finals, showfliers=True)
+    if title:
+        ax.set_title(title, fontsize=9)
     top = 1.1 * max(np.percentile(f, 99) for f in finals)
     ax.set_ylim(bottom=0, top=top)
     for j, f in enumerate(finals, start=1):
@@ -73,24 +77,32 @@ def final_error_boxes(results, path, metric: str = "nsor") -> None:
     plt.close(fig)
 
 
-def paths_per_planner(results, lake, path) -> None:
+def _cells_axes(ax) -> None:
+    ax.set_xlabel("col (cells)", fontsize=8)
+    ax.set_ylabel("row (cells)", fontsize=8)
+    ax.tick_params(labelsize=7)
+
+
+def paths_per_planner(results, lake, path, title: str = "") -> None:
     """The first mission's paths of every planner over the (shared) ground truth."""
-    fig, axes = plt.subplots(1, len(results), figsize=(3 * len(results), 4.2), squeeze=False)
+    fig, axes = plt.subplots(1, len(results), figsize=(3 * len(results) + 1, 4.4), squeeze=False)
     for ax, r in zip(axes[0], results, strict=True):
         ex = r.example
-        ax.imshow(_masked(ex["field"], lake.nav), cmap="viridis", vmin=0, vmax=1)
+        im = ax.imshow(_masked(ex["field"], lake.nav), cmap="viridis", vmin=0, vmax=1)
         p = ex["paths"].numpy()
         for i in range(p.shape[1]):
-            ax.plot(p[:, i, 1], p[:, i, 0], "-", lw=1.5, color=f"C{i + 1}")
+            ax.plot(p[:, i, 1], p[:, i, 0], "-", lw=1.5, color=f"C{i + 1}", label=f"vehicle {i + 1}")
             ax.plot(p[0, i, 1], p[0, i, 0], "o", ms=4, color=f"C{i + 1}")
         ax.set_title(r.label, fontsize=9)
-        ax.set_xticks([])
-        ax.set_yticks([])
+        _cells_axes(ax)
+    axes[0, 0].legend(fontsize=7, loc="lower left")
+    fig.colorbar(im, ax=axes, shrink=0.7, label="ground truth (normalised)")
+    fig.suptitle(f"paths of mission 1 (o: start){': ' + title if title else ''}", fontsize=10)
     fig.savefig(path, dpi=100, bbox_inches="tight")
     plt.close(fig)
 
 
-def local_gp_panels(example: dict, lake, path) -> None:
+def local_gp_panels(example: dict, lake, path, title: str = "") -> None:
     """The local GPs' zones over the ground truth, and the fused mean and sigma of one mission."""
     from lgpmarl.gp import to_map
     from lgpmarl.gp.local import RADIUS, centroid_grid
@@ -104,9 +116,10 @@ def local_gp_panels(example: dict, lake, path) -> None:
     sigma = to_map(lake, example["sigma"][None].to(lake.device))[0]
     for ax, img, name in zip(axes, (None, mu, sigma), ("local GP zones", "fused mean", "fused sigma"), strict=True):
         if img is not None:
-            ax.imshow(_masked(img, lake.nav), cmap="viridis", vmin=0, vmax=1)
+            im = ax.imshow(_masked(img, lake.nav), cmap="viridis", vmin=0, vmax=1)
         ax.set_title(f"{name} ({example['label']})" if img is None else name, fontsize=9)
-        ax.set_xticks([])
-        ax.set_yticks([])
+        _cells_axes(ax)
+    fig.colorbar(im, ax=axes, shrink=0.7, label="field value / std (normalised)")
+    fig.suptitle(f"the model at the end of mission 1{': ' + title if title else ''}", fontsize=10)
     fig.savefig(path, dpi=100, bbox_inches="tight")
     plt.close(fig)
