@@ -39,19 +39,18 @@ def paper_margin(bench: str, n: int) -> float:
     return (min(base) - dqn[2]) / min(base)
 
 
-def cell_policies(folder: Path, bench: str, scenario: str, n: int, reward: str) -> dict[str, Path]:
-    """name -> file of the shipped policies of one cell, ordered by training seed."""
+def cell_policies(folder: Path, bench: str, scenario: str, n: int, reward: str) -> dict[str, dict]:
+    """name -> index entry of the shipped policies of one cell, ordered by training seed."""
+    index = policies.read_index(folder)
     found = policies.find(folder, benchmark=bench, scenario=scenario, agents=n, reward=reward)
-    index = policies.read_index(folder)
-    return dict(sorted(found.items(), key=lambda kv: index[kv[0]]["seed"]))
+    return {name: index[name] for name in sorted(found, key=lambda name: index[name]["seed"])}
 
 
-def cell_benchmark(folder: Path, names: list[str], bench: str, scenario: str) -> BenchmarkConfig:
-    """The map and budget the cell's policies were trained on (they must agree)."""
-    index = policies.read_index(folder)
-    setups = {(index[k]["map"], index[k]["max_steps"]) for k in names}
+def cell_benchmark(entries: dict[str, dict], bench: str, scenario: str) -> BenchmarkConfig:
+    """The map and budget the cell's policies (their index entries) were trained on; they must agree."""
+    setups = {(e["map"], e["max_steps"]) for e in entries.values()}
     if len(setups) > 1:
-        raise ValueError(f"the {bench} policies {names} were trained on different maps or budgets: {setups}")
+        raise ValueError(f"the {bench} policies {list(entries)} were trained on different maps or budgets: {setups}")
     map_name, steps = setups.pop() if setups else (BenchmarkConfig.map, BenchmarkConfig.max_steps)
     return BenchmarkConfig(name=bench, scenario=scenario, map=map_name, max_steps=steps)
 
@@ -106,9 +105,9 @@ def main() -> None:
         for n in a.agents:
             found = cell_policies(a.policies, bench, a.scenario, n, a.reward)
             names = list(found)
-            cfg = EvalConfig(benchmark=cell_benchmark(a.policies, names, bench, a.scenario), agents=n,
+            cfg = EvalConfig(benchmark=cell_benchmark(found, bench, a.scenario), agents=n,
                              planners=(["dqn"] if found else []) + ["lmpp", "rwpp", "pso"],
-                             checkpoint=[str(f) for f in found.values()] or None, episodes=a.episodes,
+                             checkpoint=[str(a.policies / e["file"]) for e in found.values()] or None, episodes=a.episodes,
                              num_envs=a.num_envs, seed=a.seed, device=a.device, out=str(a.out / f"{bench}_n{n}"))
             summ = evaluate(cfg)
             labels = [lab for lab in summ["planners"] if lab.startswith("D-DQL")]

@@ -29,9 +29,10 @@ CELL_KEYS = ("benchmark", "scenario", "agents", "reward", "seed")
 
 
 def describe(cfg: dict) -> dict[str, Any]:
-    """The cell of a training config: benchmark, scenario, agents, reward, seed (plus map and budget)."""
+    """The cell of a (migrated, see ``checkpoint.migrate``) training config: benchmark, scenario, agents,
+    reward, seed (plus map and budget)."""
     bench = cfg["benchmark"]
-    return {"benchmark": bench["name"], "scenario": bench.get("scenario", "open"), "agents": int(cfg["agents"]),
+    return {"benchmark": bench["name"], "scenario": bench["scenario"], "agents": int(cfg["agents"]),
             "reward": cfg["reward"]["kind"], "seed": int(cfg["seed"]), "map": bench["map"],
             "max_steps": int(bench["max_steps"])}
 

@@ -59,7 +59,7 @@ def test_policies_are_picked_by_metadata_not_by_name(shipped):
     assert list(found) == ["wqp_paper_n2_mu_s0", "wqp_paper_n2_mu_s1"]  # ordered by training seed
     assert cell_policies(shipped, "wqp", "open", 2, "mu") == {}
     assert cell_policies(shipped, "algae", "paper", 2, "mu") == {}
-    assert cell_benchmark(shipped, list(found), "wqp", "paper").max_steps == 10  # the smoke budget it trained on
+    assert cell_benchmark(found, "wqp", "paper").max_steps == 10  # the smoke budget it trained on
     with pytest.raises(ValueError, match="unknown policy keys"):
         policies.find(shipped, fleet=2)
 
