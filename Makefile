@@ -21,7 +21,7 @@ test-slow: install  ## the learning check: trains experiment=quick, then compare
 	$(PY) -m pytest -q -m slow
 
 lint: install
-	$(VENV)/bin/ruff check lgpmarl tests train.py evaluate.py
+	$(VENV)/bin/ruff check lgpmarl tests train.py evaluate.py plan.py
 
 train: install  ## the main job: a quick training run of 3 agents with the mu reward
 	$(PY) train.py agents=3 reward=mu experiment=quick

@@ -33,6 +33,10 @@ def _check(ok: bool, key: str, value: Any, expected: str) -> None:
 _KERNEL = KernelConfig()
 
 
+def _check_device(device: str) -> None:
+    _check(device == "auto" or device.split(":")[0] in ("cpu", "cuda"), "device", device, "'auto', 'cpu' or 'cuda[:i]'")
+
+
 def _one_of(options: tuple[str, ...]) -> str:
     return "one of " + ", ".join(repr(o) for o in options)
 
@@ -44,6 +48,8 @@ class BenchmarkConfig:
     map: str = "58x38"  # navigation map: a shipped map name, or a 0/1 .csv (commas, spaces or tabs), .npy or .png (light = water)
     zones: list[list[int]] | None = None  # deployment-zone centres [[row, col], ...] (default: the paper's, rescaled)
     max_steps: int = 50  # steps per mission: distance budget 100 px / 2 px per step
+    cell_m: float | None = None  # cell size in metres (reports distances in m; None: 290 m on the shipped 58x38 map)
+    origin: list[float] | None = None  # [lat, lon] of cell (0, 0)'s centre: georeferences the map (needs cell_m)
 
     def __post_init__(self) -> None:
         _check(self.name in BENCHMARKS, "benchmark.name", self.name, _one_of(BENCHMARKS))
@@ -51,6 +57,7 @@ class BenchmarkConfig:
         _check(self.max_steps >= 1, "benchmark.max_steps", self.max_steps, ">= 1")
         _check(self.zones is None or (len(self.zones) >= 1 and all(len(z) == 2 for z in self.zones)),
                "benchmark.zones", self.zones, "a list of [row, col] centres")
+        check_georeference(self.origin, self.cell_m, "benchmark.")
 
 
 @dataclass
@@ -209,8 +216,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         _check(isinstance(self.agents, int) and self.agents >= 1, "agents", self.agents, "an integer >= 1")
         _check(self.buffer_every >= 1, "buffer_every", self.buffer_every, ">= 1")
-        _check(self.device == "auto" or self.device.split(":")[0] in ("cpu", "cuda"), "device",
-               self.device, "'auto', 'cpu' or 'cuda[:i]'")
+        _check_device(self.device)
 
 
 def register() -> None:
@@ -219,6 +225,7 @@ def register() -> None:
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="eval_schema", node=EvalConfig)
+    cs.store(name="plan_schema", node=PlanConfig)
     cs.store(group="observation", name="centred", node=ObservationConfig())
     cs.store(group="observation", name="paper", node=PAPER_OBSERVATION)
 
@@ -262,6 +269,7 @@ class EvalConfig:
             _check(p in PLANNERS, "planners", p, _one_of(PLANNERS))
         _check(self.episodes >= 1, "episodes", self.episodes, ">= 1")
         _check(self.num_envs >= 1, "num_envs", self.num_envs, ">= 1")
+        _check_device(self.device)
         _check("dqn" not in self.planners or bool(self.checkpoint), "checkpoint", self.checkpoint,
                "a run directory or checkpoint file when planners include dqn")
 
@@ -270,6 +278,31 @@ class EvalConfig:
         if not self.checkpoint:
             return []
         return [str(c) for c in self.checkpoint] if isinstance(self.checkpoint, list | tuple) else [str(self.checkpoint)]
+
+
+def check_georeference(origin: list[float] | None, cell_m: float | None, prefix: str = "") -> None:
+    """``origin`` = [lat, lon] in degrees and a positive ``cell_m``; an origin needs a cell size."""
+    _check(cell_m is None or cell_m > 0, prefix + "cell_m", cell_m, "a cell size in metres > 0")
+    _check(origin is None or (len(origin) == 2 and -90 <= origin[0] <= 90 and -180 <= origin[1] <= 180),
+           prefix + "origin", origin, "[lat, lon] in degrees")
+    _check(origin is None or cell_m is not None, prefix + "cell_m", cell_m, "a cell size when origin is set")
+
+
+@dataclass
+class PlanConfig:
+    policy: str = "???"  # a shipped policy (policies/<name>.pt), a checkpoint file or a run dir
+    samples: str = "???"  # the fleet's measurement log: step,vehicle,row,col,value (or lat,lon for row,col)
+    out: str = "plan"  # output folder: plan.json, model.npz, plan.png (replay.csv in replay mode)
+    steps: int = 1  # moves planned ahead, the model held fixed
+    replay: bool = False  # walk the whole log: what the policy would have done at each step beside what was done
+    device: str = "cpu"  # cpu | cuda | cuda:i | auto
+    origin: list[float] | None = None  # [lat, lon] of cell (0, 0) (default: the policy's benchmark.origin)
+    cell_m: float | None = None  # cell size in metres (default: the policy's benchmark.cell_m)
+
+    def __post_init__(self) -> None:
+        _check(isinstance(self.steps, int) and self.steps >= 1, "steps", self.steps, "an integer >= 1")
+        _check_device(self.device)
+        check_georeference(self.origin, self.cell_m)
 
 
 def kernel_config(gp: GPConfig | dict):

@@ -100,31 +100,41 @@ def load_policy(path, env: IPPEnv) -> tuple[TensorDictSequential, dict]:
 
 def policy_from_state(state: dict, env: IPPEnv, path="checkpoint", map_name: str | None = None
                       ) -> tuple[TensorDictSequential, dict]:
-    """Greedy fleet policy from a loaded checkpoint ``state`` (``path`` and ``map_name`` name it and the env's map in errors).
+    """Greedy fleet policy from a loaded checkpoint ``state`` for ``env`` (see ``fleet_policy``).
 
-    The policy renders the observations it was trained on (``config["observation"]``) from the
-    env's state; the network is egocentric and shared, so a policy trained with N agents runs
-    with any other N. ``env`` must keep a long enough track and be on a map of the trained size.
-    Returns the policy and the checkpoint's config.
+    ``env`` must keep a long enough track for the trail the policy draws. Returns the policy and
+    the checkpoint's config.
     """
     cfg = state["config"]
-    obs = ObservationConfig(**cfg["observation"])
-    if env.trail < obs.trail:
-        raise checkpoint.CheckpointError(f"checkpoint {path} draws a trail of {obs.trail} steps; the environment "
-                                         f"keeps {env.trail}: build it with trail >= {obs.trail}")
-    renderer = make_renderer(env.lake, obs)
-    net = make_qnet(renderer, ModelConfig(**cfg["model"]), env.device)
+    trail = cfg["observation"]["trail"]
+    if env.trail < trail:
+        raise checkpoint.CheckpointError(f"checkpoint {path} draws a trail of {trail} steps; the environment "
+                                         f"keeps {env.trail}: build it with trail >= {trail}")
+    return fleet_policy(state, env.lake, env.device, path, map_name), cfg
+
+
+def fleet_policy(state: dict, lake: Lake, device: torch.device, path="checkpoint", map_name: str | None = None
+                 ) -> TensorDictSequential:
+    """Greedy fleet policy from a loaded checkpoint ``state`` on ``lake`` (``path`` and ``map_name`` name them in errors).
+
+    The policy renders the observations it was trained on (``config["observation"]``) from the
+    mission state; the network is egocentric and shared, so a policy trained with N agents runs
+    with any other N, on a map of the trained size.
+    """
+    cfg = state["config"]
+    renderer = make_renderer(lake, ObservationConfig(**cfg["observation"]))
+    net = make_qnet(renderer, ModelConfig(**cfg["model"]), device)
     try:
         net.load_state_dict(state["net"])
     except RuntimeError as err:
         trained_map = cfg.get("benchmark", {}).get("map", "?")
         raise checkpoint.CheckpointError(
             f"checkpoint {path} was trained on map {trained_map!r} and does not fit "
-            f"{'map ' + repr(map_name) if map_name else 'this map'} ({env.lake.shape[0]}x{env.lake.shape[1]}, "
+            f"{'map ' + repr(map_name) if map_name else 'this map'} ({lake.shape[0]}x{lake.shape[1]}, "
             f"frames {renderer.shape}): retrain on this map ({str(err).splitlines()[0]})"
         ) from None
     net.eval()
-    return make_fleet_policy(renderer, net), cfg
+    return make_fleet_policy(renderer, net)
 
 
 @functools.cache

@@ -123,3 +123,28 @@ def local_gp_panels(example: dict, lake, path, title: str = "") -> None:
     fig.suptitle(f"the model at the end of mission 1{': ' + title if title else ''}", fontsize=10)
     fig.savefig(path, dpi=100, bbox_inches="tight")
     plt.close(fig)
+
+
+def plan_figure(mu: torch.Tensor, sigma: torch.Tensor, nav: torch.Tensor, cells: torch.Tensor, planned: torch.Tensor,
+                vehicles: list, path, title: str = "") -> None:
+    """The planner's view: the fused mean and sigma maps, each vehicle's logged path (T, N, 2) and its planned cells (K, N, 2)."""
+    fig, axes = plt.subplots(1, 2, figsize=(9.5, 4.6), layout="constrained")
+    cells, planned = cells.cpu().numpy(), planned.cpu().numpy()
+    for ax, img, name, unit in zip(axes, (mu, sigma), ("model mean", "model uncertainty"),
+                                   ("mean (normalised field value)", "std (normalised field value)"), strict=True):
+        im = ax.imshow(_masked(img, nav), cmap="viridis", vmin=0, vmax=1)
+        for i, vid in enumerate(vehicles):
+            colour = f"C{i + 1}"
+            ax.plot(cells[:, i, 1], cells[:, i, 0], "-", lw=1.2, color=colour, label=f"vehicle {vid}")
+            ahead = np.concatenate((cells[-1:, i], planned[:, i]))
+            ax.plot(ahead[:, 1], ahead[:, 0], "--", lw=2.5, color="w")
+            ax.plot(ahead[:, 1], ahead[:, 0], "--", lw=1.5, color=colour)
+            ax.plot(cells[-1, i, 1], cells[-1, i, 0], "o", ms=5, color=colour)
+            ax.plot(planned[-1, i, 1], planned[-1, i, 0], "x", ms=6, mew=2, color=colour)
+        ax.set_title(name, fontsize=9)
+        _cells_axes(ax)
+        fig.colorbar(im, ax=ax, shrink=0.75, pad=0.02, label=unit)
+    axes[0].legend(fontsize=7, loc="lower left")
+    fig.suptitle(f"plan (solid: logged, o: now, dashed to x: planned){': ' + title if title else ''}", fontsize=9)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,40 @@
+"""Plan a real fleet's next moves with a trained policy, from the log of what it has measured.
+
+    python plan.py policy=policies/algae_paper_n3_mu_s0.pt samples=log.csv out=plan [steps=3]
+    python plan.py policy=algae_paper_n3_mu_s0 samples=log.csv out=plan replay=true
+
+``samples``: one row per measurement, ``step,vehicle,row,col,value`` (or ``lat,lon`` for
+``row,col`` with ``origin=[lat,lon]`` of cell (0, 0) and ``cell_m``). Writes to ``out``:
+plan.json (per vehicle: its cell, the next cells, the moves and their Q-values), model.npz (the
+fused mean and uncertainty maps) and plan.png; with ``replay=true``, replay.csv: at every step,
+what the policy would have done beside what the fleet did.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import hydra
+from omegaconf import DictConfig
+
+from lgpmarl import checkpoint, config
+from lgpmarl.lake import MapError
+
+config.register()
+
+
+@hydra.main(config_path="conf", config_name="plan", version_base="1.3")
+def main(raw: DictConfig) -> None:
+    from lgpmarl import planning
+
+    try:
+        cfg: config.PlanConfig = config.validate(raw, config.PlanConfig)
+        result = planning.run(cfg)
+    except (config.ConfigError, MapError, checkpoint.CheckpointError, planning.LogError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+    print(result)
+
+
+if __name__ == "__main__":
+    main()
