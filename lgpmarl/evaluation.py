@@ -181,8 +181,9 @@ def table_markdown(results: list[PlannerResult], title: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake, title: str = "") -> dict:
-    """Write the CSV, summary.json, table.md, the Wilcoxon tests and the figures to ``out``."""
+def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake, title: str = "",
+                  cell_m: float | None = None) -> dict:
+    """Write the CSV, summary.json, table.md, the Wilcoxon tests, the figures and mission.gif to ``out``."""
     from lgpmarl import plots
 
     out.mkdir(parents=True, exist_ok=True)
@@ -196,10 +197,11 @@ def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake,
         for label, t in tests["against"].items():
             table += f"- vs {label}: p = {t['p_value']:.3g}\n"
     (out / "table.md").write_text(table)
-    plots.error_vs_distance(results, out / "error_vs_distance.png", max_steps, title=title)
+    plots.error_vs_distance(results, out / "error_vs_distance.png", max_steps, title=title, cell_m=cell_m)
     plots.final_error_boxes(results, out / "final_error_box.png", title=title)
     plots.paths_per_planner(results, lake, out / "paths.png", title)
     plots.local_gp_panels(results[0].example, lake, out / "local_gp.png", title)
+    plots.mission_animation(results, lake, out / "mission.gif", title)
     return summ
 
 
@@ -219,8 +221,11 @@ def evaluate_policy(env: IPPEnv, policy, label: str, episodes: int, seed: int) -
         collisions.append(missions.td.get(("next", "agents", "collisions"))[:take, -1].sum((-1, -2)).cpu())
         if example is None:
             mu, sigma = final_maps(missions.td)
+            td = missions.td[0]
             example = {"field": missions.fields[0].cpu(), "paths": paths(missions.td).cpu(),
                        "mu": mu[0].cpu(), "sigma": sigma[0].cpu(), "label": label,
+                       "mu_steps": torch.cat((td.get("model_mu")[:1], td.get(("next", "model_mu")))).cpu(),
+                       "sigma_steps": torch.cat((td.get("model_sigma")[:1], td.get(("next", "model_sigma")))).cpu(),
                        "start": missions.td.get(("agents", "position"))[:, 0].cpu()}
     return PlannerResult(label, {k: torch.cat(v).numpy() for k, v in metrics.items()},
                          torch.cat(collisions).numpy(), example)
@@ -263,7 +268,7 @@ def evaluate(cfg) -> dict:
     from lgpmarl.checkpoint import load
     from lgpmarl.config import check_fleet, kernel_config, resolve_device
     from lgpmarl.dqn import policy_from_state
-    from lgpmarl.lake import make_lake
+    from lgpmarl.lake import cell_size, make_lake
     from lgpmarl.planners import make_planner
 
     device = resolve_device(cfg.device)
@@ -303,6 +308,7 @@ def evaluate(cfg) -> dict:
         print(f"evaluating {label} on {cfg.episodes} {cfg.benchmark.name} ({cfg.benchmark.scenario}) missions with {cfg.agents} agent(s)")
         results.append(evaluate_policy(env, policy, label, cfg.episodes, base_seed))
     title = f"{cfg.benchmark.name} ({cfg.benchmark.scenario} scenario), {cfg.agents} agent(s), {cfg.episodes} missions"
-    summ = write_outputs(results, Path(cfg.out), cfg.benchmark.max_steps, lake.to("cpu"), title)
+    summ = write_outputs(results, Path(cfg.out), cfg.benchmark.max_steps, lake.to("cpu"), title,
+                         cell_size(cfg.benchmark.map, cfg.benchmark.cell_m))
     print((Path(cfg.out) / "table.md").read_text())
     return summ

@@ -19,6 +19,13 @@ MAPS = {"58x38": "ypacarai_58x38.csv", "150x121": "ypacarai_150x121.csv"}
 #: Deployment-zone centres on the 58x38 map; each zone is the 3x3 block around its centre.
 DEFAULT_ZONES = ((17, 9), (22, 8), (28, 9))
 REFERENCE_SHAPE = (58, 38)
+#: Cell size in metres of the shipped maps that state one: the paper's budget of 100 px is 29 km on 58x38.
+SHIPPED_CELL_M = {"58x38": 290.0}
+
+
+def cell_size(map_name: str, cell_m: float | None = None) -> float | None:
+    """The cell size in metres: ``cell_m`` if given, else the shipped map's, else None (distances stay in cells)."""
+    return float(cell_m) if cell_m is not None else SHIPPED_CELL_M.get(str(map_name))
 
 
 class MapError(ValueError):

@@ -28,15 +28,13 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from lgpmarl import checkpoint
 from lgpmarl.consensus import ACTION_KEY, VALUE_KEY
 from lgpmarl.gp import LocalGPs, to_map
-from lgpmarl.lake import Lake, make_lake
+from lgpmarl.lake import Lake, cell_size, make_lake
 from lgpmarl.navigation import MOVES, max_agents, move_targets, on_water, resolve_moves
 
 #: Compass names of the 8 moves, in action order (rows grow southwards).
 MOVE_NAMES = ("S", "SE", "E", "NE", "N", "NW", "W", "SW")
 #: Metres per degree of latitude (mean WGS84 value); a degree of longitude is this times cos(lat).
 M_PER_DEG = 111_320.0
-#: Cell size of the shipped maps: the paper's budget of 100 px is 29 km on the 58x38 map.
-SHIPPED_CELL_M = {"58x38": 290.0}
 
 
 class LogError(ValueError):
@@ -340,7 +338,7 @@ def plan_moves(policy: PolicyState, log: FleetLog, steps: int = 1, geo: Georefer
             entry["latlon"] = geo.to_latlon(now[v].numpy()).round(7).tolist()
             entry["next_latlon"] = geo.to_latlon(np.array(entry["next"])).round(7).tolist()
         vehicles.append(entry)
-    cell_m = geo.cell_m if geo is not None else SHIPPED_CELL_M.get(policy.map_name)
+    cell_m = geo.cell_m if geo is not None else cell_size(policy.map_name, policy.config["benchmark"].get("cell_m"))
     return {
         "policy": policy.path, "map": policy.map_name, "step": int(log.steps[-1]), "samples": log.n_samples,
         "planned_steps": steps, "cell_m": cell_m, "moves": {name: MOVES[a].tolist() for a, name in enumerate(MOVE_NAMES)},

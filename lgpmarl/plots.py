@@ -34,7 +34,8 @@ def mission_figure(field: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor, p
     return fig
 
 
-def error_vs_distance(results, path, max_steps: int, metric: str = "nsor", title: str = "") -> None:
+def error_vs_distance(results, path, max_steps: int, metric: str = "nsor", title: str = "",
+                      cell_m: float | None = None) -> None:
     """Mean error against the fraction of the distance budget, with the interquartile band per planner.
 
     Quartiles, not mean +- std: a few missions where a model diverges (EG-PSO's global GP can end
@@ -50,6 +51,10 @@ def error_vs_distance(results, path, max_steps: int, metric: str = "nsor", title
     if title:
         ax.set_title(title, fontsize=9)
     ax.set_xlabel("distance budget spent (%)")
+    if cell_m is not None:  # a step is a 2-cell move: the budget in km on top
+        km = 2 * max_steps * cell_m / 1000 / 100
+        top = ax.secondary_xaxis("top", functions=(lambda p: p * km, lambda d: d / km))
+        top.set_xlabel("nominal distance per vehicle (km, 2 cells per step)", fontsize=8)
     ax.set_ylabel("nSoR" if metric == "nsor" else metric)
     ax.grid(alpha=0.3)
     ax.legend()
@@ -147,4 +152,44 @@ def plan_figure(mu: torch.Tensor, sigma: torch.Tensor, nav: torch.Tensor, cells:
     axes[0].legend(fontsize=7, loc="lower left")
     fig.suptitle(f"plan (solid: logged, o: now, dashed to x: planned){': ' + title if title else ''}", fontsize=9)
     fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def mission_animation(results, lake, path, title: str = "", fps: int = 6) -> None:
+    """GIF of mission 1 for every planner: the paths growing over the model's mean and uncertainty, step by step."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    from lgpmarl.gp import to_map
+
+    n_cols = len(results)
+    fig, axes = plt.subplots(2, n_cols, figsize=(2.9 * n_cols + 1.2, 7.0), squeeze=False, layout="constrained")
+    frames = [(to_map(lake, r.example["mu_steps"].to(lake.device)).cpu(),
+               to_map(lake, r.example["sigma_steps"].to(lake.device)).cpu(), r.example["paths"].numpy()) for r in results]
+    images, lines, heads = [], [], []
+    for col, (r, (mu, sigma, p)) in enumerate(zip(results, frames, strict=True)):
+        for row, (maps, name) in enumerate(((mu, "model mean"), (sigma, "model uncertainty"))):
+            ax = axes[row, col]
+            images.append((ax.imshow(_masked(maps[0], lake.nav), cmap="viridis", vmin=0, vmax=1), maps))
+            for i in range(p.shape[1]):
+                lines.append((ax.plot([], [], "-", lw=1.5, color=f"C{i + 1}",
+                                      label=f"vehicle {i + 1}")[0], p[:, i]))
+                heads.append((ax.plot([], [], "o", ms=4, color=f"C{i + 1}")[0], p[:, i]))
+            ax.set_title(f"{r.label}: {name}", fontsize=9)
+            _cells_axes(ax)
+    fig.colorbar(images[0][0], ax=axes, shrink=0.6, label="normalised field value (mean) / std")
+    axes[0, 0].legend(fontsize=6, loc="lower left")
+    steps = frames[0][2].shape[0]
+    caption = fig.suptitle("", fontsize=9)
+
+    def draw(t: int):
+        for im, maps in images:
+            im.set_data(_masked(maps[t], lake.nav))
+        for line, p in lines:
+            line.set_data(p[: t + 1, 1], p[: t + 1, 0])
+        for head, p in heads:
+            head.set_data(p[t : t + 1, 1], p[t : t + 1, 0])
+        caption.set_text(f"mission 1, step {t} of {steps - 1}{': ' + title if title else ''}")
+        return []
+
+    FuncAnimation(fig, draw, frames=steps, interval=1000 // fps).save(path, writer=PillowWriter(fps=fps), dpi=70)
     plt.close(fig)

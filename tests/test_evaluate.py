@@ -60,8 +60,12 @@ def test_evaluate_end_to_end_writes_every_file(tmp_path):
                     "benchmark.max_steps=6", f"out={out}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     for name in ("metrics.csv", "summary.json", "table.md", "error_vs_distance.png", "final_error_box.png",
-                 "paths.png", "local_gp.png"):
+                 "paths.png", "local_gp.png", "mission.gif"):
         assert (out / name).is_file(), name
+    from PIL import Image
+
+    with Image.open(out / "mission.gif") as gif:  # one frame per step, the start included
+        assert gif.n_frames == 7
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["planners"]) == {"LMPP", "RWPP", "EG-PSO"}
     assert summary["planners"]["LMPP"]["missions"] == 6
