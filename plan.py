@@ -25,8 +25,11 @@ config.register()
 
 @hydra.main(config_path="conf", config_name="plan", version_base="1.3")
 def main(raw: DictConfig) -> None:
+    import torch
+
     from lgpmarl import planning
 
+    torch.set_num_threads(1)  # one mission's small GPs: a second thread only adds synchronisation (4x slower here)
     try:
         cfg: config.PlanConfig = config.validate(raw, config.PlanConfig)
         result = planning.run(cfg)

@@ -428,5 +428,45 @@ def run(cfg) -> str:
     return f"step {plan['step']}: {moves} -> {out / 'plan.json'} ({time.perf_counter() - start:.2f} s)"
 
 
-__all__ = ["run", "Georeference", "FleetLog", "FleetModel", "LogError", "PolicyState", "MOVE_NAMES", "load_planner",
+def simulated_log(policy_path: str | Path, out: str | Path, steps: int = 20, seed: int = 0, agents: int | None = None,
+                  benchmark: str | None = None) -> Path:
+    """Fly ``steps`` steps of one simulated mission with a policy and write its log (a planner's test input).
+
+    The mission is held-out mission ``seed`` of evaluation (``evaluate.py seed=0``'s first mission by default).
+    """
+    from lgpmarl.dqn import policy_from_state
+    from lgpmarl.env import IPPEnv
+    from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED, run_missions
+
+    planner = load_planner(policy_path)
+    cfg = planner.config
+    bench = cfg["benchmark"]
+    env = IPPEnv(benchmark or bench["name"], scenario=bench["scenario"], agents=agents or cfg["agents"], num_envs=1,
+                 lake=planner.lake, max_steps=steps, kernel=planner.new_model().kernel, trail=planner.trail)
+    policy, _ = policy_from_state(checkpoint.load(planner.path), env)
+    cells, values = mission_log(run_missions(env, policy, TEST_SEED + SEED_STRIDE * seed).td)
+    return write_log(out, cells, values)
+
+
+def main() -> None:
+    import argparse
+
+    p = argparse.ArgumentParser(description="Write the measurement log of a simulated mission (plan.py's input).")
+    p.add_argument("policy", help="a shipped policy's name or file, a checkpoint or a run dir")
+    p.add_argument("out", type=Path, help="the log to write (CSV: step,vehicle,row,col,value)")
+    p.add_argument("--steps", type=int, default=20, help="steps flown (the log holds steps + 1 rows per vehicle)")
+    p.add_argument("--seed", type=int, default=0, help="held-out evaluation seed of the mission")
+    p.add_argument("--agents", type=int, default=None, help="fleet size (default: the policy's)")
+    a = p.parse_args()
+    try:
+        print(f"wrote {simulated_log(a.policy, a.out, a.steps, a.seed, a.agents)}")
+    except (checkpoint.CheckpointError, LogError) as err:
+        raise SystemExit(f"error: {err}") from None
+
+
+if __name__ == "__main__":
+    main()
+
+
+__all__ = ["run", "simulated_log", "Georeference", "FleetLog", "FleetModel", "LogError", "PolicyState", "MOVE_NAMES", "load_planner",
            "read_log", "mission_log", "write_log", "rebuild", "next_moves", "plan_moves", "replay", "write_plan", "write_replay"]
