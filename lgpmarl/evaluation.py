@@ -128,22 +128,6 @@ def summary(results: list[PlannerResult]) -> dict:
     return out
 
 
-def wilcoxon_tests(results: list[PlannerResult], metric: str = "nsor") -> dict:
-    """Wilcoxon signed-rank p-values (paired by mission) between the best planner and each other."""
-    from scipy.stats import wilcoxon
-
-    finals = {r.label: r.at(metric, "100%") for r in results}
-    best = min(finals, key=lambda k: finals[k].mean())
-    tests = {}
-    for label, values in finals.items():
-        if label == best:
-            continue
-        diff = finals[best] - values
-        p = float("nan") if np.allclose(diff, 0) else float(wilcoxon(finals[best], values).pvalue)
-        tests[label] = {"p_value": p, "best_mean": float(finals[best].mean()), "other_mean": float(values.mean())}
-    return {"metric": f"{metric} at 100%", "best": best, "against": tests}
-
-
 def paired_tests(results: list[PlannerResult], metric: str = "nsor") -> dict:
     """Wilcoxon signed-rank tests, paired by mission, for every pair of planners at 33/66/100 %.
 
@@ -160,6 +144,19 @@ def paired_tests(results: list[PlannerResult], metric: str = "nsor") -> dict:
                 out.setdefault(a.label, {}).setdefault(b.label, {})[point] = {
                     "p_value": p, "mean_difference": float(diff.mean())}
     return out
+
+
+def best_against_others(results: list[PlannerResult], paired: dict, metric: str = "nsor") -> dict:
+    """The best planner at 100 % of the budget against each other one, read from ``paired_tests``' output."""
+    finals = {r.label: r.at(metric, "100%") for r in results}
+    best = min(finals, key=lambda k: finals[k].mean())
+    tests = {}
+    for label in finals:
+        if label != best:
+            pair = paired.get(best, {}).get(label) or paired[label][best]  # the test is symmetric
+            tests[label] = {"p_value": pair["100%"]["p_value"], "best_mean": float(finals[best].mean()),
+                            "other_mean": float(finals[label].mean())}
+    return {"metric": f"{metric} at 100%", "best": best, "against": tests}
 
 
 def table_markdown(results: list[PlannerResult], title: str = "") -> str:
@@ -188,7 +185,8 @@ def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake,
 
     out.mkdir(parents=True, exist_ok=True)
     write_step_csv(results, out / "metrics.csv", max_steps)
-    summ = {"planners": summary(results), "wilcoxon": wilcoxon_tests(results), "paired": paired_tests(results)}
+    paired = paired_tests(results)
+    summ = {"planners": summary(results), "wilcoxon": best_against_others(results, paired), "paired": paired}
     (out / "summary.json").write_text(json.dumps(summ, indent=2))
     table = table_markdown(results, title)
     tests = summ["wilcoxon"]
