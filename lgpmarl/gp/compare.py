@@ -80,15 +80,24 @@ PAPER_GLOBAL = dataclasses.replace(GLOBAL_KERNEL, optimizer="lbfgs", steps=100, 
 
 
 def run(missions: int, benchmark: str, agents: int, steps: int, seed: int, out: Path,
-        models: tuple[str, ...] = ALL_MODELS, scenario: str = "paper", lengthscale_max: float | None = None) -> dict:
+        models: tuple[str, ...] = ALL_MODELS, scenario: str = "paper", lengthscale_max: float | None = None,
+        fields: torch.Tensor | None = None, paths: torch.Tensor | None = None, lake: Lake | None = None) -> dict:
     """Every model of ``models`` on the same fields and paths; ``lengthscale_max`` replaces the
-    local GPs' upper lengthscale bound (10; the paper's histogram used 100)."""
-    lake = make_lake()
-    fields = make_fields(benchmark, lake, missions, seed, scenario)
+    local GPs' upper lengthscale bound (10; the paper's histogram used 100).
+
+    ``fields`` (M, H, W) and ``paths`` (T+1, M, N, 2) replace the drawn fields and the bouncing
+    paths (e.g. a trained policy's missions); ``missions``, ``agents`` and ``steps`` then follow them.
+    """
+    lake = lake or make_lake()
+    if (fields is None) != (paths is None):
+        raise ValueError("give both fields and paths, or neither")
+    if fields is None:
+        fields = make_fields(benchmark, lake, missions, seed, scenario)
+        paths = bounce_paths(lake, missions, agents, steps, seed + 1)
+    steps, missions, agents = paths.shape[0] - 1, paths.shape[1], paths.shape[2]
     local = DEFAULT_KERNEL if lengthscale_max is None else dataclasses.replace(
         DEFAULT_KERNEL, lengthscale_bounds=(DEFAULT_KERNEL.lengthscale_bounds[0], lengthscale_max))
     truth = fields[:, lake.water[:, 0], lake.water[:, 1]]
-    paths = bounce_paths(lake, missions, agents, steps, seed + 1)
     rows = torch.arange(missions)[:, None]
     makers = {
         "local GP": lambda: LocalGPs(lake, missions, local),

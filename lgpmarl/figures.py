@@ -1,0 +1,146 @@
+"""The paper's figures that need trained policies, from the shipped ones (`make figures`):
+
+    python -m lgpmarl.figures [--grid results/grid] [--out results/figures] [--missions 50] [--seed 0]
+
+- ``uncertainty.md``: the final mean sigma of every planner in every cell of the grid (read from
+  ``results/grid/summary.json``, written by ``make reproduce``).
+- ``local_vs_global/<policy>/``: the online local GPs against a global GP fitted on the same
+  D-DQL samples, on held-out missions flown by each shipped 3-vehicle ``mu`` policy: the global
+  GP once warm-started step after step (EG-PSO's model) and once refitted offline from its
+  initial hyper-parameters with L-BFGS at every step (the paper's fit).
+- ``reward/<benchmark>_n<N>/``: the ``mu`` and ``sigma`` policies of a cell on the same held-out
+  missions (nSoR against the budget), for every cell that has both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+from lgpmarl import policies
+from lgpmarl.config import BenchmarkConfig, EvalConfig, kernel_config
+from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED, evaluate, run_missions
+
+#: Planners in table order.
+PLANNERS = ("D-DQL", "EG-PSO", "LMPP", "RWPP")
+
+
+def uncertainty_table(grid_summary: dict) -> str:
+    """Markdown: the final mean sigma (mean over missions) per cell and planner, lowest in bold."""
+    rows = ["| cell | " + " | ".join(PLANNERS) + " |", "|---|" + "---|" * len(PLANNERS)]
+    for cell, entry in grid_summary.items():
+        planners = entry["planners"]
+        values = {}
+        for name in PLANNERS:
+            labels = [lab for lab in planners if lab == name or lab.startswith(name + " (")]
+            if labels:
+                values[name] = [planners[lab]["100%"]["sigma_mean"]["mean"] for lab in labels]
+        low = min(v for vs in values.values() for v in vs)
+        cells = []
+        for name in PLANNERS:
+            vs = values.get(name)
+            text = "-" if not vs else " / ".join(f"**{v:.3f}**" if v == low else f"{v:.3f}" for v in vs)
+            cells.append(text)
+        rows.append(f"| {cell} | " + " | ".join(cells) + " |")
+    return ("Final mean sigma of the model over the water (mean over the grid's held-out missions; "
+            "several D-DQL values: one per training seed).\n\n" + "\n".join(rows) + "\n")
+
+
+@torch.no_grad()
+def policy_missions(entry: dict, folder: Path, missions: int, seed: int):
+    """(fields (M, H, W), paths (T+1, M, N, 2), lake, online nSoR (M, T+1)) of ``missions`` held-out missions of a policy."""
+    from lgpmarl.checkpoint import load
+    from lgpmarl.dqn import policy_from_state
+    from lgpmarl.env import IPPEnv
+    from lgpmarl.lake import make_lake
+
+    state = load(folder / entry["file"])
+    cfg = state["config"]
+    bench = cfg["benchmark"]
+    lake = make_lake(bench["map"], zones=bench.get("zones"))
+    env = IPPEnv(bench["name"], scenario=bench["scenario"], agents=int(cfg["agents"]), num_envs=missions, lake=lake,
+                 max_steps=int(bench["max_steps"]), kernel=kernel_config(cfg["gp"]), trail=cfg["observation"]["trail"])
+    policy, _ = policy_from_state(state, env)
+    m = run_missions(env, policy, TEST_SEED + SEED_STRIDE * seed)
+    td = m.td
+    paths = torch.cat((td.get(("agents", "position"))[:, :1], td.get(("next", "agents", "position"))), 1)
+    online = torch.cat((td.get("nsor")[:, :1, 0], td.get(("next", "nsor"))[..., 0]), 1)
+    return m.fields, paths.transpose(0, 1).contiguous(), lake, online
+
+
+def local_vs_global(name: str, entry: dict, folder: Path, out: Path, missions: int, seed: int) -> dict:
+    """The model comparison on a policy's own samples; checks the replayed local GPs against the env's online maps."""
+    from lgpmarl.gp import compare
+
+    fields, paths, lake, online = policy_missions(entry, folder, missions, seed)
+    summary = compare.run(missions, entry["benchmark"], entry["agents"], paths.shape[0] - 1, seed, out,
+                          models=("local GP", "global GP", "global GP (paper fit)"), scenario=entry["scenario"],
+                          fields=fields, paths=paths, lake=lake)
+    summary["policy"] = name
+    summary["online_final_nsor"] = float(online[:, -1].mean())
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def reward_comparison(folder: Path, out: Path, episodes: int, seed: int) -> list[str]:
+    """Evaluate the mu and sigma policies of every cell that has both on the same missions; returns the cells."""
+    done = []
+    index = policies.read_index(folder)
+    cells = {(e["benchmark"], e["scenario"], e["agents"]) for e in index.values()}
+    for bench, scenario, n in sorted(cells):
+        by_reward = {r: policies.find(folder, benchmark=bench, scenario=scenario, agents=n, reward=r)
+                     for r in ("mu", "sigma")}
+        if not all(by_reward.values()):
+            continue
+        files = [str(f) for r in ("mu", "sigma") for f in sorted(by_reward[r].values())]
+        entries = [e for e in index.values() if str(folder / e["file"]) in files]
+        setup = {(e["map"], e["max_steps"]) for e in entries}
+        if len(setup) > 1:
+            continue
+        map_name, steps = setup.pop()
+        cfg = EvalConfig(benchmark=BenchmarkConfig(name=bench, scenario=scenario, map=map_name, max_steps=steps),
+                         agents=n, planners=["dqn"], checkpoint=files, episodes=episodes, seed=seed,
+                         out=str(out / f"{bench}_{scenario}_n{n}"))
+        evaluate(cfg)
+        done.append(f"{bench}_{scenario}_n{n}")
+    return done
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--policies", type=Path, default=policies.POLICY_DIR)
+    p.add_argument("--grid", type=Path, default=Path("results/grid"), help="make reproduce's output")
+    p.add_argument("--out", type=Path, default=Path("results/figures"))
+    p.add_argument("--missions", type=int, default=50, help="held-out missions of the model comparison")
+    p.add_argument("--episodes", type=int, default=300, help="held-out missions of the reward comparison")
+    p.add_argument("--seed", type=int, default=0, help="held-out mission stream")
+    a = p.parse_args()
+    a.out.mkdir(parents=True, exist_ok=True)
+    grid = a.grid / "summary.json"
+    if grid.is_file():
+        (a.out / "uncertainty.md").write_text(uncertainty_table(json.loads(grid.read_text())))
+        print((a.out / "uncertainty.md").read_text())
+    else:
+        print(f"no {grid}: run make reproduce first for the uncertainty table")
+    rows = ["| policy | online local GPs (env) | local GPs (replayed) | global GP, warm-started | "
+            "global GP, refitted offline (paper fit) |", "|---|---|---|---|---|"]
+    for name, entry in policies.read_index(a.policies).items():
+        if entry["agents"] != 3 or entry["reward"] != "mu":
+            continue
+        s = local_vs_global(name, entry, a.policies, a.out / "local_vs_global" / name, a.missions, a.seed)
+        final = s["final_nsor"]
+        rows.append(f"| {name} | {s['online_final_nsor']:.3f} | {final['local GP']:.3f} | {final['global GP']:.3f} | "
+                    f"{final['global GP (paper fit)']:.3f} |")
+    table = (f"Final nSoR on {a.missions} held-out missions (seed {a.seed}) flown by each policy: every model "
+             f"fitted on the same samples.\n\n" + "\n".join(rows) + "\n")
+    (a.out / "local_vs_global.md").write_text(table)
+    print(table)
+    cells = reward_comparison(a.policies, a.out / "reward", a.episodes, a.seed)
+    print(f"reward comparison: {', '.join(cells) if cells else 'no cell has both a mu and a sigma policy yet'}")
+
+
+if __name__ == "__main__":
+    main()
