@@ -4,7 +4,7 @@
     python plan.py policy=algae_paper_n3_mu_s0 samples=log.csv out=plan replay=true
 
 ``samples``: one row per measurement, ``step,vehicle,row,col,value`` (or ``lat,lon`` for
-``row,col`` with ``origin=[lat,lon]`` of cell (0, 0) and ``cell_m``). Writes to ``out``:
+``row,col`` with ``benchmark.origin=[lat,lon]`` of cell (0, 0) and ``benchmark.cell_m``). Writes to ``out``:
 plan.json (per vehicle: its cell, the next cells, the moves and their Q-values), model.npz (the
 fused mean and uncertainty maps) and plan.png; with ``replay=true``, replay.csv: at every step,
 what the policy would have done beside what the fleet did.

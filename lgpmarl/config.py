@@ -12,6 +12,7 @@ from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import MissingMandatoryValue
 
 from lgpmarl.env import REWARDS
 from lgpmarl.fields import BENCHMARKS, SCENARIOS
@@ -236,6 +237,8 @@ def validate(cfg: DictConfig, schema: type = TrainConfig) -> Any:
         obj = OmegaConf.to_object(cfg)
     except ConfigError:
         raise
+    except MissingMandatoryValue as err:
+        raise ConfigError(f"config key '{err.full_key}' is required: add {err.full_key}=...") from None
     except Exception as err:  # OmegaConf wraps errors raised in __post_init__
         cause = err.__cause__ or err
         if isinstance(cause, ConfigError):
@@ -281,11 +284,21 @@ class EvalConfig:
 
 
 def check_georeference(origin: list[float] | None, cell_m: float | None, prefix: str = "") -> None:
-    """``origin`` = [lat, lon] in degrees and a positive ``cell_m``; an origin needs a cell size."""
+    """``origin`` = [lat, lon] in degrees and a positive ``cell_m``."""
     _check(cell_m is None or cell_m > 0, prefix + "cell_m", cell_m, "a cell size in metres > 0")
     _check(origin is None or (len(origin) == 2 and -90 <= origin[0] <= 90 and -180 <= origin[1] <= 180),
            prefix + "origin", origin, "[lat, lon] in degrees")
-    _check(origin is None or cell_m is not None, prefix + "cell_m", cell_m, "a cell size when origin is set")
+
+
+@dataclass
+class GeoreferenceConfig:
+    """plan.py's ``benchmark`` group: the map comes with the policy; only its georeference may be set."""
+
+    origin: list[float] | None = None  # [lat, lon] of cell (0, 0) (default: the policy's benchmark.origin)
+    cell_m: float | None = None  # cell size in metres (default: the policy's benchmark.cell_m)
+
+    def __post_init__(self) -> None:
+        check_georeference(self.origin, self.cell_m, "benchmark.")
 
 
 @dataclass
@@ -296,13 +309,11 @@ class PlanConfig:
     steps: int = 1  # moves planned ahead, the model held fixed
     replay: bool = False  # walk the whole log: what the policy would have done at each step beside what was done
     device: str = "cpu"  # cpu | cuda | cuda:i | auto
-    origin: list[float] | None = None  # [lat, lon] of cell (0, 0) (default: the policy's benchmark.origin)
-    cell_m: float | None = None  # cell size in metres (default: the policy's benchmark.cell_m)
+    benchmark: GeoreferenceConfig = field(default_factory=lambda: GeoreferenceConfig())  # the policy's map's, overridden
 
     def __post_init__(self) -> None:
         _check(isinstance(self.steps, int) and self.steps >= 1, "steps", self.steps, "an integer >= 1")
         _check_device(self.device)
-        check_georeference(self.origin, self.cell_m)
 
 
 def kernel_config(gp: GPConfig | dict):

@@ -273,8 +273,9 @@ class FleetModel:
             self.track[:] = cells[None, :, None]
         else:
             self.track = torch.cat((cells[None, :, None], self.track[:, :, :-1]), 2)
-        index = self.lake.cell_index[cells[:, 0], cells[:, 1]]
-        self.gap = torch.minimum(self.gap, self._distance[index].amin(0, keepdim=True))
+        index = self.lake.cell_index[cells[reported, 0], cells[reported, 1]]  # where samples were taken
+        if index.numel():
+            self.gap = torch.minimum(self.gap, self._distance[index].amin(0, keepdim=True))
         self.model.observe(cells[None], values[None], reported[None])
         self.steps += 1
 
@@ -411,9 +412,11 @@ def run(cfg) -> str:
     start = time.perf_counter()
     policy = load_planner(cfg.policy, resolve_device(cfg.device))
     bench = policy.config.get("benchmark", {})
-    origin, cell_m = cfg.origin or bench.get("origin"), cfg.cell_m or bench.get("cell_m")
+    origin = cfg.benchmark.origin or bench.get("origin")
+    cell_m = cell_size(policy.map_name, cfg.benchmark.cell_m or bench.get("cell_m"))
     if origin is not None and cell_m is None:
-        raise LogError("origin is set but cell_m is not: give the cell size in metres (cell_m=...)")
+        raise LogError(f"benchmark.origin is set but the cell size of map {policy.map_name!r} is unknown: "
+                       f"set benchmark.cell_m (metres)")
     geo = Georeference(tuple(origin), float(cell_m)) if origin is not None else None
     log = read_log(cfg.samples, policy.lake, geo)
     if cfg.replay:

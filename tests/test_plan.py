@@ -185,5 +185,8 @@ def test_plan_py_writes_the_plan_and_refuses_bad_logs_in_one_line(tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "plan.py"), f"policy={SHIPPED}", f"samples={tmp_path / 'bad.csv'}",
                            f"out={tmp_path / 'x'}"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
-    assert proc.stderr.strip().splitlines()[-1].startswith("error: ") and "on land" in proc.stderr
-    assert not (tmp_path / "x").exists()
+    assert proc.stderr.strip().splitlines() == [proc.stderr.strip()] and proc.stderr.startswith("error: ")
+    assert "on land" in proc.stderr and not (tmp_path / "x").exists()
+    proc = subprocess.run([sys.executable, str(ROOT / "plan.py"), f"policy={SHIPPED}"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and proc.stderr.strip() == "error: config key 'samples' is required: add samples=..."

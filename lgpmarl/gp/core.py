@@ -11,10 +11,13 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 
-import gpytorch
 import torch
-from gpytorch.constraints import GreaterThan, Interval
-from linear_operator.utils.errors import NanError, NotPSDError
+
+with warnings.catch_warnings():  # gpytorch's import-time torch.jit.script deprecation notice, on every run
+    warnings.simplefilter("ignore", FutureWarning)
+    import gpytorch
+from gpytorch.constraints import GreaterThan, Interval  # noqa: E402
+from linear_operator.utils.errors import NanError, NotPSDError  # noqa: E402
 
 PAD_NOISE = 1e8
 #: How the local GPs are fitted and predicted: the closed-form batched solver (``gp.exact``, the
