@@ -321,3 +321,23 @@ def test_planners_on_cuda(planner: str) -> None:
         td = env.rollout(2 * env.max_steps, policy, break_when_any_done=False)
     assert td.get(VALUE_KEY).device.type == "cuda"
     assert_safe(env, td.cpu())
+
+
+def test_eg_pso_global_gp_stays_in_its_start_basin():
+    """EG-PSO's global GP fit must not jump to the likelihood's degenerate maximum (lengthscale at its
+    1e4 bound, a flat mean): of 20 algae missions flown together, mission 18 ended at nSoR 1.7 with a
+    profile-likelihood grid over the lengthscale range, and ends near 0.5 with the fit from the
+    previous step's values."""
+    import dataclasses
+
+    from lgpmarl.evaluation import run_missions
+    from lgpmarl.gp import GLOBAL_KERNEL
+
+    finals = {}
+    for name, kernel in (("default", GLOBAL_KERNEL), ("grid", dataclasses.replace(GLOBAL_KERNEL, grid=8))):
+        env = IPPEnv("algae", agents=3, num_envs=20, model="global", kernel=kernel, seed=0)
+        td = run_missions(env, make_planner("pso", env, seed=0), 0).td
+        finals[name] = td.get(("next", "nsor"))[18, -1].item()
+        if name == "default":
+            assert env.model.lengthscales.max() < 1e3
+    assert finals["default"] < 0.8 < 1.2 < finals["grid"], finals

@@ -10,10 +10,15 @@ from lgpmarl.gp.exact import Hypers
 from lgpmarl.gp.local import SampleModel
 from lgpmarl.lake import Lake
 
-#: The global GP of the PSO baseline: C(1.0) * RBF(100, bounds (0.5, 1e4)), noise 1e-3. Its fit is
-#: finer than the local GPs' (8-point grid over a 2e4-wide range, 3 Adam steps): one GP per mission
-#: is cheap to fit well, and the comparison with the local GPs must not handicap it.
-GLOBAL_KERNEL = KernelConfig(lengthscale=100.0, lengthscale_bounds=(0.5, 1e4), noise=1e-3, grid=8, steps=3,
+#: The global GP of the PSO baseline: C(1.0) * RBF(100, bounds (0.5, 1e4)), noise 1e-3, fitted by 3
+#: Adam steps per step from where the last step left it, with no profile-likelihood grid. The paper's
+#: fit (L-BFGS from C = 1, l = 100 at every step) stays in the likelihood's basin around its start;
+#: a grid over (0.5, 1e4) jumps to the degenerate maximum at the lengthscale bound (a huge output
+#: scale, a flat mean), which ended 1 EG-PSO mission in 10 above nSoR 2 on algae. On 50 held-out
+#: missions (3 vehicles) the grid-free fit gives EG-PSO 0.25 instead of 0.50 on algae, 0.074
+#: instead of 0.077 on WQP, at a fraction of the cost; the paper's own fit gives 0.34 on 20 algae
+#: missions at 55x the cost.
+GLOBAL_KERNEL = KernelConfig(lengthscale=100.0, lengthscale_bounds=(0.5, 1e4), noise=1e-3, grid=0, steps=3,
                              outputscale_max=1e5)
 
 
