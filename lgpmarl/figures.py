@@ -1,6 +1,6 @@
 """The paper's figures that need trained policies, from the shipped ones (`make figures`):
 
-    python -m lgpmarl.figures [--grid results/grid] [--out results/figures] [--missions 50] [--seed 0]
+    python -m lgpmarl.figures [--grid results/grid] [--out results/figures] [--missions 30] [--seed 0]
 
 - ``uncertainty.md``: the final mean sigma of every planner in every cell of the grid (read from
   ``results/grid/summary.json``, written by ``make reproduce``).
@@ -114,7 +114,7 @@ def main() -> None:
     p.add_argument("--policies", type=Path, default=policies.POLICY_DIR)
     p.add_argument("--grid", type=Path, default=Path("results/grid"), help="make reproduce's output")
     p.add_argument("--out", type=Path, default=Path("results/figures"))
-    p.add_argument("--missions", type=int, default=50, help="held-out missions of the model comparison")
+    p.add_argument("--missions", type=int, default=30, help="held-out missions of the model comparison")
     p.add_argument("--episodes", type=int, default=300, help="held-out missions of the reward comparison")
     p.add_argument("--seed", type=int, default=0, help="held-out mission stream")
     a = p.parse_args()
