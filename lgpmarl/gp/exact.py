@@ -210,10 +210,11 @@ def predict(
     real = real_slots(noise)
     chol, ok = safe_cholesky(decoupled(rbf(d2, ls, os_), real) + torch.diag_embed(noise), os_)
     alpha = torch.cholesky_solve(y[..., None], chol)
-    k_star = rbf(d2_star, ls, os_) * real[:, :, None].to(os_.dtype)  # (G, n, T)
-    mean = (k_star * alpha).sum(1)
+    # (G, n, T) is the largest tensor of an env step: two elementwise passes, then matrix products.
+    k_star = torch.exp(d2_star * (-0.5 / ls[:, None, None] ** 2)) * (os_[:, None] * real)[:, :, None]
+    mean = (alpha.mT @ k_star)[:, 0]
     v = torch.linalg.solve_triangular(chol, k_star, upper=False)
-    var = (os_[:, None] - (v * v).sum(1)).clamp_min(1e-12)
+    var = (os_[:, None] - torch.linalg.vector_norm(v, dim=1).square()).clamp_min(1e-12)
     mean = torch.where(ok[:, None], mean, 0.0)
     std = torch.where(ok[:, None], var.sqrt(), os_.sqrt()[:, None])
     return mean, std
