@@ -275,11 +275,12 @@ def evaluate(cfg) -> dict:
     base_seed = TEST_SEED + SEED_STRIDE * cfg.seed
 
     states = {path: load(path, map_location=device) for path in (cfg.checkpoints if "dqn" in cfg.planners else [])}
-    gps = [s["config"].get("gp") for s in states.values()]
-    if len({repr(g) for g in gps}) > 1:
-        warnings.warn(f"the checkpoints were trained with different GP settings {gps}; the table uses the first's",
+    # Resolved settings, so an older checkpoint that lacks a key later given a default compares equal.
+    kernels = [kernel_config(s["config"]["gp"]) if s["config"].get("gp") else None for s in states.values()]
+    if len(set(kernels)) > 1:
+        warnings.warn(f"the checkpoints were trained with different GP settings {kernels}; the table uses the first's",
                       stacklevel=2)
-    kernel = kernel_config(gps[0]) if gps and gps[0] else None
+    kernel = kernels[0] if kernels else None
     trail = max([s["config"]["observation"]["trail"] for s in states.values()], default=0)
 
     def env_for(model: str) -> IPPEnv:

@@ -93,3 +93,16 @@ def test_grid_holds_the_papers_cells():
     from lgpmarl.grid import PAPER
 
     assert set(PAPER) == {(b, n) for b in ("wqp", "algae") for n in (1, 2, 3)}
+
+
+def test_policies_with_the_same_gp_settings_do_not_warn(tmp_path, recwarn):
+    """A checkpoint saved before ``gp.backend`` existed has the same GP settings as one with its default."""
+    from lgpmarl.config import BenchmarkConfig, EvalConfig
+    from lgpmarl.evaluation import evaluate as run_evaluation
+
+    old, new = (ROOT / "policies" / f"algae_paper_n3_{r}_s0.pt" for r in ("mu", "sigma"))
+    assert "backend" not in torch.load(old, weights_only=False)["config"]["gp"]
+    assert "backend" in torch.load(new, weights_only=False)["config"]["gp"]
+    run_evaluation(EvalConfig(benchmark=BenchmarkConfig(name="algae", max_steps=4), agents=3, planners=["dqn"],
+                              checkpoint=[str(old), str(new)], episodes=2, out=str(tmp_path)))
+    assert not [w for w in recwarn if "GP settings" in str(w.message)]
