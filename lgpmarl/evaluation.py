@@ -66,10 +66,15 @@ def summarise(td: TensorDictBase) -> dict[str, float]:
     }
 
 
+def with_start(td: TensorDictBase, key) -> torch.Tensor:
+    """(B, T+1, ...) values of ``key`` over rollouts ``td`` (B, T), the state before the first step included."""
+    key = key if isinstance(key, tuple) else (key,)
+    return torch.cat((td.get(key)[:, :1], td.get(("next", *key))), 1)
+
+
 def paths(td: TensorDictBase, mission: int = 0) -> torch.Tensor:
     """(T+1, N, 2) positions of one mission, start included."""
-    start = td.get(("agents", "position"))[mission, :1]
-    return torch.cat((start, td.get(("next", "agents", "position"))[mission]), 0)
+    return with_start(td[mission:mission + 1], ("agents", "position"))[0]
 
 
 def final_maps(td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
@@ -80,8 +85,7 @@ def final_maps(td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
 def step_metrics(env: IPPEnv, missions: Missions) -> dict[str, torch.Tensor]:
     """Every metric at every step, start included: name -> (B, T+1)."""
     td = missions.td
-    mu = torch.cat((td.get("model_mu")[:, :1], td.get(("next", "model_mu"))), 1)
-    sigma = torch.cat((td.get("model_sigma")[:, :1], td.get(("next", "model_sigma"))), 1)
+    mu, sigma = with_start(td, "model_mu"), with_start(td, "model_sigma")
     b, t1 = mu.shape[:2]
     truth = missions.truth[:, None].expand(b, t1, -1).reshape(b * t1, -1)
     out = mission_metrics(env.lake, truth, mu.reshape(b * t1, -1), sigma.reshape(b * t1, -1))
@@ -219,11 +223,11 @@ def evaluate_policy(env: IPPEnv, policy, label: str, episodes: int, seed: int) -
         collisions.append(missions.td.get(("next", "agents", "collisions"))[:take, -1].sum((-1, -2)).cpu())
         if example is None:
             mu, sigma = final_maps(missions.td)
-            td = missions.td[0]
+            first = missions.td[:1]
             example = {"field": missions.fields[0].cpu(), "paths": paths(missions.td).cpu(),
                        "mu": mu[0].cpu(), "sigma": sigma[0].cpu(), "label": label,
-                       "mu_steps": torch.cat((td.get("model_mu")[:1], td.get(("next", "model_mu")))).cpu(),
-                       "sigma_steps": torch.cat((td.get("model_sigma")[:1], td.get(("next", "model_sigma")))).cpu(),
+                       "mu_steps": with_start(first, "model_mu")[0].cpu(),
+                       "sigma_steps": with_start(first, "model_sigma")[0].cpu(),
                        "start": missions.td.get(("agents", "position"))[:, 0].cpu()}
     return PlannerResult(label, {k: torch.cat(v).numpy() for k, v in metrics.items()},
                          torch.cat(collisions).numpy(), example)

@@ -21,8 +21,9 @@ from pathlib import Path
 import torch
 
 from lgpmarl import policies
-from lgpmarl.config import BenchmarkConfig, EvalConfig, kernel_config
-from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED, evaluate, run_missions
+from lgpmarl.config import EvalConfig, kernel_config
+from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED, evaluate, run_missions, with_start
+from lgpmarl.grid import cell_benchmark
 
 #: Planners in table order.
 PLANNERS = ("D-DQL", "EG-PSO", "LMPP", "RWPP")
@@ -65,9 +66,8 @@ def policy_missions(entry: dict, folder: Path, missions: int, seed: int):
                  max_steps=int(bench["max_steps"]), kernel=kernel_config(cfg["gp"]), trail=cfg["observation"]["trail"])
     policy, _ = policy_from_state(state, env)
     m = run_missions(env, policy, TEST_SEED + SEED_STRIDE * seed)
-    td = m.td
-    paths = torch.cat((td.get(("agents", "position"))[:, :1], td.get(("next", "agents", "position"))), 1)
-    online = torch.cat((td.get("nsor")[:, :1, 0], td.get(("next", "nsor"))[..., 0]), 1)
+    paths = with_start(m.td, ("agents", "position"))
+    online = with_start(m.td, "nsor")[..., 0]
     return m.fields, paths.transpose(0, 1).contiguous(), lake, online
 
 
@@ -95,14 +95,13 @@ def reward_comparison(folder: Path, out: Path, episodes: int, seed: int) -> list
                      for r in ("mu", "sigma")}
         if not all(by_reward.values()):
             continue
-        files = [str(f) for r in ("mu", "sigma") for f in sorted(by_reward[r].values())]
-        entries = [e for e in index.values() if str(folder / e["file"]) in files]
-        setup = {(e["map"], e["max_steps"]) for e in entries}
-        if len(setup) > 1:
+        names = [name for r in ("mu", "sigma") for name in sorted(by_reward[r])]
+        try:
+            setup = cell_benchmark({name: index[name] for name in names}, bench, scenario)
+        except ValueError:  # trained on different maps or budgets: not comparable on the same missions
             continue
-        map_name, steps = setup.pop()
-        cfg = EvalConfig(benchmark=BenchmarkConfig(name=bench, scenario=scenario, map=map_name, max_steps=steps),
-                         agents=n, planners=["dqn"], checkpoint=files, episodes=episodes, seed=seed,
+        cfg = EvalConfig(benchmark=setup, agents=n, planners=["dqn"],
+                         checkpoint=[str(folder / index[name]["file"]) for name in names], episodes=episodes, seed=seed,
                          out=str(out / f"{bench}_{scenario}_n{n}"))
         evaluate(cfg)
         done.append(f"{bench}_{scenario}_n{n}")
