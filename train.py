@@ -84,7 +84,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     policy = dqn.make_fleet_policy(renderer, net, exploration)
     greedy = dqn.make_fleet_policy(renderer, net)
     replay = dqn.make_replay(train_env, cfg.algo, cfg.observation, cfg.seed)
-    loss_module = dqn.make_loss(dqn.make_renderer(lake, cfg.observation, observer="agent"), net, cfg.algo)
+    loss_module = dqn.make_loss(lake, cfg.observation, net, cfg.algo)
     target = dqn.make_target_updater(loss_module, cfg.algo)
     optim = torch.optim.Adam(loss_module.parameters(), lr=cfg.algo.lr)
     counters = {"frames": 0, "episodes": 0, "updates": 0, "best_nsor": float("inf"), "final_nsor": float("nan")}

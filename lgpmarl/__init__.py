@@ -1,5 +1,9 @@
 """lgpmarl: batched multi-agent informative path planning with local Gaussian processes."""
 
-from lgpmarl.env import IPPEnv, make_env
+from lgpmarl.allocator import keep_large_blocks
 
-__all__ = ["IPPEnv", "make_env"]
+keep_large_blocks()  # before any tensor is made: every entry point imports the package first
+
+from lgpmarl.env import IPPEnv, make_env  # noqa: E402
+
+__all__ = ["IPPEnv", "make_env", "keep_large_blocks"]

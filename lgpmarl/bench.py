@@ -16,7 +16,8 @@ Measures, in one run so the ratios are fair on a shared machine:
      of a training run and of a 300-mission evaluation of all four planners.
 
 ``--baseline DIR`` runs the training and memory rows of another checkout too (e.g. the commit
-before a change, with ``git worktree add DIR <commit>``), in the same run, so they compare as ratios.
+before a change, with ``git worktree add DIR <commit>``), in the same run, so they compare as ratios;
+the training runs of the two alternate, three of each.
 """
 
 from __future__ import annotations
@@ -153,6 +154,19 @@ def training_fps(device: str, episodes: int = 48, root: Path = ROOT) -> dict:
             "projected_paper_hours": paper_frames / rate / 3600}
 
 
+def paired_training_fps(baseline: Path, repeats: int = 3) -> tuple[dict, dict]:
+    """``training_fps`` of this checkout and of ``baseline``, alternated ``repeats`` times (the
+    shared machine's speed drifts by 2x within minutes): the mean of each, and each run's rate."""
+    runs: dict[Path, list[dict]] = {ROOT: [], baseline: []}
+    for _ in range(repeats):
+        for root, done in runs.items():
+            done.append(training_fps("cpu", root=root))
+    def mean(rows: list[dict]) -> dict:
+        out = {k: sum(r[k] for r in rows) / len(rows) for k in rows[0]}
+        return out | {"runs_frames_per_s": [r["frames_per_s"] for r in rows]}
+    return mean(runs[ROOT]), mean(runs[baseline])
+
+
 def replay_memory(capacity: int = 500_000) -> dict:
     """Fill a FleetReplay with ``capacity`` transitions (copies of one real batch) and measure RSS."""
     from lgpmarl.config import AlgoConfig, ObservationConfig
@@ -254,7 +268,10 @@ def main() -> None:
     print("local vs global GP:", results["local_vs_global_gp"])
     if not a.skip_training:
         for dev in devices:
-            results[f"training_{dev.type}"] = training_fps(dev.type)
+            if dev.type == "cpu" and a.baseline:
+                results["training_cpu"], baseline_training = paired_training_fps(a.baseline)
+            else:
+                results[f"training_{dev.type}"] = training_fps(dev.type)
             print(f"training {dev.type}:", results[f"training_{dev.type}"])
     results["replay"] = replay_memory()
     print("replay:", results["replay"])
@@ -264,8 +281,10 @@ def main() -> None:
         results["memory"] = memory()
         print("memory:", results["memory"])
         if a.baseline:
-            results["baseline"] = {"root": str(a.baseline), "training_cpu": training_fps("cpu", root=a.baseline),
+            results["baseline"] = {"root": str(a.baseline), "training_cpu": baseline_training,
                                    "memory": memory(a.baseline)}
+            results["training_speedup_vs_baseline"] = (results["training_cpu"]["frames_per_s"]
+                                                       / baseline_training["frames_per_s"])
             print("baseline:", results["baseline"])
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(results, indent=2, default=str))

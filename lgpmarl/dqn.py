@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -49,18 +50,34 @@ def make_exploration(algo: AlgoConfig, total_frames: int, seed: int) -> RandomVa
     return RandomValues(algo.eps_init, algo.eps_end, int(algo.eps_fraction * total_frames), generator=gen)
 
 
-def make_loss(renderer: Renderer, net: DuelingQNet, algo: AlgoConfig) -> DQNLoss:
-    """TorchRL's DQN loss on per-agent transitions; the next-state mask censors the double-DQN argmax.
+class FleetDQNLoss(DQNLoss):
+    """TorchRL's DQN loss on compact replay batches, each next state rendered once.
 
-    ``renderer`` (one agent per row) draws each transition's frames from the compact replay batch.
+    Double DQN reads the next state's frames twice (the online network's argmax and the target
+    network's value), on two copies of the batch; the renderer at the head of the value network
+    would draw them for each. Drawn into the batch first (it gains ``("next", "observation")``),
+    they are reused by both reads: two renders per update instead of three, same values.
     """
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self.value_network[0](tensordict.get("next"))
+        return super().forward(tensordict)
+
+
+def make_loss(lake: Lake, obs: ObservationConfig, net: DuelingQNet, algo: AlgoConfig) -> FleetDQNLoss:
+    """The DQN loss on per-agent transitions; the next-state mask censors the double-DQN argmax.
+
+    Its value network starts with a renderer in the one-agent-per-row layout, which draws each
+    transition's frames from the compact replay batch.
+    """
+    renderer = Renderer(lake, obs.view, obs.trail, obs.coverage, observer="agent", reuse=True)
     value_net = TensorDictSequential(
         renderer,
         TensorDictModule(net, in_keys=["observation"], out_keys=["action_value"]),
         QValueModule(action_space="categorical", action_mask_key="action_mask"),
     )
-    loss = DQNLoss(value_net, loss_function=algo.loss, delay_value=True, double_dqn=algo.double_dqn,
-                   action_space="categorical")
+    loss = FleetDQNLoss(value_net, loss_function=algo.loss, delay_value=True, double_dqn=algo.double_dqn,
+                        action_space="categorical")
     loss.set_keys(reward="reward", done="done", terminated="terminated", priority="td_error")
     loss.make_value_estimator(gamma=algo.gamma)
     return loss

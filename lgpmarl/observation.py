@@ -109,14 +109,17 @@ class Renderer(TensorDictModuleBase):
         lake: the map the policy was trained on.
         view, trail, coverage: the observation settings (``config.ObservationConfig``).
         observer: None for the fleet layout, else the key of the observing agent's index.
+        reuse: leave a frame already in the tensordict as it is (the DQN loss draws a batch's next
+            frames once for its two reads of them, ``dqn.FleetDQNLoss``).
     """
 
     def __init__(self, lake: Lake, view: str = "centred", trail: int = 0, coverage: bool = False,
-                 observer: str | None = None):
+                 observer: str | None = None, reuse: bool = False):
         super().__init__()
         if view not in VIEWS:
             raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
         self.lake, self.view, self.trail, self.coverage, self.observer = lake, view, int(trail), bool(coverage), observer
+        self.reuse = reuse
         self.track_key = TRACK_KEY if observer is None else "track"
         self.in_keys = [MU_KEY, SIGMA_KEY, self.track_key] + ([GAP_KEY] if coverage else []) + \
             ([observer] if observer else [])
@@ -128,6 +131,8 @@ class Renderer(TensorDictModuleBase):
         return observation_shape(self.lake, self.view, self.coverage)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self.reuse and self.out_keys[0] in tensordict.keys(include_nested=True):
+            return tensordict
         mu = tensordict.get(MU_KEY)
         lead = mu.shape[:-1]
         flat = lambda t: t.reshape(-1, *t.shape[len(lead):])  # noqa: E731  (missions, ...)
@@ -144,7 +149,8 @@ class Renderer(TensorDictModuleBase):
         return tensordict
 
     def extra_repr(self) -> str:
-        return f"view={self.view!r}, trail={self.trail}, coverage={self.coverage}, observer={self.observer!r}"
+        return (f"view={self.view!r}, trail={self.trail}, coverage={self.coverage}, observer={self.observer!r}"
+                + (", reuse=True" if self.reuse else ""))
 
 
 __all__ = ["VIEWS", "PAPER_CHANNELS", "GAP_SCALE", "Renderer", "observation_shape", "render"]

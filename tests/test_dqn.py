@@ -104,7 +104,7 @@ def test_collected_state_is_compact():
 
 def test_loss_updates_priorities_and_target_moves():
     env, algo, net, replay = filled()
-    loss_module = make_loss(make_renderer(env.lake, ObservationConfig(), "agent"), net, algo)
+    loss_module = make_loss(env.lake, ObservationConfig(), net, algo)
     target = make_target_updater(loss_module, AlgoConfig(tau=0.5))
     optim = torch.optim.Adam(loss_module.parameters(), lr=1e-3)
     before_target = loss_module.target_value_network_params.clone()
@@ -133,11 +133,37 @@ def test_loss_updates_priorities_and_target_moves():
     assert gap > 0  # soft update: the target trails the online network
 
 
+def test_loss_renders_each_next_state_once_with_torchrl_values():
+    """FleetDQNLoss draws the next frames once for both double-DQN reads; loss and td_error equal
+    TorchRL's DQNLoss on a value network that renders at every read."""
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+    from torchrl.modules import QValueModule
+    from torchrl.objectives import DQNLoss
+
+    env, algo, net, replay = filled()
+    ours = make_loss(env.lake, ObservationConfig(), net, algo)
+    plain = DQNLoss(TensorDictSequential(
+        make_renderer(env.lake, ObservationConfig(), "agent"),
+        TensorDictModule(net, in_keys=["observation"], out_keys=["action_value"]),
+        QValueModule(action_space="categorical", action_mask_key="action_mask")),
+        loss_function=algo.loss, delay_value=True, double_dqn=True, action_space="categorical")
+    plain.set_keys(reward="reward", done="done", terminated="terminated", priority="td_error")
+    plain.make_value_estimator(gamma=algo.gamma)
+    renderer = ours.value_network[0]
+    calls = []
+    renderer.register_forward_pre_hook(lambda module, args: calls.append("observation" in args[0].keys()))
+    batch = replay.sample()
+    a, b = batch.clone(False), batch.clone(False)
+    assert torch.equal(ours(a)["loss"], plain(b)["loss"])
+    assert torch.equal(a["td_error"], b["td_error"])
+    assert calls.count(False) == 2, calls  # the state and the next state, each drawn once
+
+
 def test_double_dqn_argmax_respects_next_action_mask():
     """Through DQNLoss itself: the next-state mask censors the argmax, so a masked best move never bootstraps."""
     torch.manual_seed(0)
     env, algo, net, replay = filled()
-    loss_module = make_loss(make_renderer(env.lake, ObservationConfig(), "agent"), net, AlgoConfig(gamma=1.0))
+    loss_module = make_loss(env.lake, ObservationConfig(), net, AlgoConfig(gamma=1.0))
     batch = replay.sample()
     obs, next_frames = learner_frames(env, batch)
     with torch.no_grad():
