@@ -23,9 +23,9 @@ from lgpmarl.observation import FRAME_KEY, Renderer
 from lgpmarl.replay import FleetReplay
 
 
-def make_renderer(lake: Lake, obs: ObservationConfig, observer: str | None = None) -> Renderer:
+def make_renderer(lake: Lake, obs: ObservationConfig, observer: str | None = None, reuse: bool = False) -> Renderer:
     """The observation renderer for ``obs`` on ``lake``: the fleet's layout, or one agent per row."""
-    return Renderer(lake, obs.view, obs.trail, obs.coverage, observer)
+    return Renderer(lake, obs.view, obs.trail, obs.coverage, observer, reuse)
 
 
 def make_qnet(renderer: Renderer, cfg: ModelConfig, device: torch.device | str = "cpu") -> DuelingQNet:
@@ -70,9 +70,8 @@ def make_loss(lake: Lake, obs: ObservationConfig, net: DuelingQNet, algo: AlgoCo
     Its value network starts with a renderer in the one-agent-per-row layout, which draws each
     transition's frames from the compact replay batch.
     """
-    renderer = Renderer(lake, obs.view, obs.trail, obs.coverage, observer="agent", reuse=True)
     value_net = TensorDictSequential(
-        renderer,
+        make_renderer(lake, obs, observer="agent", reuse=True),
         TensorDictModule(net, in_keys=["observation"], out_keys=["action_value"]),
         QValueModule(action_space="categorical", action_mask_key="action_mask"),
     )
