@@ -22,6 +22,7 @@ config.register()
 @hydra.main(config_path="conf", config_name="evaluate", version_base="1.3")
 def main(raw: DictConfig) -> None:
     cfg: config.EvalConfig = config.validate(raw, config.EvalConfig)
+    config.apply_threads(cfg.threads)
     try:
         evaluate(cfg)
     except checkpoint.CheckpointError as err:

@@ -61,6 +61,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     if saved is not None:
         checkpoint.check_compatible(saved["config"], cfg_dict)
     device = config.resolve_device(cfg.device)
+    config.apply_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     ckpt_dir = run_dir / "checkpoints"
 

@@ -67,7 +67,8 @@ def migrate(cfg: dict) -> dict:
 
     The observation settings were first absent (the paper's observation), then filed under
     ``model``; they now have a group of their own, ``observation``. Checkpoints from before
-    ``benchmark.scenario`` existed were trained on today's ``open`` generators.
+    ``benchmark.scenario`` existed were trained on today's ``open`` generators; those from before
+    ``observation.budget`` existed do not see the budget.
     """
     from dataclasses import asdict
 
@@ -78,6 +79,8 @@ def migrate(cfg: dict) -> dict:
         model = dict(cfg["model"])
         old = {k: model.pop(k) for k in OBSERVATION_KEYS if k in model}
         cfg["observation"], cfg["model"] = {**asdict(PAPER_OBSERVATION), **old}, model
+    if isinstance(cfg.get("observation"), dict) and "budget" not in cfg["observation"]:
+        cfg["observation"] = {**cfg["observation"], "budget": False}
     if isinstance(cfg.get("benchmark"), dict) and "scenario" not in cfg["benchmark"]:
         cfg["benchmark"] = {**cfg["benchmark"], "scenario": "open"}
     return cfg

@@ -38,6 +38,24 @@ def _check_device(device: str) -> None:
     _check(device == "auto" or device.split(":")[0] in ("cpu", "cuda"), "device", device, "'auto', 'cpu' or 'cuda[:i]'")
 
 
+def _check_threads(threads: int) -> None:
+    _check(isinstance(threads, int) and threads >= 0, "threads", threads, "an integer >= 0 (0: one per core)")
+
+
+def apply_threads(threads: int) -> None:
+    """Set this process's CPU threads (0 keeps torch's default of one per core).
+
+    Two processes that each take every core do not share the machine, they stall each other: a
+    second run beside a training run made its learning step 25x slower on 2 cores. Runs started by
+    hand on one machine should split the cores (``threads=1`` each on 2 cores); Hydra's joblib
+    launcher already limits its workers.
+    """
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
+
+
 def _one_of(options: tuple[str, ...]) -> str:
     return "one of " + ", ".join(repr(o) for o in options)
 
@@ -101,6 +119,7 @@ class ObservationConfig:
     view: str = "centred"  # frame: "centred" on the agent or "map" (the paper's)
     trail: int = 10  # past steps of its own path an agent sees (0: its position only, the paper's)
     coverage: bool = True  # a sixth channel: distance to the nearest sample (not in the paper)
+    budget: bool = False  # one more channel: the fraction of the mission's budget left (not in the paper)
 
     def __post_init__(self) -> None:
         _check(self.view in VIEWS, "observation.view", self.view, _one_of(VIEWS))
@@ -202,6 +221,7 @@ class TrainConfig:
     agents: int = 3  # fleet size N
     seed: int = 0  # seed of the training missions, networks and exploration
     device: str = "auto"  # "auto" (cuda when present), "cpu", "cuda", "cuda:1", ...
+    threads: int = 0  # CPU threads of this process (0: torch's default, one per core); see apply_threads
     resume: str | None = None  # run directory (or checkpoint file) to continue from
     save_buffer: bool = False  # also checkpoint the replay buffer, so a resumed run repeats the uninterrupted one
     buffer_every: int = 200  # with save_buffer: missions between checkpoints (a kill loses at most these)
@@ -217,6 +237,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         _check(isinstance(self.agents, int) and self.agents >= 1, "agents", self.agents, "an integer >= 1")
         _check(self.buffer_every >= 1, "buffer_every", self.buffer_every, ">= 1")
+        _check_threads(self.threads)
         _check_device(self.device)
 
 
@@ -261,6 +282,7 @@ class EvalConfig:
     num_envs: int = 50  # missions stepped at once
     seed: int = 0  # selects the held-out mission stream (never a training stream)
     device: str = "auto"  # auto | cpu | cuda | cuda:i
+    threads: int = 0  # CPU threads of this process (0: torch's default, one per core)
     out: str = "results/${benchmark.name}_n${agents}"  # output folder
     benchmark: BenchmarkConfig = field(default_factory=BenchmarkConfig)  # the same group as training's
     reward: RewardConfig = field(default_factory=RewardConfig)  # reward in the rollouts (not in the metrics)
@@ -272,6 +294,7 @@ class EvalConfig:
             _check(p in PLANNERS, "planners", p, _one_of(PLANNERS))
         _check(self.episodes >= 1, "episodes", self.episodes, ">= 1")
         _check(self.num_envs >= 1, "num_envs", self.num_envs, ">= 1")
+        _check_threads(self.threads)
         _check_device(self.device)
         _check("dqn" not in self.planners or bool(self.checkpoint), "checkpoint", self.checkpoint,
                "a run directory or checkpoint file when planners include dqn")
@@ -344,7 +367,7 @@ def resolve_device(name: str):
 
 #: Keys a resumed run may change: its length, its session limit, logging and where it runs.
 RESUMABLE = ("experiment.episodes", "experiment.stop_after", "experiment.eval_every", "experiment.eval_episodes",
-             "logger", "device", "save_buffer", "buffer_every")
+             "logger", "device", "threads", "save_buffer", "buffer_every")
 
 
 def resumed_config(saved: dict, overrides: list[str]) -> DictConfig:

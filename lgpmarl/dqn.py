@@ -25,7 +25,7 @@ from lgpmarl.replay import FleetReplay
 
 def make_renderer(lake: Lake, obs: ObservationConfig, observer: str | None = None, reuse: bool = False) -> Renderer:
     """The observation renderer for ``obs`` on ``lake``: the fleet's layout, or one agent per row."""
-    return Renderer(lake, obs.view, obs.trail, obs.coverage, observer, reuse)
+    return Renderer(lake, obs.view, obs.trail, obs.coverage, observer, reuse, obs.budget)
 
 
 def make_qnet(renderer: Renderer, cfg: ModelConfig, device: torch.device | str = "cpu") -> DuelingQNet:
@@ -90,7 +90,7 @@ def make_target_updater(loss: DQNLoss, algo: AlgoConfig) -> SoftUpdate:
 def make_replay(env: IPPEnv, algo: AlgoConfig, obs: ObservationConfig, seed: int = 0) -> FleetReplay:
     return FleetReplay(env.n_agents, algo.buffer_size, algo.batch_size, algo.alpha, algo.beta, algo.priority_eps,
                        device=env.device, seed=seed + 104729, n_steps=algo.n_steps, gamma=algo.gamma,
-                       trail=obs.trail, coverage=obs.coverage)
+                       trail=obs.trail, coverage=obs.coverage, budget=obs.budget)
 
 
 def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int) -> Collector:

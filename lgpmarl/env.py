@@ -145,6 +145,7 @@ class IPPEnv(EnvBase):
             sample_gap=Unbounded((b, nw), device=dev),
             nsor=Unbounded((b, 1), device=dev),
             step=Bounded(0, self.max_steps, (b, 1), dtype=torch.long, device=dev),
+            budget_left=Bounded(0.0, 1.0, (b, 1), device=dev),
             shape=(b,),
         )
         self.action_spec = Composite(
@@ -275,7 +276,7 @@ class IPPEnv(EnvBase):
         return TensorDict(
             agents=agents, model_mu=self.model.mu.clone(), model_sigma=self.model.sigma.clone(),
             sample_gap=self.gap.clone(), nsor=self.nsor()[:, None], step=self.steps[:, None].clone(),
-            batch_size=(b,), device=self.device,
+            budget_left=(1 - self.steps[:, None] / self.max_steps).float(), batch_size=(b,), device=self.device,
         )
 
     def nsor(self) -> torch.Tensor:

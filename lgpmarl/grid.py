@@ -17,7 +17,7 @@ import math
 from pathlib import Path
 
 from lgpmarl import policies
-from lgpmarl.config import BenchmarkConfig, EvalConfig
+from lgpmarl.config import BenchmarkConfig, EvalConfig, apply_threads
 from lgpmarl.evaluation import evaluate
 from lgpmarl.metrics import CHECKPOINTS
 
@@ -92,10 +92,14 @@ def main() -> None:
     p.add_argument("--benchmarks", nargs="+", default=["wqp", "algae"])
     p.add_argument("--agents", type=int, nargs="+", default=[1, 2, 3])
     p.add_argument("--device", default="auto")
+    p.add_argument("--threads", type=int, default=0, help="CPU threads (0: one per core)")
     p.add_argument("--out", type=Path, default=Path("results/grid"))
     a = p.parse_args()
     if a.episodes < 1:
         p.error("--episodes must be >= 1")
+    if a.threads < 0:
+        p.error("--threads must be >= 0")
+    apply_threads(a.threads)
     a.out.mkdir(parents=True, exist_ok=True)
     rows = ["| benchmark | N | policy | D-DQL 33/66/100 % | EG-PSO | LMPP | RWPP | margin | wins 33/66/100 % "
             "| paper D-DQL 33/66/100 % | paper PSO / LMPP / RWPP | paper margin |",

@@ -23,22 +23,24 @@ GAP_SCALE = 2 * RADIUS
 
 #: Keys of the compact state, as the env writes them (per mission at the root, per agent under "agents").
 MU_KEY, SIGMA_KEY, GAP_KEY, TRACK_KEY = "model_mu", "model_sigma", "sample_gap", ("agents", "track")
+BUDGET_KEY = "budget_left"  # (..., 1) fraction of the mission's steps still to go: 1 at the start, 0 at the end
 FRAME_KEY = ("agents", "observation")
 
 
-def observation_shape(lake: Lake, view: str = "centred", coverage: bool = False) -> tuple[int, int, int]:
+def observation_shape(lake: Lake, view: str = "centred", coverage: bool = False,
+                      budget: bool = False) -> tuple[int, int, int]:
     """(C, H, W) of one agent's observation: the map's frame, or a (2H-1, 2W-1) frame centred on the agent.
 
-    C is the paper's 5 channels, plus one when the fleet's coverage is shown.
+    C is the paper's 5 channels, plus one each when the fleet's coverage and the budget left are shown.
     """
     h, w = lake.shape
-    c = PAPER_CHANNELS + int(coverage)
+    c = PAPER_CHANNELS + int(coverage) + int(budget)
     return (c, h, w) if view == "map" else (c, 2 * h - 1, 2 * w - 1)
 
 
 def render(
     lake: Lake, mu: torch.Tensor, sigma: torch.Tensor, track: torch.Tensor, agent: torch.Tensor | None = None,
-    view: str = "centred", gap: torch.Tensor | None = None,
+    view: str = "centred", gap: torch.Tensor | None = None, budget: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Egocentric frames from per-water-cell model values.
 
@@ -54,10 +56,13 @@ def render(
             lets a convolutional network relate moves to what lies around the agent.
         gap: optional (M, n_water) distance from each water cell to the mission's nearest
             sample: drawn as a sixth channel, gap / (2r) clipped to [0, 1] (2r: a local GP's reach).
+        budget: optional (M,) fraction of the mission's budget left, drawn on the water cells as
+            the last channel (a mission's value of acting depends on how long it has left).
 
     Returns:
         (M, C, H', W') or (M, N, C, H', W') float32: clip(mu, 0, 1), sigma, the other agents, the
-        agent itself (and its fading path), the navigation map (C = 5), and the scaled gap (C = 6).
+        agent itself (and its fading path), the navigation map (C = 5), then the scaled gap and
+        the budget left when given.
 
     Every channel is scattered straight into its frame: only water cells and vehicles are written.
     """
@@ -67,7 +72,7 @@ def render(
     positions = track[:, :, 0]
     m, n, length = track.shape[:3]
     h, w = lake.shape
-    channels, fh, fw = observation_shape(lake, view, gap is not None)
+    channels, fh, fw = observation_shape(lake, view, gap is not None, budget is not None)
     dev = positions.device
     if agent is None:  # every agent observes: O = M * N observers
         mission = torch.arange(m, device=dev).repeat_interleave(n)
@@ -91,6 +96,8 @@ def render(
     frame[:, 4].scatter_(1, water, 1.0)
     if gap is not None:
         frame[:, 5].scatter_(1, water, (gap[mission].float() / GAP_SCALE).clamp(0, 1))
+    if budget is not None:
+        frame[:, -1].scatter_(1, water, budget[mission].float().clamp(0, 1)[:, None].expand_as(water))
     shape = (m, n) if agent is None else (m,)
     return frame.reshape(*shape, channels, fh, fw)
 
@@ -107,28 +114,28 @@ class Renderer(TensorDictModuleBase):
 
     Args:
         lake: the map the policy was trained on.
-        view, trail, coverage: the observation settings (``config.ObservationConfig``).
+        view, trail, coverage, budget: the observation settings (``config.ObservationConfig``).
         observer: None for the fleet layout, else the key of the observing agent's index.
         reuse: leave a frame already in the tensordict as it is (the DQN loss draws a batch's next
             frames once for its two reads of them, ``dqn.FleetDQNLoss``).
     """
 
     def __init__(self, lake: Lake, view: str = "centred", trail: int = 0, coverage: bool = False,
-                 observer: str | None = None, reuse: bool = False):
+                 observer: str | None = None, reuse: bool = False, budget: bool = False):
         super().__init__()
         if view not in VIEWS:
             raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
         self.lake, self.view, self.trail, self.coverage, self.observer = lake, view, int(trail), bool(coverage), observer
-        self.reuse = reuse
+        self.budget, self.reuse = bool(budget), reuse
         self.track_key = TRACK_KEY if observer is None else "track"
         self.in_keys = [MU_KEY, SIGMA_KEY, self.track_key] + ([GAP_KEY] if coverage else []) + \
-            ([observer] if observer else [])
+            ([BUDGET_KEY] if budget else []) + ([observer] if observer else [])
         self.out_keys = [FRAME_KEY if observer is None else "observation"]
 
     @property
     def shape(self) -> tuple[int, int, int]:
         """(C, H', W') of one frame."""
-        return observation_shape(self.lake, self.view, self.coverage)
+        return observation_shape(self.lake, self.view, self.coverage, self.budget)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         if self.reuse and self.out_keys[0] in tensordict.keys(include_nested=True):
@@ -143,14 +150,16 @@ class Renderer(TensorDictModuleBase):
         lake = self.lake if self.lake.device == mu.device else self.lake.to(mu.device)
         agent = flat(tensordict.get(self.observer)) if self.observer else None
         gap = flat(tensordict.get(GAP_KEY)) if self.coverage else None
+        budget = flat(tensordict.get(BUDGET_KEY))[:, 0] if self.budget else None
         frame = render(lake, flat(mu), flat(tensordict.get(SIGMA_KEY)), track[..., : self.trail + 1, :].long(),
-                       agent, self.view, gap)
+                       agent, self.view, gap, budget)
         tensordict.set(self.out_keys[0], frame.reshape(*lead, *frame.shape[1:]))
         return tensordict
 
     def extra_repr(self) -> str:
-        return (f"view={self.view!r}, trail={self.trail}, coverage={self.coverage}, observer={self.observer!r}"
+        return (f"view={self.view!r}, trail={self.trail}, coverage={self.coverage}, budget={self.budget}, "
+                f"observer={self.observer!r}"
                 + (", reuse=True" if self.reuse else ""))
 
 
-__all__ = ["VIEWS", "PAPER_CHANNELS", "GAP_SCALE", "Renderer", "observation_shape", "render"]
+__all__ = ["VIEWS", "PAPER_CHANNELS", "GAP_SCALE", "BUDGET_KEY", "Renderer", "observation_shape", "render"]

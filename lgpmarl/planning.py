@@ -98,6 +98,10 @@ def load_planner(path: str | Path, device: torch.device | str = "cpu") -> Policy
     bench = cfg.get("benchmark", {})
     lake = make_lake(bench.get("map", "58x38"), zones=bench.get("zones"), device=device)
     trail = int(cfg["observation"]["trail"])
+    if cfg["observation"].get("budget"):
+        raise checkpoint.CheckpointError(
+            f"{path} reads the mission's remaining budget (observation.budget=true), which a fleet's log "
+            "does not give: plan with a policy trained without it")
     policy = fleet_policy(state, lake, torch.device(device), path, bench.get("map"))
     return PolicyState(policy, lake, cfg, trail, str(path))
 

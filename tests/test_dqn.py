@@ -1,5 +1,6 @@
 """DQN pieces: network shapes, the loss updates priorities, the target network moves, masks, replay."""
 
+import pytest
 import torch
 
 from lgpmarl.config import AlgoConfig, ModelConfig, ObservationConfig
@@ -75,18 +76,19 @@ def test_replay_renders_map_frame_observations():
     assert torch.all(obs[:, 3].sum((-1, -2)) == 1)  # the paper's 'own' channel
 
 
-def test_learner_frames_equal_the_acting_frames_within_quantisation():
+@pytest.mark.parametrize("obs", [CENTRED, ObservationConfig(budget=True)], ids=["centred", "budget"])
+def test_learner_frames_equal_the_acting_frames_within_quantisation(obs):
     """What the loss sees of a transition is what the policy saw when it acted (8-bit maps aside)."""
     env = make_env("algae", agents=2, num_envs=2, max_steps=5, seed=1)
-    replay = make_replay(env, AlgoConfig(batch_size=64, buffer_size=100), ObservationConfig())
-    _, policy = policy_for(env)
+    replay = make_replay(env, AlgoConfig(batch_size=64, buffer_size=100), obs)
+    _, policy = policy_for(env, obs)
     data = env.rollout(5, policy, break_when_any_done=False)
     replay.extend(data)
     batch = replay.sample()
-    renderer = make_renderer(env.lake, ObservationConfig())
+    renderer = make_renderer(env.lake, obs)
     step, agent = batch["slot"] % 5, batch["agent"].long()  # slots run mission-major, 5 steps each
     mission = batch["slot"] // 5
-    for prefix, seen in zip(((), ("next",)), learner_frames(env, batch), strict=True):
+    for prefix, seen in zip(((), ("next",)), learner_frames(env, batch, obs), strict=True):
         acted = renderer(data[prefix].clone() if prefix else data.clone())["agents", "observation"]
         stored = acted[mission, step, agent]
         assert (seen - stored).abs().max() <= 1.0 / 255 + 1e-6

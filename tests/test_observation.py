@@ -6,7 +6,7 @@ from tensordict import TensorDict
 from lgpmarl.consensus import random_fleet_policy
 from lgpmarl.env import make_env
 from lgpmarl.gp.local import RADIUS
-from lgpmarl.observation import Renderer, render
+from lgpmarl.observation import BUDGET_KEY, Renderer, render
 
 
 def frames(env, td, **settings):
@@ -101,3 +101,28 @@ def test_coverage_channel_is_the_scaled_distance_to_the_samples():
             expected[env.lake.water[:, 0], env.lake.water[:, 1]] = (td["sample_gap"][b] / (2 * RADIUS)).clamp(0, 1)
             assert torch.allclose(obs[b, i, 5], expected)
     assert frames(env, td, coverage=False).shape[-3] == 5
+
+
+def test_budget_channel_counts_down_on_the_water():
+    """With ``budget``, the last channel holds the fraction of the mission's steps left, on the water cells."""
+    env = make_env("wqp", agents=2, num_envs=2, seed=0, max_steps=8, trail=4)
+    td = env.rollout(6, random_fleet_policy(), break_when_any_done=False)
+    assert torch.equal(env.reset()[BUDGET_KEY], torch.ones(2, 1))
+    assert torch.allclose(td["next", BUDGET_KEY][0, :, 0], 1 - torch.arange(1, 7) / 8)
+    last = td[:, -1]["next"]
+    obs = frames(env, last, trail=4, coverage=True, budget=True)
+    plain = frames(env, last, trail=4, coverage=True)
+    assert obs.shape[-3] == plain.shape[-3] + 1 == 7
+    assert torch.equal(obs[:, :, :-1], plain)  # the other channels are untouched
+    h, w = env.lake.shape
+    water = env.lake.water
+    for i in range(2):  # centred: agent i's frame holds the map shifted by its position
+        r, c = (torch.tensor([h - 1, w - 1]) - last["agents", "position"][0, i]).tolist()
+        channel = obs[0, i, -1]
+        assert torch.allclose(channel[water[:, 0] + r, water[:, 1] + c], torch.tensor(0.25))
+        assert channel.count_nonzero() == env.lake.n_water
+    rows = TensorDict(model_mu=last["model_mu"], model_sigma=last["model_sigma"], sample_gap=last["sample_gap"],
+                      budget_left=last[BUDGET_KEY], track=last["agents", "track"], agent=torch.tensor([1, 0]),
+                      batch_size=[2])
+    one = Renderer(env.lake, trail=4, coverage=True, budget=True, observer="agent")(rows)["observation"]
+    assert torch.equal(one, obs[torch.arange(2), torch.tensor([1, 0])])

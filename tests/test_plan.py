@@ -190,3 +190,13 @@ def test_plan_py_writes_the_plan_and_refuses_bad_logs_in_one_line(tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "plan.py"), f"policy={SHIPPED}"], cwd=tmp_path,
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and proc.stderr.strip() == "error: config key 'samples' is required: add samples=..."
+
+
+def test_a_policy_that_reads_the_budget_is_refused_clearly(tmp_path):
+    """A fleet's log has no mission budget: such a policy cannot plan from it, and says so."""
+    state = checkpoint.load(SHIPPED)
+    cfg = copy.deepcopy(state["config"])
+    cfg["observation"]["budget"] = True
+    path = checkpoint.save(tmp_path / "budget.pt", {"config": cfg, "net": state["net"]})
+    with pytest.raises(checkpoint.CheckpointError, match="remaining budget"):
+        planning.load_planner(path)

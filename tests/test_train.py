@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from lgpmarl import checkpoint
+from lgpmarl import checkpoint, config
 from lgpmarl.dqn import load_policy
 from lgpmarl.env import make_env
 from lgpmarl.evaluation import rollout, summarise
@@ -124,13 +124,17 @@ def test_old_checkpoints_migrate_their_observation_settings(tmp_path, smoke_run)
     """First no observation settings (the paper's), then under ``model``; now a group of their own."""
     state = checkpoint.load(smoke_run)
     observation = state["config"].pop("observation")
-    nested = {**state, "config": {**state["config"], "model": {**state["config"]["model"], **observation}}}
+    assert observation["budget"] is False
+    legacy = {k: observation[k] for k in checkpoint.OBSERVATION_KEYS}  # those checkpoints had no budget key
+    nested = {**state, "config": {**state["config"], "model": {**state["config"]["model"], **legacy}}}
     checkpoint.save(tmp_path / "nested.pt", nested)
     assert checkpoint.load(tmp_path / "nested.pt")["config"]["observation"] == observation
     assert "view" not in checkpoint.load(tmp_path / "nested.pt")["config"]["model"]
+    checkpoint.save(tmp_path / "without_budget.pt", {**state, "config": {**state["config"], "observation": legacy}})
+    assert checkpoint.load(tmp_path / "without_budget.pt")["config"]["observation"] == observation
     checkpoint.save(tmp_path / "oldest.pt", state)
     assert checkpoint.load(tmp_path / "oldest.pt")["config"]["observation"] == \
-        {"view": "map", "trail": 0, "coverage": False}
+        {"view": "map", "trail": 0, "coverage": False, "budget": False}
     policy, _ = load_policy(tmp_path / "nested.pt", make_env("algae", agents=3, num_envs=2))
     with pytest.raises(checkpoint.CheckpointError, match="does not fit"):  # the smoke net saw more than the paper's
         load_policy(tmp_path / "oldest.pt", make_env("algae", agents=3, num_envs=2))
@@ -165,13 +169,24 @@ def test_policy_needs_the_track_it_draws(smoke_run):
 @pytest.mark.parametrize("override, key", [
     ("agents=0", "agents"), ("algo.lr=-1", "algo.lr"), ("reward=foo", "reward"),
     ("algo.gamma=2", "algo.gamma"), ("algo.typo=1", "typo"), ("benchmark.scenario=calm", "benchmark.scenario"),
-    ("gp.backend=sklearn", "gp.backend"),
+    ("gp.backend=sklearn", "gp.backend"), ("threads=-1", "threads"),
 ])
 def test_bad_config_fails_at_start_up(tmp_path, override, key):
     proc = train("experiment=smoke", override, f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path, check=False)
     assert proc.returncode != 0
     assert key in proc.stderr, proc.stderr[-2000:]
     assert not (tmp_path / "run").exists()  # no run folder left behind
+
+
+def test_threads_key_sets_the_process_threads():
+    before = torch.get_num_threads()
+    try:
+        config.apply_threads(1)
+        assert torch.get_num_threads() == 1
+        config.apply_threads(0)  # 0 leaves the current setting alone
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
 
 
 @pytest.mark.parametrize("override, message", [
