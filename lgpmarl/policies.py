@@ -23,6 +23,9 @@ from lgpmarl.dqn import code_commit
 
 ROOT = Path(__file__).resolve().parents[1]
 POLICY_DIR = ROOT / "policies"
+#: Policies that test one change against a grid cell's (e.g. ``observation.budget``), indexed the
+#: same way; the grid reads only ``POLICY_DIR``, whose policies of a cell are its training seeds.
+ABLATION_DIR = POLICY_DIR / "ablations"
 INDEX = "index.json"
 #: What a grid cell is made of: a policy is picked by these, never by its file name.
 CELL_KEYS = ("benchmark", "scenario", "agents", "reward", "seed")

@@ -80,19 +80,21 @@ def test_paper_margins():
     assert paper_margin("algae", 3) == pytest.approx((0.09 - 0.04) / 0.09)
 
 
-SHIPPED = policies.read_index()
+FOLDERS = (policies.POLICY_DIR, policies.ABLATION_DIR)
+SHIPPED = {(folder, name): entry for folder in FOLDERS for name, entry in policies.read_index(folder).items()}
 
 
-def test_the_index_lists_every_shipped_file():
-    files = {p.name for p in policies.POLICY_DIR.glob("*.pt")}
-    assert files == {e["file"] for e in SHIPPED.values()}
+@pytest.mark.parametrize("folder", FOLDERS, ids=lambda f: f.name)
+def test_the_index_lists_every_shipped_file(folder):
+    files = {p.name for p in folder.glob("*.pt")}
+    assert files == {e["file"] for (f, _), e in SHIPPED.items() if f == folder}
 
 
-@pytest.mark.parametrize("name", sorted(SHIPPED))
-def test_every_shipped_policy_loads_and_flies(name):
-    """Each policy in policies/ loads on its own map and runs a short mission safely."""
-    entry = SHIPPED[name]
-    state = checkpoint.load(policies.POLICY_DIR / entry["file"])
+@pytest.mark.parametrize("folder, name", sorted(SHIPPED), ids=lambda x: getattr(x, "name", x))
+def test_every_shipped_policy_loads_and_flies(folder, name):
+    """Each policy in policies/ (and policies/ablations/) loads on its own map and runs a short mission safely."""
+    entry = SHIPPED[folder, name]
+    state = checkpoint.load(folder / entry["file"])
     bench = state["config"]["benchmark"]
     env = IPPEnv(bench["name"], scenario=bench["scenario"], agents=entry["agents"], num_envs=2, max_steps=5,
                  lake=make_lake(bench["map"]), trail=state["config"]["observation"]["trail"], seed=0)
