@@ -8,8 +8,9 @@
   D-DQL samples, on held-out missions flown by each shipped 3-vehicle ``mu`` policy: the global
   GP once warm-started step after step (EG-PSO's model) and once refitted offline from its
   initial hyper-parameters with L-BFGS at every step (the paper's fit).
-- ``reward/<benchmark>_n<N>/``: the ``mu`` and ``sigma`` policies of a cell on the same held-out
-  missions (nSoR against the budget), for every cell that has both.
+- ``reward/<benchmark>_<scenario>_n<N>/``: the ``mu`` and ``sigma`` policies of a cell on the same
+  held-out missions (nSoR against the budget), for every cell that has both; ``reward.md`` puts
+  every such cell in one table beside the paper's final mean sigma.
 """
 
 from __future__ import annotations
@@ -27,6 +28,14 @@ from lgpmarl.grid import cell_benchmark
 
 #: Planners in table order.
 PLANNERS = ("D-DQL", "EG-PSO", "LMPP", "RWPP")
+
+#: The paper's final mean sigma of its D-DQL policies (its table of final uncertainty), by (benchmark, reward, N).
+PAPER_FINAL_SIGMA = {
+    ("algae", "mu", 1): 0.419, ("algae", "mu", 2): 0.265, ("algae", "mu", 3): 0.235,
+    ("algae", "sigma", 1): 0.338, ("algae", "sigma", 2): 0.147, ("algae", "sigma", 3): 0.104,
+    ("wqp", "mu", 1): 0.252, ("wqp", "mu", 2): 0.152, ("wqp", "mu", 3): 0.024,
+    ("wqp", "sigma", 1): 0.259, ("wqp", "sigma", 2): 0.185, ("wqp", "sigma", 3): 0.050,
+}
 
 
 def uncertainty_table(grid_summary: dict) -> str:
@@ -48,6 +57,26 @@ def uncertainty_table(grid_summary: dict) -> str:
         rows.append(f"| {cell} | " + " | ".join(cells) + " |")
     return ("Final mean sigma of the model over the water (mean over the grid's held-out missions; "
             "several D-DQL values: one per training seed).\n\n" + "\n".join(rows) + "\n")
+
+
+def reward_table(summaries: dict[str, dict], index: dict[str, dict]) -> str:
+    """Markdown: each policy of the reward comparison (``summaries``: cell -> evaluate's summary) in one row."""
+    rows = ["| cell | policy | reward | missions trained | nSoR 33 / 66 / 100 % | Wilcoxon p vs the cell's best "
+            "(100 %) | mean sigma | paper mean sigma |", "|---|---|---|---|---|---|---|---|"]
+    for cell, summary in summaries.items():
+        best = summary["wilcoxon"]["best"]
+        against = summary["wilcoxon"]["against"]
+        for label, result in summary["planners"].items():
+            name = label.removeprefix("D-DQL (").removesuffix(".pt)")
+            entry = index[name]
+            nsor = " / ".join(f"{result[point]['nsor']['mean']:.3f}" for point in ("33%", "66%", "100%"))
+            p = "best" if label == best else f"{against[label]['p_value']:.1g}"
+            paper = PAPER_FINAL_SIGMA.get((entry["benchmark"], entry["reward"], entry["agents"]))
+            paper_text = f"{paper:.3f}" if paper is not None and entry["scenario"] == "paper" else "-"
+            rows.append(f"| {cell} | {name} | {entry['reward']} | {entry['missions_total']} | {nsor} | {p} | "
+                        f"{result['100%']['sigma_mean']['mean']:.3f} | {paper_text} |")
+    return ("The mu and sigma policies of each cell on the same held-out missions (missions trained: the run's "
+            "length; its best checkpoint is shipped).\n\n" + "\n".join(rows) + "\n")
 
 
 @torch.no_grad()
@@ -85,9 +114,9 @@ def local_vs_global(name: str, entry: dict, folder: Path, out: Path, missions: i
     return summary
 
 
-def reward_comparison(folder: Path, out: Path, episodes: int, seed: int) -> list[str]:
-    """Evaluate the mu and sigma policies of every cell that has both on the same missions; returns the cells."""
-    done = []
+def reward_comparison(folder: Path, out: Path, episodes: int, seed: int) -> dict[str, dict]:
+    """Evaluate the mu and sigma policies of every cell that has both on the same missions: cell -> summary."""
+    done = {}
     index = policies.read_index(folder)
     cells = {(e["benchmark"], e["scenario"], e["agents"]) for e in index.values()}
     for bench, scenario, n in sorted(cells):
@@ -103,8 +132,7 @@ def reward_comparison(folder: Path, out: Path, episodes: int, seed: int) -> list
         cfg = EvalConfig(benchmark=setup, agents=n, planners=["dqn"],
                          checkpoint=[str(folder / index[name]["file"]) for name in names], episodes=episodes, seed=seed,
                          out=str(out / f"{bench}_{scenario}_n{n}"))
-        evaluate(cfg)
-        done.append(f"{bench}_{scenario}_n{n}")
+        done[f"{bench}_{scenario}_n{n}"] = evaluate(cfg)
     return done
 
 
@@ -138,7 +166,11 @@ def main() -> None:
     (a.out / "local_vs_global.md").write_text(table)
     print(table)
     cells = reward_comparison(a.policies, a.out / "reward", a.episodes, a.seed)
-    print(f"reward comparison: {', '.join(cells) if cells else 'no cell has both a mu and a sigma policy yet'}")
+    if cells:
+        (a.out / "reward.md").write_text(reward_table(cells, policies.read_index(a.policies)))
+        print((a.out / "reward.md").read_text())
+    else:
+        print("reward comparison: no cell has both a mu and a sigma policy yet")
 
 
 if __name__ == "__main__":

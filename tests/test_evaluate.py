@@ -106,3 +106,21 @@ def test_policies_with_the_same_gp_settings_do_not_warn(tmp_path, recwarn):
     run_evaluation(EvalConfig(benchmark=BenchmarkConfig(name="algae", max_steps=4), agents=3, planners=["dqn"],
                               checkpoint=[str(old), str(new)], episodes=2, out=str(tmp_path)))
     assert not [w for w in recwarn if "GP settings" in str(w.message)]
+
+
+def test_reward_table_holds_one_row_per_policy_beside_the_papers_sigma(tmp_path):
+    from lgpmarl import policies
+    from lgpmarl.config import BenchmarkConfig, EvalConfig
+    from lgpmarl.evaluation import evaluate as run_evaluation
+    from lgpmarl.figures import reward_table
+
+    index = policies.read_index(ROOT / "policies")
+    names = ["algae_paper_n3_mu_s0", "algae_paper_n3_sigma_s0"]
+    summary = run_evaluation(EvalConfig(benchmark=BenchmarkConfig(name="algae", max_steps=4), agents=3,
+                                        planners=["dqn"], episodes=6, out=str(tmp_path),
+                                        checkpoint=[str(ROOT / "policies" / index[n]["file"]) for n in names]))
+    rows = [r for r in reward_table({"algae_paper_n3": summary}, index).splitlines() if r.startswith("| algae")]
+    assert [r.split(" | ")[1] for r in rows] == names
+    assert [r.split(" | ")[-1] for r in rows] == ["0.235 |", "0.104 |"]  # the paper's table of final uncertainty
+    best = summary["wilcoxon"]["best"]
+    assert sum(" | best | " in r for r in rows) == 1 and names[0 if "mu" in best else 1] in next(r for r in rows if " | best | " in r)
