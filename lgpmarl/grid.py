@@ -118,7 +118,7 @@ def main() -> None:
             cell = verdict(summ, labels) if labels else {}
             results[f"{bench}_n{n}"] = {"policies": names, "planners": summ["planners"], "verdict": cell}
             base = [_fmt(summ["planners"][b]["100%"]["nsor"]["mean"]) for b in BASELINES]
-            paper = PAPER.get((bench, n))
+            paper = PAPER.get((bench, n)) if a.scenario == "paper" else None  # its tables are of its own fields
             ref = (["/".join(f"{v:.2f}" for v in paper[0]), " / ".join(f"{v:.2f}" for v in paper[1:]),
                     f"{paper_margin(bench, n):.0%}"] if paper else ["-"] * 3)
             for label, name in zip(labels, names, strict=True) if labels else [(None, "-")]:
