@@ -25,6 +25,7 @@ from lgpmarl import policies
 from lgpmarl.config import EvalConfig, kernel_config
 from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED, evaluate, run_missions, with_start
 from lgpmarl.grid import cell_benchmark
+from lgpmarl.metrics import CHECKPOINTS
 
 #: Planners in table order.
 PLANNERS = ("D-DQL", "EG-PSO", "LMPP", "RWPP")
@@ -69,7 +70,7 @@ def reward_table(summaries: dict[str, dict], index: dict[str, dict]) -> str:
         for label, result in summary["planners"].items():
             name = label.removeprefix("D-DQL (").removesuffix(".pt)")
             entry = index[name]
-            nsor = " / ".join(f"{result[point]['nsor']['mean']:.3f}" for point in ("33%", "66%", "100%"))
+            nsor = " / ".join(f"{result[point]['nsor']['mean']:.3f}" for point in CHECKPOINTS)
             p = "best" if label == best else f"{against[label]['p_value']:.1g}"
             paper = PAPER_FINAL_SIGMA.get((entry["benchmark"], entry["reward"], entry["agents"]))
             paper_text = f"{paper:.3f}" if paper is not None and entry["scenario"] == "paper" else "-"
