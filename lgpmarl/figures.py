@@ -60,15 +60,17 @@ def uncertainty_table(grid_summary: dict) -> str:
             "several D-DQL values: one per training seed).\n\n" + "\n".join(rows) + "\n")
 
 
-def reward_table(summaries: dict[str, dict], index: dict[str, dict]) -> str:
-    """Markdown: each policy of the reward comparison (``summaries``: cell -> evaluate's summary) in one row."""
+def reward_table(cells: dict[str, tuple[list[str], dict]], index: dict[str, dict]) -> str:
+    """Markdown: each policy of the reward comparison in one row.
+
+    ``cells``: cell -> (the index names of its policies, evaluate's summary of them, labelled in that order).
+    """
     rows = ["| cell | policy | reward | missions trained | nSoR 33 / 66 / 100 % | Wilcoxon p vs the cell's best "
             "(100 %) | mean sigma | paper mean sigma |", "|---|---|---|---|---|---|---|---|"]
-    for cell, summary in summaries.items():
+    for cell, (names, summary) in cells.items():
         best = summary["wilcoxon"]["best"]
         against = summary["wilcoxon"]["against"]
-        for label, result in summary["planners"].items():
-            name = label.removeprefix("D-DQL (").removesuffix(".pt)")
+        for name, (label, result) in zip(names, summary["planners"].items(), strict=True):
             entry = index[name]
             nsor = " / ".join(f"{result[point]['nsor']['mean']:.3f}" for point in CHECKPOINTS)
             p = "best" if label == best else f"{against[label]['p_value']:.1g}"
@@ -115,8 +117,11 @@ def local_vs_global(name: str, entry: dict, folder: Path, out: Path, missions: i
     return summary
 
 
-def reward_comparison(folder: Path, out: Path, episodes: int, seed: int) -> dict[str, dict]:
-    """Evaluate the mu and sigma policies of every cell that has both on the same missions: cell -> summary."""
+def reward_comparison(folder: Path, out: Path, episodes: int, seed: int) -> dict[str, tuple[list[str], dict]]:
+    """Evaluate the mu and sigma policies of every cell that has both on the same missions.
+
+    cell -> (the policies' index names, evaluate's summary, whose D-DQL labels follow the names' order).
+    """
     done = {}
     index = policies.read_index(folder)
     cells = {(e["benchmark"], e["scenario"], e["agents"]) for e in index.values()}
@@ -133,7 +138,7 @@ def reward_comparison(folder: Path, out: Path, episodes: int, seed: int) -> dict
         cfg = EvalConfig(benchmark=setup, agents=n, planners=["dqn"],
                          checkpoint=[str(folder / index[name]["file"]) for name in names], episodes=episodes, seed=seed,
                          out=str(out / f"{bench}_{scenario}_n{n}"))
-        done[f"{bench}_{scenario}_n{n}"] = evaluate(cfg)
+        done[f"{bench}_{scenario}_n{n}"] = names, evaluate(cfg)
     return done
 
 
@@ -155,7 +160,8 @@ def main() -> None:
         print(f"no {grid}: run make reproduce first for the uncertainty table")
     rows = ["| policy | online local GPs (env) | local GPs (replayed) | global GP, warm-started | "
             "global GP, refitted offline (paper fit) |", "|---|---|---|---|---|"]
-    for name, entry in policies.read_index(a.policies).items():
+    index = policies.read_index(a.policies)
+    for name, entry in index.items():
         if entry["agents"] != 3 or entry["reward"] != "mu":
             continue
         s = local_vs_global(name, entry, a.policies, a.out / "local_vs_global" / name, a.missions, a.seed)
@@ -168,7 +174,7 @@ def main() -> None:
     print(table)
     cells = reward_comparison(a.policies, a.out / "reward", a.episodes, a.seed)
     if cells:
-        (a.out / "reward.md").write_text(reward_table(cells, policies.read_index(a.policies)))
+        (a.out / "reward.md").write_text(reward_table(cells, index))
         print((a.out / "reward.md").read_text())
     else:
         print("reward comparison: no cell has both a mu and a sigma policy yet")

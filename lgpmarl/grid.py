@@ -101,9 +101,9 @@ def main() -> None:
         p.error("--threads must be >= 0")
     apply_threads(a.threads)
     a.out.mkdir(parents=True, exist_ok=True)
-    rows = ["| benchmark | N | policy | D-DQL 33/66/100 % | EG-PSO | LMPP | RWPP | margin | wins 33/66/100 % "
-            "| paper D-DQL 33/66/100 % | paper PSO / LMPP / RWPP | paper margin |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    settings = {"scenario": a.scenario, "reward": a.reward, "episodes": a.episodes, "seed": a.seed,
+                "num_envs": a.num_envs}
+    earlier = earlier_cells(a.out / "summary.json", settings)
     results = {}
     for bench in a.benchmarks:
         for n in a.agents:
@@ -116,21 +116,73 @@ def main() -> None:
             summ = evaluate(cfg)
             labels = [lab for lab in summ["planners"] if lab.startswith("D-DQL")]
             cell = verdict(summ, labels) if labels else {}
-            results[f"{bench}_n{n}"] = {"policies": names, "planners": summ["planners"], "verdict": cell}
-            base = [_fmt(summ["planners"][b]["100%"]["nsor"]["mean"]) for b in BASELINES]
-            paper = PAPER.get((bench, n)) if a.scenario == "paper" else None  # its tables are of its own fields
-            ref = (["/".join(f"{v:.2f}" for v in paper[0]), " / ".join(f"{v:.2f}" for v in paper[1:]),
-                    f"{paper_margin(bench, n):.0%}"] if paper else ["-"] * 3)
-            for label, name in zip(labels, names, strict=True) if labels else [(None, "-")]:
-                v = cell.get(label)
-                ours = "/".join(_fmt(v["nsor"][q]) for q in CHECKPOINTS) if v else "-"
-                margin = f"{v['margin']['100%']:.0%}" if v else "-"
-                wins = "/".join("yes" if v["wins"][q] else "no" for q in CHECKPOINTS) if v else "-"
-                rows.append(f"| {bench} | {n} | {name} | {ours} | " + " | ".join(base) + f" | {margin} | {wins} | "
-                            + " | ".join(ref) + " |")
-            (a.out / "table.md").write_text(_header(a) + "\n".join(rows) + "\n")
-            (a.out / "summary.json").write_text(json.dumps(results, indent=2))
-    print(_header(a) + "\n".join(rows))
+            results[f"{bench}_n{n}"] = {"policies": names, "planners": summ["planners"], "verdict": cell,
+                                        "settings": settings, "rows": table_rows(bench, n, names, labels, summ, cell,
+                                                                                 a.scenario)}
+            merged = merge_cells(earlier, results)
+            (a.out / "table.md").write_text(_header(a) + table(merged))
+            (a.out / "summary.json").write_text(json.dumps(merged, indent=2))
+    print(_header(a) + table(merge_cells(earlier, results)))
+
+
+def table_rows(bench: str, n: int, names: list[str], labels: list[str], summ: dict, cell: dict,
+               scenario: str) -> list[str]:
+    """One table row per policy of a cell (one row of baselines when it has none)."""
+    base = [_fmt(summ["planners"][b]["100%"]["nsor"]["mean"]) for b in BASELINES]
+    paper = PAPER.get((bench, n)) if scenario == "paper" else None  # its tables are of its own fields
+    ref = (["/".join(f"{v:.2f}" for v in paper[0]), " / ".join(f"{v:.2f}" for v in paper[1:]),
+            f"{paper_margin(bench, n):.0%}"] if paper else ["-"] * 3)
+    rows = []
+    for label, name in zip(labels, names, strict=True) if labels else [(None, "-")]:
+        v = cell.get(label)
+        ours = "/".join(_fmt(v["nsor"][q]) for q in CHECKPOINTS) if v else "-"
+        margin = f"{v['margin']['100%']:.0%}" if v else "-"
+        wins = "/".join("yes" if v["wins"][q] else "no" for q in CHECKPOINTS) if v else "-"
+        rows.append(f"| {bench} | {n} | {name} | {ours} | " + " | ".join(base) + f" | {margin} | {wins} | "
+                    + " | ".join(ref) + " |")
+    return rows
+
+
+def table(cells: dict) -> str:
+    """The grid's markdown table from the cells' rows."""
+    head = ["| benchmark | N | policy | D-DQL 33/66/100 % | EG-PSO | LMPP | RWPP | margin | wins 33/66/100 % "
+            "| paper D-DQL 33/66/100 % | paper PSO / LMPP / RWPP | paper margin |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    return "\n".join(head + [row for c in cells.values() for row in c["rows"]]) + "\n"
+
+
+def earlier_cells(path: Path, settings: dict) -> dict:
+    """The cells an earlier run wrote to the same folder under the same settings, which this run keeps.
+
+    A run of some cells (``--agents 3``) so updates the folder's table instead of replacing it. Cells
+    evaluated under other settings (missions, seed, scenario, reward) are dropped, with a notice; an
+    unreadable summary is kept aside as ``summary.json.bad``, never silently lost.
+    """
+    if not path.is_file():
+        return {}
+    try:
+        cells = json.loads(path.read_text())
+        if not isinstance(cells, dict):
+            raise ValueError("not a mapping of cells")
+    except ValueError as e:  # json.JSONDecodeError is a ValueError
+        path.replace(path.with_name(path.name + ".bad"))
+        print(f"{path} is unreadable ({e}); kept aside as {path.name}.bad, starting a new table")
+        return {}
+    kept = {c: r for c, r in cells.items() if isinstance(r, dict) and r.get("settings") == settings and "rows" in r}
+    if dropped := sorted(set(cells) - set(kept)):
+        print(f"{path}: dropping cells evaluated under other settings than {settings}: {dropped}")
+    return kept
+
+
+def merge_cells(earlier: dict, current: dict) -> dict:
+    """The earlier cells updated by this run's, in the paper's order (WQP before algae, then fleet size)."""
+    order = {"wqp": 0, "algae": 1}
+
+    def key(cell: str) -> tuple:
+        bench, n = cell.rsplit("_n", 1)
+        return order.get(bench, len(order)), bench, int(n)
+
+    return dict(sorted({**earlier, **current}.items(), key=lambda item: key(item[0])))
 
 
 def _header(a) -> str:

@@ -95,6 +95,31 @@ def test_grid_holds_the_papers_cells():
     assert set(PAPER) == {(b, n) for b in ("wqp", "algae") for n in (1, 2, 3)}
 
 
+def test_a_grid_run_of_some_cells_keeps_the_other_cells_of_its_folder(tmp_path):
+    """Rerunning the 3-vehicle cells updates them in the folder's table; cells of other settings go,
+    and an unreadable summary is kept aside, not lost."""
+    from lgpmarl.grid import earlier_cells, merge_cells, table
+
+    settings = {"scenario": "paper", "reward": "mu", "episodes": 300, "seed": 0, "num_envs": 50}
+    other = {**settings, "seed": 1}
+
+    def cell(row: str, s: dict) -> dict:
+        return {"settings": s, "rows": [f"| {row} |"], "planners": {}}
+
+    path = tmp_path / "summary.json"
+    path.write_text(json.dumps({"algae_n3": cell("old algae 3", settings), "wqp_n1": cell("wqp 1", settings),
+                                "algae_n1": cell("algae 1", other), "wqp_n2": {"planners": {}}}))
+    earlier = earlier_cells(path, settings)
+    assert set(earlier) == {"algae_n3", "wqp_n1"}
+    merged = merge_cells(earlier, {"algae_n3": cell("new algae 3", settings), "wqp_n3": cell("wqp 3", settings)})
+    assert list(merged) == ["wqp_n1", "wqp_n3", "algae_n3"]
+    assert table(merged).splitlines()[2:] == ["| wqp 1 |", "| wqp 3 |", "| new algae 3 |"]
+
+    path.write_text("{ truncated")
+    assert earlier_cells(path, settings) == {}
+    assert (tmp_path / "summary.json.bad").read_text() == "{ truncated"
+
+
 def test_policies_with_the_same_gp_settings_do_not_warn(tmp_path, recwarn):
     """A checkpoint saved before ``gp.backend`` existed has the same GP settings as one with its default."""
     from lgpmarl.config import BenchmarkConfig, EvalConfig
@@ -119,7 +144,7 @@ def test_reward_table_holds_one_row_per_policy_beside_the_papers_sigma(tmp_path)
     summary = run_evaluation(EvalConfig(benchmark=BenchmarkConfig(name="algae", max_steps=4), agents=3,
                                         planners=["dqn"], episodes=6, out=str(tmp_path),
                                         checkpoint=[str(ROOT / "policies" / index[n]["file"]) for n in names]))
-    rows = [r for r in reward_table({"algae_paper_n3": summary}, index).splitlines() if r.startswith("| algae")]
+    rows = [r for r in reward_table({"algae_paper_n3": (names, summary)}, index).splitlines() if r.startswith("| algae")]
     assert [r.split(" | ")[1] for r in rows] == names
     assert [r.split(" | ")[-1] for r in rows] == ["0.235 |", "0.104 |"]  # the paper's table of final uncertainty
     best = summary["wilcoxon"]["best"]
