@@ -5,7 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +14,14 @@ from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from lgpmarl.env import IPPEnv
-from lgpmarl.metrics import CHECKPOINTS, METRIC_KEYS, budget_checkpoints, mission_metrics
+from lgpmarl.metrics import (
+    CHECKPOINTS,
+    METRIC_KEYS,
+    budget_checkpoints,
+    error_by_sigma,
+    mission_metrics,
+    sigma_bands,
+)
 
 #: First mission seeds of the held-out streams. Evaluation mission i of seed s is drawn from
 #: mission seed ``BASE + SEED_STRIDE * s + i``, never from a training env's generator.
@@ -101,6 +108,7 @@ class PlannerResult:
     metrics: dict[str, np.ndarray]  # name -> (M, T+1)
     collisions: np.ndarray  # (M,) rejected moves per mission
     example: dict  # one mission's fields / paths / maps for the figures
+    error_bands: dict[str, np.ndarray] = field(default_factory=dict)  # metrics.error_by_sigma at the end, all missions
 
     def at(self, name: str, point: str) -> np.ndarray:
         """(M,) values of metric ``name`` at budget checkpoint ``point`` ("33%", "66%" or "100%")."""
@@ -127,9 +135,38 @@ def summary(results: list[PlannerResult]) -> dict:
         entry = {p: {k: {"mean": float(r.at(k, p).mean()), "std": float(r.at(k, p).std())} for k in METRIC_KEYS}
                  for p in CHECKPOINTS}
         entry["missions"] = int(r.metrics["nsor"].shape[0])
+        if r.error_bands:
+            entry["error_by_sigma"] = error_shares(r.error_bands)
         entry["collisions_total"] = int(r.collisions.sum())
         out[r.label] = entry
     return out
+
+
+def error_shares(bands: dict[str, np.ndarray]) -> dict:
+    """``error_by_sigma`` sums as shares: per sigma band, its part of the pooled final nSoR (``error``) and of
+    the over-estimates (``over``), both over the total field, and its shares of the field and of the cells."""
+    field_total, cells_total = bands["field"].sum(), bands["cells"].sum()
+    out = {label: {"error": float(bands["error"][i] / field_total), "over": float(bands["over"][i] / field_total),
+                   "field": float(bands["field"][i] / field_total), "cells": float(bands["cells"][i] / cells_total)}
+           for i, label in enumerate(sigma_bands())}
+    out["pooled_nsor"] = float(bands["error"].sum() / field_total)
+    return out
+
+
+def error_bands_markdown(results: list[PlannerResult]) -> str:
+    """Where each planner's final error lies, by the model's final sigma (pooled over the missions)."""
+    bands = sigma_bands()
+    lines = ["Where the final error lies, by the model's final sigma, pooled over the missions: each band's share "
+             "of sum |mu - f| / sum f (its over-estimates in brackets), then its share of the field and of the "
+             "water cells.", "", "| planner | pooled nSoR | " + " | ".join(bands) + " |", "|---|---|" + "---|" * len(bands)]
+    for r in results:
+        if not r.error_bands:
+            continue
+        shares = error_shares(r.error_bands)
+        cells = [f"{shares[b]['error']:.3f} ({shares[b]['over']:.3f}); field {shares[b]['field']:.2f}, "
+                 f"cells {shares[b]['cells']:.2f}" for b in bands]
+        lines.append(f"| {r.label} | {shares['pooled_nsor']:.3f} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def paired_tests(results: list[PlannerResult], metric: str = "nsor") -> dict:
@@ -198,6 +235,7 @@ def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake,
         table += f"\nWilcoxon signed-rank, final nSoR, best = {tests['best']}:\n\n"
         for label, t in tests["against"].items():
             table += f"- vs {label}: p = {t['p_value']:.3g}\n"
+    table += "\n" + error_bands_markdown(results)
     (out / "table.md").write_text(table)
     plots.error_vs_distance(results, out / "error_vs_distance.png", max_steps, title=title, cell_m=cell_m)
     plots.final_error_boxes(results, out / "final_error_box.png", title=title)
@@ -214,15 +252,17 @@ def evaluate_policy(env: IPPEnv, policy, label: str, episodes: int, seed: int) -
     """
     b = env.batch_size[0]
     metrics: dict[str, list[torch.Tensor]] = {}
-    collisions, example = [], None
+    collisions, example, bands = [], None, {}
     for i in range(math.ceil(episodes / b)):
         missions = run_missions(env, policy, seed + i * b)
         take = min(b, episodes - i * b)
         for k, v in step_metrics(env, missions).items():
             metrics.setdefault(k, []).append(v[:take])
         collisions.append(missions.td.get(("next", "agents", "collisions"))[:take, -1].sum((-1, -2)).cpu())
+        mu, sigma = final_maps(missions.td)
+        for k, v in error_by_sigma(missions.truth[:take], mu[:take], sigma[:take]).items():
+            bands[k] = bands.get(k, 0) + v.cpu().numpy()
         if example is None:
-            mu, sigma = final_maps(missions.td)
             first = missions.td[:1]
             example = {"field": missions.fields[0].cpu(), "paths": paths(missions.td).cpu(),
                        "mu": mu[0].cpu(), "sigma": sigma[0].cpu(), "label": label,
@@ -230,7 +270,7 @@ def evaluate_policy(env: IPPEnv, policy, label: str, episodes: int, seed: int) -
                        "sigma_steps": with_start(first, "model_sigma")[0].cpu(),
                        "start": missions.td.get(("agents", "position"))[:, 0].cpu()}
     return PlannerResult(label, {k: torch.cat(v).numpy() for k, v in metrics.items()},
-                         torch.cat(collisions).numpy(), example)
+                         torch.cat(collisions).numpy(), example, bands)
 
 
 PLANNER_LABELS = {"lmpp": "LMPP", "rwpp": "RWPP", "pso": "EG-PSO"}

@@ -6,6 +6,8 @@ All inputs are per water cell: truth f, model mean mu and std sigma, each (B, n_
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import torch
 import torch.nn.functional as F
 
@@ -69,6 +71,36 @@ def mission_metrics(lake: Lake, truth: torch.Tensor, mu: torch.Tensor, sigma: to
         "peak_error_max": top,
         "sigma_mean": sigma.mean(-1),
     }
+
+
+#: Edges of the bands of the model's final sigma in ``error_by_sigma``: cells at a sample, between
+#: samples, far from them, and unseen water (sigma near its prior of 1).
+SIGMA_EDGES = (0.05, 0.2, 0.5)
+
+
+def sigma_bands(edges: tuple[float, ...] = SIGMA_EDGES) -> list[str]:
+    """Labels of the bands of ``error_by_sigma``: ``["sigma < 0.05", "0.05-0.2", ..., "sigma >= 0.5"]``."""
+    inner = [f"{lo:g}-{hi:g}" for lo, hi in pairwise(edges)]
+    return [f"sigma < {edges[0]:g}", *inner, f"sigma >= {edges[-1]:g}"]
+
+
+def error_by_sigma(truth: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor,
+                   edges: tuple[float, ...] = SIGMA_EDGES) -> dict[str, torch.Tensor]:
+    """Where a model's error lies: sums over all missions and water cells, per band of its sigma.
+
+    Returns (len(edges) + 1,) float64 tensors: ``error`` (sum |mu - f|), ``over`` (sum of the
+    over-estimates, (mu - f)+), ``field`` (sum f) and ``cells``. ``error`` over the total field is each
+    band's share of the pooled nSoR (sum |mu - f| / sum f over all missions).
+    """
+    band = torch.bucketize(sigma.float(), torch.tensor(edges, device=sigma.device), right=True).flatten()
+
+    def per_band(x: torch.Tensor) -> torch.Tensor:
+        return torch.zeros(len(edges) + 1, dtype=torch.float64, device=x.device).index_add_(
+            0, band, x.flatten().double())
+
+    diff = mu.double() - truth.double()
+    return {"error": per_band(diff.abs()), "over": per_band(diff.clamp_min(0)), "field": per_band(truth),
+            "cells": per_band(torch.ones_like(truth))}
 
 
 def budget_checkpoints(max_steps: int) -> dict[str, int]:

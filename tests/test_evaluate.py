@@ -6,11 +6,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from lgpmarl.env import IPPEnv
 from lgpmarl.evaluation import TEST_SEED, checkpoint_labels, run_missions
+from lgpmarl.metrics import METRIC_KEYS
 from lgpmarl.planners import make_planner
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -74,6 +76,15 @@ def test_evaluate_end_to_end_writes_every_file(tmp_path):
     rows = (out / "metrics.csv").read_text().splitlines()
     assert len(rows) == 1 + 3 * 6 * 7  # header + planners x missions x (steps + start)
     assert "**" in (out / "table.md").read_text()
+    # where the final error lies: the bands add up to the pooled final nSoR of the missions in metrics.csv
+    final = [r.split(",") for r in rows[1:] if r.split(",")[0] == "LMPP" and r.split(",")[2] == "6"]
+    sor, nsor = (np.array([float(r[4 + METRIC_KEYS.index(k)]) for r in final]) for k in ("sor", "nsor"))
+    shares = summary["planners"]["LMPP"]["error_by_sigma"]
+    assert shares["pooled_nsor"] == pytest.approx(sor.sum() / (sor / nsor).sum(), rel=1e-4)
+    bands = [v for k, v in shares.items() if k != "pooled_nsor"]
+    assert sum(b["error"] for b in bands) == pytest.approx(shares["pooled_nsor"])
+    assert sum(b["cells"] for b in bands) == pytest.approx(1) and sum(b["field"] for b in bands) == pytest.approx(1)
+    assert "Where the final error lies" in (out / "table.md").read_text()
 
 
 @pytest.mark.parametrize("args, message", [

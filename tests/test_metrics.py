@@ -9,10 +9,12 @@ from lgpmarl.gp import to_map
 from lgpmarl.metrics import (
     METRIC_KEYS,
     budget_checkpoints,
+    error_by_sigma,
     find_peaks,
     mission_metrics,
     nsor,
     peak_errors,
+    sigma_bands,
     sor,
 )
 
@@ -140,3 +142,17 @@ def test_budget_checkpoints() -> None:
     assert all(v >= 1 for v in budget_checkpoints(2).values())
     with pytest.raises(ValueError):
         budget_checkpoints(0)
+
+
+def test_error_by_sigma_puts_each_cell_in_its_band_and_adds_up_to_the_pooled_nsor() -> None:
+    truth = torch.tensor([[1.0, 1.0, 0.5, 0.0], [2.0, 0.0, 0.0, 0.5]])
+    mu = torch.tensor([[1.5, 0.0, 0.5, 0.25], [2.0, 0.0, 0.0, 0.0]])
+    sigma = torch.tensor([[0.01, 0.1, 0.3, 0.9], [0.05, 0.2, 0.5, 0.999]])  # edges belong to the band above
+    bands = error_by_sigma(truth, mu, sigma)
+    assert sigma_bands() == ["sigma < 0.05", "0.05-0.2", "0.2-0.5", "sigma >= 0.5"]
+    assert bands["cells"].tolist() == [1, 2, 2, 3]
+    assert bands["error"].tolist() == [0.5, 1.0, 0.0, 0.75]
+    assert bands["over"].tolist() == [0.5, 0.0, 0.0, 0.25]
+    assert bands["field"].tolist() == [1.0, 3.0, 0.5, 0.5]
+    pooled = (mu - truth).abs().sum() / truth.sum()
+    assert bands["error"].sum() / bands["field"].sum() == pytest.approx(pooled.item())
