@@ -153,19 +153,19 @@ def error_shares(bands: dict[str, np.ndarray]) -> dict:
     return out
 
 
-def error_bands_markdown(results: list[PlannerResult]) -> str:
-    """Where each planner's final error lies, by the model's final sigma (pooled over the missions)."""
+def error_bands_markdown(planners: dict) -> str:
+    """Where each planner's final error lies, by the model's final sigma, from ``summary``'s ``error_by_sigma``."""
     bands = sigma_bands()
     lines = ["Where the final error lies, by the model's final sigma, pooled over the missions: each band's share "
              "of sum |mu - f| / sum f (its over-estimates in brackets), then its share of the field and of the "
              "water cells.", "", "| planner | pooled nSoR | " + " | ".join(bands) + " |", "|---|---|" + "---|" * len(bands)]
-    for r in results:
-        if not r.error_bands:
+    for label, entry in planners.items():
+        if "error_by_sigma" not in entry:
             continue
-        shares = error_shares(r.error_bands)
+        shares = entry["error_by_sigma"]
         cells = [f"{shares[b]['error']:.3f} ({shares[b]['over']:.3f}); field {shares[b]['field']:.2f}, "
                  f"cells {shares[b]['cells']:.2f}" for b in bands]
-        lines.append(f"| {r.label} | {shares['pooled_nsor']:.3f} | " + " | ".join(cells) + " |")
+        lines.append(f"| {label} | {shares['pooled_nsor']:.3f} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -235,7 +235,7 @@ def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake,
         table += f"\nWilcoxon signed-rank, final nSoR, best = {tests['best']}:\n\n"
         for label, t in tests["against"].items():
             table += f"- vs {label}: p = {t['p_value']:.3g}\n"
-    table += "\n" + error_bands_markdown(results)
+    table += "\n" + error_bands_markdown(summ["planners"])
     (out / "table.md").write_text(table)
     plots.error_vs_distance(results, out / "error_vs_distance.png", max_steps, title=title, cell_m=cell_m)
     plots.final_error_boxes(results, out / "final_error_box.png", title=title)
