@@ -1,0 +1,64 @@
+"""The placed-sample reference: even spreading over the candidates, the models it feeds, its table."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from lgpmarl import oracle
+from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED
+from lgpmarl.fields import make_fields
+from lgpmarl.gp import LocalGPs
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+
+def test_farthest_points_are_distinct_fill_the_candidates_first_and_spread(lake) -> None:
+    cand = torch.zeros(2, lake.n_water, dtype=torch.bool)
+    cand[0, :40] = True  # the northern tip
+    cand[1] = True
+    cells = oracle.farthest_point_cells(lake, cand, 60)
+    assert cells.shape == (2, 60)
+    for row in cells:
+        assert row.unique().numel() == 60
+    assert cand[0, cells[0, :40]].all() and not cand[0, cells[0, 40:]].any()
+    # Over the whole lake the samples spread: no two closer than 2 px, where 60 random cells of
+    # the 827 would almost surely hold a pair of neighbours.
+    xy = lake.water[cells[1]].float()
+    d = torch.cdist(xy, xy) + torch.eye(60) * 1e9
+    assert d.min() >= 2.0
+
+
+def test_every_cell_sampled_gives_a_near_exact_map(lake) -> None:
+    # Not exact: each local GP also predicts (and is fused) on cells it was not trained on.
+    fields = make_fields("wqp", lake, 2, 3)
+    every = torch.arange(lake.n_water).expand(2, -1)
+    err = oracle.placed_nsor(LocalGPs, lake, fields, every, agents=lake.n_water // 4)
+    assert err.shape == (2,) and (err < 0.02).all()
+    few = oracle.placed_nsor(LocalGPs, lake, fields, every[:, ::40], agents=3)
+    assert (few > 10 * err).all()
+
+
+def test_held_out_fields_are_the_evaluation_missions(lake) -> None:
+    fields = oracle.held_out_fields("algae", "paper", lake, 3, seed=1)
+    g = torch.Generator().manual_seed(TEST_SEED + SEED_STRIDE + 2)
+    assert torch.equal(fields[2], make_fields("algae", lake, 1, g, "paper")[0])
+
+
+def test_main_writes_a_table_beside_the_grid_numbers(tmp_path) -> None:
+    grid = tmp_path / "grid"
+    grid.mkdir()
+    final = {name: {"100%": {"nsor": {"mean": v}}} for name, v in
+             [("D-DQL", 0.4), ("EG-PSO", 0.5), ("LMPP", 0.6)]}
+    (grid / "summary.json").write_text(json.dumps({"algae_n1": {"planners": final}}))
+    out = tmp_path / "oracle"
+    res = oracle.main(["--benchmark", "algae", "--agents", "1", "--episodes", "2", "--max-steps", "4",
+                       "--grid", str(grid), "--out", str(out)])
+    row = res["algae_n1"]
+    assert row["samples"] == 5 and row["D-DQL"] == 0.4 and row["baseline"] == "EG-PSO"
+    assert all(0 < row[f"{p}/{m}"]["mean"] < float("inf") for p in oracle.PLACEMENTS for m in oracle.MODELS)
+    table = (out / "table.md").read_text()
+    assert "| algae_n1 | 5 |" in table and "0.500 (EG-PSO)" in table
+    assert json.loads((out / "summary.json").read_text()) == res
