@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint train sweep evaluate reproduce figures bench compare-gp clean
+.PHONY: install test test-slow lint train sweep evaluate reproduce oracle figures bench compare-gp clean
 
 install: $(STAMP)
 
@@ -34,6 +34,9 @@ evaluate: install  ## baselines on held-out missions (add checkpoint=<run dir> f
 
 reproduce: install  ## the results tables from the shipped policies (policies/) -> results/grid/
 	$(PY) -m lgpmarl.grid --episodes 300 --out results/grid
+
+oracle: install  ## each cell's sample budget placed evenly over the lake or the field, beside the grid -> results/oracle/
+	$(PY) -m lgpmarl.oracle --episodes 300 --grid results/grid --out results/oracle
 
 figures: install  ## the uncertainty table, local vs global GP on D-DQL samples, mu vs sigma -> results/figures/
 	$(PY) -m lgpmarl.figures --grid results/grid --out results/figures

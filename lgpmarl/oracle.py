@@ -94,7 +94,7 @@ def placed_nsor(model_cls, lake: Lake, fields: torch.Tensor, cells: torch.Tensor
 
 
 def grid_reference(grid: Path | None, cell: str) -> dict[str, float]:
-    """D-DQL's and the best baseline's final nSoR of ``cell`` in a grid's summary.json, if there."""
+    """D-DQL's (each policy's) and the best baseline's final nSoR of ``cell`` in a grid's summary.json."""
     path = grid / "summary.json" if grid else None
     if path is None or not path.exists():
         return {}
@@ -104,7 +104,7 @@ def grid_reference(grid: Path | None, cell: str) -> dict[str, float]:
         return {}
     ddql = {k: v for k, v in final.items() if k.startswith("D-DQL")}
     base = {k: v for k, v in final.items() if not k.startswith("D-DQL")}
-    ref = {"D-DQL": min(ddql.values())} if ddql else {}
+    ref = {"D-DQL": list(ddql.values())} if ddql else {}  # one per policy (training seed) of the cell
     if base:
         best = min(base, key=base.get)
         ref.update({"best baseline": base[best], "baseline": best})
@@ -144,7 +144,7 @@ def markdown(results: dict, episodes: int, seed: int, scenario: str) -> str:
              "|---|---|" + "---|" * (len(cols) + 2)]
     for cell, row in results.items():
         vals = [f"{row[c]['mean']:.3f} +- {row[c]['std']:.3f}" for c in cols]
-        ddql = f"{row['D-DQL']:.3f}" if "D-DQL" in row else "-"
+        ddql = " / ".join(f"{v:.3f}" for v in row["D-DQL"]) if "D-DQL" in row else "-"
         base = f"{row['best baseline']:.3f} ({row['baseline']})" if "baseline" in row else "-"
         lines.append(f"| {cell} | {row['samples']} | " + " | ".join(vals) + f" | {ddql} | {base} |")
     return "\n".join(lines) + "\n"

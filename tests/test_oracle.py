@@ -57,7 +57,7 @@ def test_main_writes_a_table_beside_the_grid_numbers(tmp_path) -> None:
     res = oracle.main(["--benchmark", "algae", "--agents", "1", "--episodes", "2", "--max-steps", "4",
                        "--grid", str(grid), "--out", str(out)])
     row = res["algae_n1"]
-    assert row["samples"] == 5 and row["D-DQL"] == 0.4 and row["baseline"] == "EG-PSO"
+    assert row["samples"] == 5 and row["D-DQL"] == [0.4] and row["baseline"] == "EG-PSO"
     assert all(0 < row[f"{p}/{m}"]["mean"] < float("inf") for p in oracle.PLACEMENTS for m in oracle.MODELS)
     table = (out / "table.md").read_text()
     assert "| algae_n1 | 5 |" in table and "0.500 (EG-PSO)" in table
