@@ -56,6 +56,8 @@ def farthest_point_cells(lake: Lake, candidates: torch.Tensor, count: int) -> to
     The first sample is the candidate nearest the candidates' centroid; each next one the cell
     farthest from those chosen, among the candidates while any is left, then among all the water.
     """
+    if count > lake.n_water:
+        raise ValueError(f"{count} distinct samples do not fit on {lake.n_water} water cells")
     water = lake.water.float()
     dist = torch.cdist(water, water)  # (n_water, n_water)
     b = candidates.shape[0]
@@ -93,7 +95,7 @@ def placed_nsor(model_cls, lake: Lake, fields: torch.Tensor, cells: torch.Tensor
     return torch.cat(out)
 
 
-def grid_reference(grid: Path | None, cell: str) -> dict[str, float]:
+def grid_reference(grid: Path | None, cell: str) -> dict:
     """D-DQL's (each policy's) and the best baseline's final nSoR of ``cell`` in a grid's summary.json."""
     path = grid / "summary.json" if grid else None
     if path is None or not path.exists():

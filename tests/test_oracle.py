@@ -29,6 +29,8 @@ def test_farthest_points_are_distinct_fill_the_candidates_first_and_spread(lake)
     xy = lake.water[cells[1]].float()
     d = torch.cdist(xy, xy) + torch.eye(60) * 1e9
     assert d.min() >= 2.0
+    with pytest.raises(ValueError, match="do not fit"):
+        oracle.farthest_point_cells(lake, cand, lake.n_water + 1)
 
 
 def test_every_cell_sampled_gives_a_near_exact_map(lake) -> None:
