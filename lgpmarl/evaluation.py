@@ -180,7 +180,9 @@ def paired_tests(results: list[PlannerResult], metric: str = "nsor") -> dict:
     for i, a in enumerate(results):
         for b in results[i + 1:]:
             for point in CHECKPOINTS:
-                diff = a.at(metric, point) - b.at(metric, point)
+                # In float64: scipy keeps the input's precision, and in float32 a p-value below
+                # ~1e-45 (300 missions all one way) underflows to 0.
+                diff = a.at(metric, point).astype(np.float64) - b.at(metric, point)
                 p = float("nan") if np.allclose(diff, 0) else float(wilcoxon(diff).pvalue)
                 out.setdefault(a.label, {}).setdefault(b.label, {})[point] = {
                     "p_value": p, "mean_difference": float(diff.mean())}

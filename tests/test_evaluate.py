@@ -11,7 +11,13 @@ import pytest
 import torch
 
 from lgpmarl.env import IPPEnv
-from lgpmarl.evaluation import TEST_SEED, checkpoint_labels, run_missions
+from lgpmarl.evaluation import (
+    TEST_SEED,
+    PlannerResult,
+    checkpoint_labels,
+    paired_tests,
+    run_missions,
+)
 from lgpmarl.metrics import METRIC_KEYS
 from lgpmarl.planners import make_planner
 
@@ -160,3 +166,12 @@ def test_reward_table_holds_one_row_per_policy_beside_the_papers_sigma(tmp_path)
     assert [r.split(" | ")[-1] for r in rows] == ["0.235 |", "0.104 |"]  # the paper's table of final uncertainty
     best = summary["wilcoxon"]["best"]
     assert sum(" | best | " in r for r in rows) == 1 and names[0 if "mu" in best else 1] in next(r for r in rows if " | best | " in r)
+
+
+def test_a_paired_test_of_300_missions_all_one_way_keeps_its_tiny_p_value() -> None:
+    # float32 metrics, as the rollouts give them: the p-value (~5e-51) must not underflow to 0.
+    rng = np.random.default_rng(0)
+    low = rng.uniform(0.1, 0.2, (300, 4)).astype(np.float32)
+    results = [PlannerResult(label, {"nsor": x}, np.zeros(300), {}) for label, x in (("a", low), ("b", low + 0.5))]
+    p = paired_tests(results)["a"]["b"]["100%"]["p_value"]
+    assert 0 < p < 1e-45
