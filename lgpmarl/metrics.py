@@ -92,7 +92,7 @@ def error_by_sigma(truth: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor,
     over-estimates, (mu - f)+), ``field`` (sum f) and ``cells``. ``error`` over the total field is each
     band's share of the pooled nSoR (sum |mu - f| / sum f over all missions).
     """
-    band = torch.bucketize(sigma.float(), torch.tensor(edges, device=sigma.device), right=True).flatten()
+    band = torch.bucketize(sigma.float().contiguous(), torch.tensor(edges, device=sigma.device), right=True).flatten()
 
     def per_band(x: torch.Tensor) -> torch.Tensor:
         return torch.zeros(len(edges) + 1, dtype=torch.float64, device=x.device).index_add_(
