@@ -122,7 +122,7 @@ class IPPEnv(EnvBase):
         self.collisions = torch.zeros(b, n, dtype=torch.long, device=device)
         self._make_specs()
         # Distances between water cells: influence areas (within r of an agent) and sample gaps.
-        self._distance = torch.cdist(self.lake.water.float(), self.lake.water.float())  # (n_water, n_water)
+        self._distance = self.lake.distances()  # (n_water, n_water)
         self._influence = self._distance <= RADIUS
 
     # ------------------------------------------------------------------ specs

@@ -130,6 +130,11 @@ class Lake:
     def n_water(self) -> int:
         return self.water.shape[0]
 
+    def distances(self) -> torch.Tensor:
+        """(n_water, n_water) Euclidean distances between the water cells, in px."""
+        water = self.water.float()
+        return torch.cdist(water, water)
+
     def to(self, device: torch.device | str) -> Lake:
         return Lake(*(t.to(device) for t in (self.nav, self.water, self.cell_index, self.zones)))
 

@@ -59,7 +59,7 @@ def farthest_point_cells(lake: Lake, candidates: torch.Tensor, count: int) -> to
     if count > lake.n_water:
         raise ValueError(f"{count} distinct samples do not fit on {lake.n_water} water cells")
     water = lake.water.float()
-    dist = torch.cdist(water, water)  # (n_water, n_water)
+    dist = lake.distances()
     b = candidates.shape[0]
     weights = candidates.float() / candidates.float().sum(1, keepdim=True).clamp_min(1)
     centre = weights @ water  # (B, 2)
@@ -118,7 +118,7 @@ def run(benchmark: str, scenario: str, agents: list[int], episodes: int, seed: i
     lake = make_lake("58x38")
     fields = held_out_fields(benchmark, scenario, lake, episodes, seed)
     truth = fields[:, lake.nav]
-    near = torch.cdist(lake.water.float(), lake.water.float()) <= RIM
+    near = lake.distances() <= RIM
     candidates = {"lake": torch.ones_like(truth, dtype=torch.bool),
                   "truth": ((truth > SUPPORT).float() @ near.float()) > 0}
     results = {}

@@ -265,8 +265,7 @@ class FleetModel:
     def __init__(self, policy: PolicyState, n_vehicles: int):
         self.lake, self.trail = policy.lake, policy.trail
         self.model = policy.new_model()
-        water = self.lake.water.float()
-        self._distance = torch.cdist(water, water)
+        self._distance = self.lake.distances()
         self.gap = torch.full((1, self.lake.n_water), float("inf"), device=self.lake.device)
         self.track = torch.zeros(1, n_vehicles, self.trail + 1, 2, dtype=torch.long, device=self.lake.device)
         self.steps = 0
