@@ -95,12 +95,9 @@ def placed_nsor(model_cls, lake: Lake, fields: torch.Tensor, cells: torch.Tensor
     return torch.cat(out)
 
 
-def grid_reference(grid: Path | None, cell: str) -> dict:
-    """D-DQL's (each policy's) and the best baseline's final nSoR of ``cell`` in a grid's summary.json."""
-    path = grid / "summary.json" if grid else None
-    if path is None or not path.exists():
-        return {}
-    planners = json.loads(path.read_text()).get(cell, {}).get("planners", {})
+def grid_reference(grid: dict, cell: str) -> dict:
+    """D-DQL's (each policy's) and the best baseline's final nSoR of ``cell`` in a grid's summary, if there."""
+    planners = grid.get(cell, {}).get("planners", {})
     final = {name: p["100%"]["nsor"]["mean"] for name, p in planners.items()}
     if not final:
         return {}
@@ -114,7 +111,7 @@ def grid_reference(grid: Path | None, cell: str) -> dict:
 
 
 def run(benchmark: str, scenario: str, agents: list[int], episodes: int, seed: int, max_steps: int,
-        grid: Path | None) -> dict:
+        grid: dict) -> dict:
     lake = make_lake("58x38")
     fields = held_out_fields(benchmark, scenario, lake, episodes, seed)
     truth = fields[:, lake.nav]
@@ -168,9 +165,11 @@ def main(argv: list[str] | None = None) -> dict:
         ap.error("--episodes must be >= 2, --agents and --max-steps >= 1")
     if args.threads:
         torch.set_num_threads(args.threads)
+    summary = args.grid / "summary.json"
+    grid = json.loads(summary.read_text()) if summary.is_file() else {}
     results = {}
     for b in args.benchmark:
-        results.update(run(b, args.scenario, args.agents, args.episodes, args.seed, args.max_steps, args.grid))
+        results.update(run(b, args.scenario, args.agents, args.episodes, args.seed, args.max_steps, grid))
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "summary.json").write_text(json.dumps(results, indent=1))
     table = markdown(results, args.episodes, args.seed, args.scenario)
