@@ -68,7 +68,8 @@ def migrate(cfg: dict) -> dict:
     The observation settings were first absent (the paper's observation), then filed under
     ``model``; they now have a group of their own, ``observation``. Checkpoints from before
     ``benchmark.scenario`` existed were trained on today's ``open`` generators; those from before
-    ``observation.budget`` existed do not see the budget.
+    ``observation.budget`` existed do not see the budget; those from before ``gp.backend`` existed
+    fitted with the closed-form solver, then the only one.
     """
     from dataclasses import asdict
 
@@ -83,6 +84,8 @@ def migrate(cfg: dict) -> dict:
         cfg["observation"] = {**cfg["observation"], "budget": False}
     if isinstance(cfg.get("benchmark"), dict) and "scenario" not in cfg["benchmark"]:
         cfg["benchmark"] = {**cfg["benchmark"], "scenario": "open"}
+    if isinstance(cfg.get("gp"), dict) and "backend" not in cfg["gp"]:
+        cfg["gp"] = {**cfg["gp"], "backend": "closed_form"}
     return cfg
 
 

@@ -2,12 +2,15 @@
 
     python -m lgpmarl.policies ship outputs/grid/algae_n3_mu_s0 [--name algae_paper_n3_mu_s0]
     python -m lgpmarl.policies list
+    python -m lgpmarl.policies index   # rebuild policies/index.json from the files
 
 A shipped policy is a checkpoint file (``checkpoint.load`` reads it, so ``evaluate.py
 checkpoint=policies/<name>.pt`` works) holding the network and the whole training config
 (benchmark, scenario, observation, model, seed...) and a ``meta`` record: missions trained, eval
 nSoR, the commit it was trained at and its wall time. No optimiser, target network or buffer.
-``<name>.eval.csv`` beside it is the run's in-training evaluation curve. ``policies/index.json`` lists them; ``lgpmarl.grid`` picks its cells from it by metadata.
+``<name>.eval.csv`` beside it is the run's in-training evaluation curve. ``policies/index.json`` lists
+them, each with its ``changes``: the settings where it differs from its experiment preset (an
+ablation's ``algo.n_steps=5``); ``lgpmarl.grid`` picks its cells from it by metadata.
 """
 
 from __future__ import annotations
@@ -18,7 +21,10 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from lgpmarl import checkpoint
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from lgpmarl import checkpoint, config
 from lgpmarl.dqn import code_commit
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,6 +35,8 @@ ABLATION_DIR = POLICY_DIR / "ablations"
 INDEX = "index.json"
 #: What a grid cell is made of: a policy is picked by these, never by its file name.
 CELL_KEYS = ("benchmark", "scenario", "agents", "reward", "seed")
+#: Settings of where and how a run ran, not of what it learned: never listed as ``changes``.
+RUN_KEYS = ("device", "threads", "resume", "save_buffer", "buffer_every", "logger", "experiment.stop_after")
 
 
 def describe(cfg: dict) -> dict[str, Any]:
@@ -38,6 +46,67 @@ def describe(cfg: dict) -> dict[str, Any]:
     return {"benchmark": bench["name"], "scenario": bench["scenario"], "agents": int(cfg["agents"]),
             "reward": cfg["reward"]["kind"], "seed": int(cfg["seed"]), "map": bench["map"],
             "max_steps": int(bench["max_steps"])}
+
+
+def _flat(tree: dict, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def preset_overrides(cfg: dict) -> list[str]:
+    """The ``train.py`` command line of a config's cell and experiment preset, without its other changes."""
+    cell = describe(cfg)
+    preset = cfg["experiment"]["name"]
+    overrides = [f"benchmark={cell['benchmark']}", f"benchmark.scenario={cell['scenario']}", f"agents={cell['agents']}",
+                 f"reward={cell['reward']}", f"seed={cell['seed']}"]
+    if (ROOT / "conf" / "experiment" / f"{preset}.yaml").is_file():  # else compared with the default preset
+        overrides.insert(0, f"experiment={preset}")
+    return overrides
+
+
+def changes(configs: list[dict]) -> list[dict[str, Any]]:
+    """For each (migrated) training config, the settings where it differs from what ``preset_overrides``
+    composes with today's conf/: ``{"algo.n_steps": 5}`` for an ablation, ``{}`` for a grid policy.
+    Run settings (``RUN_KEYS``) are left out; a key today's conf/ lacks is listed with its value."""
+    config.register()
+    out = []
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        for cfg in configs:
+            preset = _flat(OmegaConf.to_container(compose("config", overrides=preset_overrides(cfg)), resolve=True))
+            trained = _flat(cfg)
+            out.append({key: trained.get(key) for key in sorted(set(preset) | set(trained))
+                        if trained.get(key) != preset.get(key)
+                        and not any(key == k or key.startswith(k + ".") for k in RUN_KEYS)})
+    return out
+
+
+def _entry(file: Path, state: dict, changed: dict[str, Any]) -> dict[str, Any]:
+    """A policy's index entry: its file, its ``meta`` record and its ``changes``."""
+    return {"file": file.name, **state["meta"], "changes": changed}
+
+
+def _write_index(folder: Path, index: dict[str, dict]) -> None:
+    (folder / INDEX).write_text(json.dumps(dict(sorted(index.items())), indent=2) + "\n")
+
+
+def reindex(folder: Path = POLICY_DIR) -> dict[str, dict]:
+    """Rebuild ``folder/index.json`` from the policy files in it (a policy's name is its file's stem)."""
+    folder = Path(folder)
+    files = sorted(folder.glob("*.pt"))
+    states = [checkpoint.load(f) for f in files]
+    missing = [f.name for f, s in zip(files, states, strict=True) if "meta" not in s]
+    if missing:
+        raise checkpoint.CheckpointError(f"{', '.join(missing)} in {folder}: training checkpoints, not shipped "
+                                         "policies (python -m lgpmarl.policies ship <run> makes one)")
+    changed = changes([s["config"] for s in states])
+    index = {f.stem: _entry(f, s, c) for f, s, c in zip(files, states, changed, strict=True)}
+    _write_index(folder, index)
+    return index
 
 
 def default_name(cell: dict) -> str:
@@ -88,12 +157,13 @@ def ship(run: str | Path, name: str | None = None, folder: Path = POLICY_DIR, wh
         "source": str(run),
     }
     folder = Path(folder)
-    out = checkpoint.save(folder / f"{name}.pt", {"config": state["config"], "net": state["net"], "meta": meta})
+    shipped = {"config": state["config"], "net": state["net"], "meta": meta}
+    out = checkpoint.save(folder / f"{name}.pt", shipped)
     if (run / "eval.csv").is_file():  # the in-training evaluations, the policy's learning curve
         shutil.copyfile(run / "eval.csv", folder / f"{name}.eval.csv")
     index = read_index(folder)
-    index[name] = {"file": out.name, **meta}
-    (folder / INDEX).write_text(json.dumps(dict(sorted(index.items())), indent=2) + "\n")
+    index[name] = _entry(out, shipped, changes([state["config"]])[0])
+    _write_index(folder, index)
     return out
 
 
@@ -118,14 +188,19 @@ def main() -> None:
     s.add_argument("--folder", type=Path, default=POLICY_DIR)
     ls = sub.add_parser("list", help="the indexed policies")
     ls.add_argument("--folder", type=Path, default=POLICY_DIR)
+    ix = sub.add_parser("index", help="rebuild the folder's index.json from its policy files")
+    ix.add_argument("--folder", type=Path, default=POLICY_DIR)
     a = p.parse_args()
     try:
         if a.command == "ship":
             out = ship(a.run, a.name, a.folder, a.which, a.commit)
             print(f"shipped {out} ({out.stat().st_size / 1e6:.1f} MB)")
         else:
-            for name, e in read_index(a.folder).items():
-                print(f"{name}: {e['missions_trained']} missions, eval nSoR {e['eval_nsor']:.3f}, commit {e['commit']}")
+            index = reindex(a.folder) if a.command == "index" else read_index(a.folder)
+            for name, e in index.items():
+                changed = " ".join(f"{k}={v}" for k, v in e.get("changes", {}).items())
+                print(f"{name}: {e['missions_trained']} missions, eval nSoR {e['eval_nsor']:.3f}, "
+                      f"commit {e['commit']}{'  ' + changed if changed else ''}")
     except checkpoint.CheckpointError as err:
         raise SystemExit(f"error: {err}") from None
 

@@ -52,6 +52,22 @@ def test_ship_keeps_the_network_and_settings_only(shipped):
     assert set(state) == {"format", "config", "net", "meta"}  # no optimiser, target network or buffer
     assert state["config"]["benchmark"]["scenario"] == "paper"
     assert (shipped / "wqp_paper_n2_mu_s0.eval.csv").read_text().startswith("missions,")
+    assert entry["changes"] == {}  # experiment=smoke as it stands; logger and run directory are run settings
+
+
+def test_an_entry_names_what_differs_from_its_preset(shipped):
+    """``changes`` lists the settings an ablation changed, not where it ran; the index rebuilds from the files."""
+    cfg = checkpoint.load(shipped / "wqp_paper_n2_mu_s0.pt")["config"]
+    ablation = {**cfg, "threads": 1, "device": "cuda", "algo": {**cfg["algo"], "n_steps": 5},
+                "observation": {**cfg["observation"], "budget": True}}
+    assert policies.changes([cfg, ablation]) == [{}, {"algo.n_steps": 5, "observation.budget": True}]
+    unknown = {**cfg, "experiment": {**cfg["experiment"], "name": "mine"}}  # not a preset: compared with the default
+    assert set(policies.changes([unknown])[0]) == {  # every setting of experiment=smoke but logger's
+        "experiment.name", "experiment.episodes", "experiment.eval_every", "experiment.eval_episodes",
+        "algo.num_envs", "algo.learning_starts", "algo.buffer_size", "algo.batch_size", "benchmark.max_steps"}
+    before = policies.read_index(shipped)
+    (shipped / policies.INDEX).unlink()
+    assert policies.reindex(shipped) == before
 
 
 def test_policies_are_picked_by_metadata_not_by_name(shipped):
@@ -88,6 +104,16 @@ SHIPPED = {(folder, name): entry for folder in FOLDERS for name, entry in polici
 def test_the_index_lists_every_shipped_file(folder):
     files = {p.name for p in folder.glob("*.pt")}
     assert files == {e["file"] for (f, _), e in SHIPPED.items() if f == folder}
+
+
+@pytest.mark.parametrize("folder", FOLDERS, ids=lambda f: f.name)
+def test_the_index_states_each_policys_changes(folder):
+    """The committed entries' ``changes`` are their files' (grid policies: none, the preset as it stands)."""
+    entries = {name: e for (f, name), e in SHIPPED.items() if f == folder}
+    computed = policies.changes([checkpoint.load(folder / e["file"])["config"] for e in entries.values()])
+    assert {name: e["changes"] for name, e in entries.items()} == dict(zip(entries, computed, strict=True))
+    if folder == policies.POLICY_DIR:
+        assert not any(computed)
 
 
 @pytest.mark.parametrize("folder, name", sorted(SHIPPED), ids=lambda x: getattr(x, "name", x))
