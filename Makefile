@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint train sweep evaluate reproduce oracle figures bench compare-gp clean
+.PHONY: install test test-slow lint train sweep evaluate reproduce oracle figures swap bench compare-gp clean
 
 install: $(STAMP)
 
@@ -40,6 +40,10 @@ oracle: install  ## each cell's sample budget placed evenly over the lake or the
 
 figures: install  ## the uncertainty table, local vs global GP on D-DQL samples, mu vs sigma -> results/figures/
 	$(PY) -m lgpmarl.figures --grid results/grid --out results/figures
+
+swap: install  ## path or model? WQP 1 vehicle: D-DQL's and EG-PSO's samples in both models -> results/swap/
+	$(PY) -m lgpmarl.swap --checkpoint policies/wqp_paper_n1_mu_s0.pt --checkpoint policies/ablations/wqp_paper_n1_mu_nstep5_s0.pt \
+		--episodes 300 --seed 0 --out results/swap/wqp_paper_n1_seed0
 
 bench: install  ## throughput benchmarks -> bench/results.json
 	$(PY) -m lgpmarl.bench
