@@ -68,6 +68,10 @@ def fly(states: dict, planners: list[str], episodes: int, seed: int, batch: int)
     """
     first = next(iter(states.values()))["config"]
     bench = first["benchmark"]
+    cells = {(s["config"]["benchmark"]["name"], s["config"]["benchmark"]["scenario"], s["config"]["benchmark"]["map"])
+             for s in states.values()}
+    if len(cells) > 1:
+        raise ValueError(f"the checkpoints were trained on different benchmarks {sorted(cells)}; give one cell's policies")
     lake = make_lake(bench["map"], zones=bench.get("zones"))
     kernel = kernel_config(first["gp"])
     trail = max(s["config"]["observation"]["trail"] for s in states.values())

@@ -34,3 +34,11 @@ def test_replay_reproduces_the_online_maps_and_scores_evaluates_missions(tmp_pat
     assert json.loads((out / "summary.json").read_text()) == summary
     table = (out / "table.md").read_text()
     assert "| EG-PSO |" in table and table.count(" * |") == 2
+
+
+def test_policies_of_different_benchmarks_are_refused_before_any_flight() -> None:
+    from lgpmarl.checkpoint import load
+
+    states = {str(p): load(p) for p in (POLICY, POLICY.with_name("algae_paper_n1_mu_s0.pt"))}
+    with pytest.raises(ValueError, match="different benchmarks"):
+        swap.fly(states, ["pso"], episodes=1, seed=0, batch=1)
