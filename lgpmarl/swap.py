@@ -49,6 +49,11 @@ from lgpmarl.planners import make_planner
 MODELS = ("local GPs", "global GP")
 
 
+def flies_on(label: str) -> str:
+    """The model a planner of the tables flies with and is scored on, as in evaluate.py: EG-PSO its global GP."""
+    return "global GP" if label == PLANNER_LABELS["pso"] else "local GPs"
+
+
 @torch.no_grad()
 def replay(model, fields: torch.Tensor, paths: torch.Tensor, truth: torch.Tensor) -> torch.Tensor:
     """(M, T+1) nSoR of ``model`` fed the samples of ``paths`` (M, T+1, N, 2) one step at a time."""
@@ -82,22 +87,20 @@ def fly(states: dict, planners: list[str], episodes: int, seed: int, batch: int)
                       max_steps=int(bench["max_steps"]), model=model, kernel=kernel if model == "local" else None,
                       trail=trail)
 
-    local_env, global_env = env_for("local"), env_for("global")
+    envs = {"local GPs": env_for("local"), "global GP": env_for("global")}
     names = checkpoint_labels(list(states))
-    flyers = {f"D-DQL ({names[p]})": (policy_from_state(s, local_env, p)[0], local_env, "local GPs")
-              for p, s in states.items()}
+    flyers = {f"D-DQL ({names[p]})": policy_from_state(s, envs["local GPs"], p)[0] for p, s in states.items()}
     for p in planners:  # the same planner seeds as evaluate.py's
-        env = global_env if p == "pso" else local_env
-        flyers[PLANNER_LABELS[p]] = (make_planner(p, env, seed=seed), env, "global GP" if p == "pso" else "local GPs")
+        flyers[PLANNER_LABELS[p]] = make_planner(p, envs[flies_on(PLANNER_LABELS[p])], seed=seed)
     makers = {"local GPs": lambda m: LocalGPs(lake, m, kernel), "global GP": lambda m: GlobalGP(lake, m)}
 
     curves: dict = {label: {m: [] for m in MODELS} for label in flyers}
     gaps = {}
     base = TEST_SEED + SEED_STRIDE * seed
-    for label, (policy, env, own) in flyers.items():
-        gap = 0.0
+    for label, policy in flyers.items():
+        own, gap = flies_on(label), 0.0
         for i in range(math.ceil(episodes / b)):
-            missions = run_missions(env, policy, base + i * b)
+            missions = run_missions(envs[own], policy, base + i * b)
             take = min(b, episodes - i * b)
             paths = with_start(missions.td, ("agents", "position"))
             online = with_start(missions.td, "nsor")[..., 0]
@@ -127,7 +130,7 @@ def markdown(summary: dict) -> str:
              f"{summary['seed']}); the model a planner flew with is marked *.", "",
              f"| planner's path | {head} | local vs global (p at 33 / 66 / 100 %) |", "|---|---|---|---|"]
     for label in planners:
-        own = "global GP" if label == PLANNER_LABELS["pso"] else "local GPs"
+        own = flies_on(label)
         vals = []
         for m in MODELS:
             cell = summary["nsor"][f"{label} | {m}"]
