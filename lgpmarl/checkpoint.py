@@ -69,7 +69,8 @@ def migrate(cfg: dict) -> dict:
     ``model``; they now have a group of their own, ``observation``. Checkpoints from before
     ``benchmark.scenario`` existed were trained on today's ``open`` generators; those from before
     ``observation.budget`` existed do not see the budget; those from before ``gp.backend`` existed
-    fitted with the closed-form solver, then the only one.
+    fitted with the closed-form solver, then the only one; those from before ``gp.fusion`` existed
+    fused the paper's way.
     """
     from dataclasses import asdict
 
@@ -86,6 +87,8 @@ def migrate(cfg: dict) -> dict:
         cfg["benchmark"] = {**cfg["benchmark"], "scenario": "open"}
     if isinstance(cfg.get("gp"), dict) and "backend" not in cfg["gp"]:
         cfg["gp"] = {**cfg["gp"], "backend": "closed_form"}
+    if isinstance(cfg.get("gp"), dict) and "fusion" not in cfg["gp"]:
+        cfg["gp"] = {**cfg["gp"], "fusion": "paper"}
     return cfg
 
 

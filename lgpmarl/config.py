@@ -17,7 +17,7 @@ from omegaconf.errors import MissingMandatoryValue
 from lgpmarl.env import REWARDS
 from lgpmarl.fields import BENCHMARKS, SCENARIOS
 from lgpmarl.gp import KernelConfig
-from lgpmarl.gp.core import BACKENDS
+from lgpmarl.gp.core import BACKENDS, FUSIONS
 from lgpmarl.observation import VIEWS
 from lgpmarl.planners import PLANNERS as BASELINES
 
@@ -99,9 +99,11 @@ class GPConfig:
     steps: int = _KERNEL.steps  # Adam steps per fit after the grid start
     lr: float = _KERNEL.lr  # Adam learning rate (unconstrained parameters)
     backend: str = _KERNEL.backend  # "closed_form" (fast batched solver) or "gpytorch" (GPyTorch exact inference)
+    fusion: str = _KERNEL.fusion  # "paper" (exp(-d) over every local GP) or "informed" (over those with a sample)
 
     def __post_init__(self) -> None:
         _check(self.backend in BACKENDS, "gp.backend", self.backend, _one_of(BACKENDS))
+        _check(self.fusion in FUSIONS, "gp.fusion", self.fusion, _one_of(FUSIONS))
         _check(0 < self.lengthscale_min < self.lengthscale_max, "gp.lengthscale_min/max",
                (self.lengthscale_min, self.lengthscale_max), "0 < min < max")
         _check(self.lengthscale_min <= self.lengthscale <= self.lengthscale_max, "gp.lengthscale",
@@ -343,7 +345,8 @@ def kernel_config(gp: GPConfig | dict):
     """The GP kernel settings of a ``GPConfig`` (or its dict form, as saved in checkpoints)."""
     g = gp if isinstance(gp, GPConfig) else GPConfig(**gp)
     return KernelConfig(lengthscale=g.lengthscale, lengthscale_bounds=(g.lengthscale_min, g.lengthscale_max),
-                        noise=g.noise, grid=g.grid, steps=g.steps, lr=g.lr, backend=g.backend)
+                        noise=g.noise, grid=g.grid, steps=g.steps, lr=g.lr, backend=g.backend,
+                        fusion=g.fusion)
 
 
 def check_fleet(agents: int, lake) -> None:

@@ -560,16 +560,17 @@ def test_flat_likelihood_keeps_the_current_lengthscale():
     assert pad > 0 and torch.equal(wide, out)
 
 
-@pytest.mark.parametrize("benchmark", ["algae", "wqp"])
-def test_maps_do_not_depend_on_the_batch(lake, benchmark):
+@pytest.mark.parametrize("benchmark, fusion", [("algae", "paper"), ("wqp", "paper"), ("wqp", "informed")])
+def test_maps_do_not_depend_on_the_batch(lake, benchmark, fusion):
     """The same samples give the same maps whether a mission runs alone or beside seven others."""
     from lgpmarl.gp.compare import bounce_paths
 
     fields = make_fields(benchmark, lake, 8, seed=3, scenario="paper")
     paths = bounce_paths(lake, 8, 3, 30, 2)
     rows = torch.arange(8)[:, None]
-    together = LocalGPs(lake, 8)
-    alone = [LocalGPs(lake, 1) for _ in range(8)]
+    kernel = KernelConfig(fusion=fusion)
+    together = LocalGPs(lake, 8, kernel)
+    alone = [LocalGPs(lake, 1, kernel) for _ in range(8)]
     for cells in paths:
         values = fields[rows, cells[..., 0], cells[..., 1]]
         together.observe(cells, values)
@@ -578,6 +579,45 @@ def test_maps_do_not_depend_on_the_batch(lake, benchmark):
     for m, gp in enumerate(alone):
         torch.testing.assert_close(gp.mu[0], together.mu[m], atol=1e-4, rtol=0)
         torch.testing.assert_close(gp.sigma[0], together.sigma[m], atol=1e-4, rtol=0)
+
+
+def test_informed_fusion_ignores_the_gps_without_data(lake):
+    """gp.fusion=informed: a cell takes the means of the GPs that hold a sample, renormalised; the
+    sigma map is the paper's. One sample on a centroid informs that GP alone (centroids are 7 px
+    apart, the training radius 4.95), so its test cells get exactly its own posterior mean."""
+    models = {f: LocalGPs(lake, 1, KernelConfig(fusion=f)) for f in ("paper", "informed")}
+    k = 7
+    for m in models.values():
+        m.observe(m.centroids[k].reshape(1, 1, 2), torch.tensor([[0.8]]))
+    paper, informed = models["paper"], models["informed"]
+    assert torch.equal(paper.sigma, informed.sigma)
+    cells = informed.test_cells[k][informed.test_valid[k]]
+    own = informed.gp_mean[k][informed.test_valid[k]].float()
+    torch.testing.assert_close(informed.mu[0, cells], own)
+    shrunk = paper.mu[0, cells].abs() < own.abs() - 1e-6  # the paper's fusion mixes in the empty GPs' zeros
+    assert shrunk.any()
+    outside = torch.ones(lake.n_water, dtype=torch.bool)
+    outside[cells] = False
+    assert (informed.mu[0, outside] == 0).all() and (paper.mu[0, outside] == 0).all()
+    with pytest.raises(ValueError, match="fusion must be one of"):
+        KernelConfig(fusion="mean")
+
+
+def test_informed_fusion_is_more_accurate_on_smooth_fields(lake):
+    """The measured reason for gp.fusion=informed: on the smooth WQP fields one vehicle's first
+    third of a mission maps better when empty GPs do not pull the predictions to 0."""
+    from lgpmarl.gp.compare import bounce_paths
+
+    fields = make_fields("wqp", lake, 8, seed=2, scenario="paper")
+    truth = water_values(lake, fields)
+    paths = bounce_paths(lake, 8, 1, 33, 2)
+    rows = torch.arange(8)[:, None]
+    models = {f: LocalGPs(lake, 8, KernelConfig(fusion=f)) for f in ("paper", "informed")}
+    for cells in paths:
+        for m in models.values():
+            m.observe(cells, fields[rows, cells[..., 0], cells[..., 1]])
+    paper, informed = nsor(models["paper"], truth), nsor(models["informed"], truth)
+    assert (informed < paper).float().mean() >= 0.75 and informed.mean() < 0.9 * paper.mean()
 
 
 def test_gpytorch_backend_gives_the_closed_form_maps(lake):

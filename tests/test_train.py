@@ -138,6 +138,7 @@ def test_old_checkpoints_migrate_their_observation_settings(tmp_path, smoke_run)
     gp = {k: v for k, v in state["config"]["gp"].items() if k != "backend"}  # from before gp.backend existed
     checkpoint.save(tmp_path / "without_backend.pt", {**state, "config": {**state["config"], "gp": gp}})
     assert checkpoint.load(tmp_path / "without_backend.pt")["config"]["gp"]["backend"] == "closed_form"
+    assert checkpoint.load(tmp_path / "without_backend.pt")["config"]["gp"]["fusion"] == "paper"  # nor gp.fusion
     policy, _ = load_policy(tmp_path / "nested.pt", make_env("algae", agents=3, num_envs=2))
     with pytest.raises(checkpoint.CheckpointError, match="does not fit"):  # the smoke net saw more than the paper's
         load_policy(tmp_path / "oldest.pt", make_env("algae", agents=3, num_envs=2))

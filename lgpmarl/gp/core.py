@@ -23,6 +23,10 @@ PAD_NOISE = 1e8
 #: How the local GPs are fitted and predicted: the closed-form batched solver (``gp.exact``, the
 #: fast default) or GPyTorch's exact inference (``BatchExactGP``) on the same padded batches.
 BACKENDS = ("closed_form", "gpytorch")
+#: How the local GPs' means are fused at a cell: ``paper``, exp(-d) weights over every local GP, an
+#: empty one contributing its prior mean 0; ``informed``, the same weights renormalised over the GPs
+#: that hold a sample (0 where none does). The sigma map is the paper's in both.
+FUSIONS = ("paper", "informed")
 FIT_ERRORS = (NotPSDError, NanError, RuntimeError, ValueError)
 
 
@@ -42,6 +46,7 @@ class KernelConfig:
     optimizer: str = "adam"  # "adam": a few steps per update; "lbfgs": to convergence (the reference fit)
     warm_start: bool = True  # start each fit from the last hyper-parameters (else from the initial ones)
     backend: str = "closed_form"  # "closed_form" (gp.exact) or "gpytorch" (BatchExactGP): see BACKENDS
+    fusion: str = "paper"  # how the local GPs' means are fused: see FUSIONS (the global GP has none)
 
     def __post_init__(self) -> None:
         lo, hi = self.lengthscale_bounds
@@ -56,6 +61,8 @@ class KernelConfig:
                              f"{self.outputscale_max}]")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.fusion not in FUSIONS:
+            raise ValueError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
         if self.optimizer not in ("adam", "lbfgs"):
             raise ValueError(f"optimizer must be 'adam' or 'lbfgs', got {self.optimizer!r}")
 

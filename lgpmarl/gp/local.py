@@ -214,15 +214,24 @@ class LocalGPs(SampleModel):
         self.gp_std[gps] = torch.where(empty, 1.0, std)
 
     def _fuse(self) -> None:
-        """exp(-d)-weighted fusion of the cached per-GP posteriors into (B, n_water) maps."""
+        """exp(-d)-weighted fusion of the cached per-GP posteriors into (B, n_water) maps.
+
+        ``kernel.fusion == "informed"`` renormalises the mean's weights over the GPs that hold a
+        sample, so a GP without data no longer pulls its neighbours' predictions towards 0.
+        """
         b = self.batch
-        w = self.test_weight.to(self.dtype)
+        w = self.test_weight.to(self.dtype).expand(b, -1, -1)  # (B, K, T)
         mean = self.gp_mean.reshape(b, self.n_gps, -1)
         std = self.gp_std.reshape(b, self.n_gps, -1)
         flat = self.test_cells.reshape(1, -1).expand(b, -1)
-        mu = torch.zeros(b, self.lake.n_water, dtype=self.dtype, device=self.lake.device)
-        mu.scatter_add_(1, flat, (w * mean).reshape(b, -1))
-        sigma = torch.ones_like(mu).scatter_add_(1, flat, (w * (std - 1.0)).reshape(b, -1))
+        zeros = torch.zeros(b, self.lake.n_water, dtype=self.dtype, device=self.lake.device)
+        if self.kernel.fusion == "informed":
+            w_mean = w * (self.member_counts() > 0)[..., None]
+            total = zeros.scatter_add(1, flat, w_mean.reshape(b, -1))
+            mu = zeros.scatter_add(1, flat, (w_mean * mean).reshape(b, -1)) / total.clamp_min(1e-300)
+        else:
+            mu = zeros.scatter_add(1, flat, (w * mean).reshape(b, -1))
+        sigma = (zeros + 1.0).scatter_add_(1, flat, (w * (std - 1.0)).reshape(b, -1))
         self.mu, self.sigma = mu.float(), sigma.float().clamp_min(0)
 
     def member_counts(self) -> torch.Tensor:
