@@ -170,6 +170,21 @@ def code_commit() -> str | None:
     return (commit + ("+dirty" if dirty.stdout.strip() else "")) if commit else None
 
 
+@functools.cache
+def package_versions() -> dict:
+    """Python's and the numerical packages' versions: training is reproducible per machine and package set."""
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+
+    found = {"python": platform.python_version()}
+    for name in ("torch", "torchrl", "tensordict", "gpytorch", "numpy"):
+        try:
+            found[name] = version(name)
+        except PackageNotFoundError:
+            found[name] = None
+    return found
+
+
 class TrainingState:
     """Everything a run needs to continue where it stopped, as one ``state_dict`` / ``load_state_dict``.
 
@@ -190,7 +205,7 @@ class TrainingState:
             "config": self.config, "net": self.net.state_dict(), "loss": self.loss.state_dict(),
             "optim": self.optim.state_dict(), "exploration": self.exploration.state_dict(),
             "counters": dict(self.counters), "run_id": self.run_id,
-            "meta": {"commit": code_commit(), "train_seconds": self.train_seconds},
+            "meta": {"commit": code_commit(), "train_seconds": self.train_seconds, "versions": package_versions()},
             "rng": {"torch": torch.get_rng_state(), "env": self.env.rng_at_reset,
                     "exploration": self.exploration.generator.get_state(), "replay": self.replay.generator.get_state()},
         }

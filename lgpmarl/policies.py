@@ -156,6 +156,8 @@ def ship(run: str | Path, name: str | None = None, folder: Path = POLICY_DIR, wh
         "train_seconds": None if wall is None else round(float(wall)),
         "source": str(run),
     }
+    if "versions" in recorded:  # the packages it was trained with (runs from before 2026-12-17 did not record them)
+        meta["versions"] = recorded["versions"]
     folder = Path(folder)
     shipped = {"config": state["config"], "net": state["net"], "meta": meta}
     out = checkpoint.save(folder / f"{name}.pt", shipped)

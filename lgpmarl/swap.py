@@ -1,7 +1,7 @@
 """Path or model? Every planner's samples fed to both models, on the same held-out missions.
 
     python -m lgpmarl.swap --checkpoint policies/wqp_paper_n1_mu_s0.pt [--checkpoint ...] \
-        [--planners pso] [--episodes 300] [--seed 0] [--out results/swap/wqp_paper_n1]
+        [--planners pso] [--fusions paper informed] [--episodes 300] [--seed 0] [--out results/swap/wqp_paper_n1]
 
 A table of evaluate.py compares planners each scored on its own model: D-DQL and the lawn mower
 and the wanderer on the local GPs, EG-PSO on its global GP. This tool separates the two parts of
@@ -12,7 +12,8 @@ GPs (the first checkpoint's settings) and into the global GP (EG-PSO's: warm-sta
 per step), and nSoR is read at 33 / 66 / 100 % of the budget. Same path, two models: the model's
 share; same model, two paths: the path's. Wilcoxon signed-rank, paired by mission, for every pair.
 Replaying a planner into the model it flew with reproduces its online maps (checked; the gap is
-written as ``replay_gap``).
+written as ``replay_gap``). ``--fusions`` replays into the local GPs once per fusion of their means
+(``gp.fusion``), each a model of its own, "local GPs (<fusion>)"; the flights are unchanged.
 
 Writes ``summary.json`` (means, std, every paired test) and ``table.md`` to ``--out``.
 """
@@ -20,6 +21,7 @@ Writes ``summary.json`` (means, std, every paired test) and ``table.md`` to ``--
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -42,16 +44,29 @@ from lgpmarl.evaluation import (
     with_start,
 )
 from lgpmarl.gp import GlobalGP, LocalGPs
+from lgpmarl.gp.core import FUSIONS
 from lgpmarl.lake import make_lake
 from lgpmarl.metrics import CHECKPOINTS, nsor
 from lgpmarl.planners import make_planner
 
-MODELS = ("local GPs", "global GP")
+LOCAL, GLOBAL = "local GPs", "global GP"
+MODELS = (LOCAL, GLOBAL)
 
 
-def flies_on(label: str) -> str:
-    """The model a planner of the tables flies with and is scored on, as in evaluate.py: EG-PSO its global GP."""
-    return "global GP" if label == PLANNER_LABELS["pso"] else "local GPs"
+def local_models(fusions: list[str] | None, own: str) -> dict[str, str]:
+    """The local-GP models replayed into, name -> fusion: one per fusion when ``fusions`` is given.
+
+    ``own`` is the fusion the policies flew with; its model comes first.
+    """
+    if not fusions:
+        return {LOCAL: own}
+    return {f"{LOCAL} ({f})": f for f in sorted(set(fusions) | {own}, key=lambda f: (f != own, f))}
+
+
+def flies_on(label: str, models: list[str] = MODELS) -> str:
+    """The model a planner of the tables flies with and is scored on, as in evaluate.py: EG-PSO its global
+    GP, the others the local GPs as the policies were trained (the first of ``models``)."""
+    return GLOBAL if label == PLANNER_LABELS["pso"] else models[0]
 
 
 @torch.no_grad()
@@ -66,8 +81,9 @@ def replay(model, fields: torch.Tensor, paths: torch.Tensor, truth: torch.Tensor
     return torch.stack(out, 1)
 
 
-def fly(states: dict, planners: list[str], episodes: int, seed: int, batch: int) -> tuple[dict, dict]:
-    """Every planner on the held-out missions; each path replayed into both models.
+def fly(states: dict, planners: list[str], episodes: int, seed: int, batch: int,
+        fusions: list[str] | None = None) -> tuple[dict, dict]:
+    """Every planner on the held-out missions; each path replayed into every model (``local_models``, global GP).
 
     Returns ({planner: {model: (M, T+1) nSoR}}, {planner: max |online - replayed| nSoR in its own model}).
     """
@@ -87,24 +103,28 @@ def fly(states: dict, planners: list[str], episodes: int, seed: int, batch: int)
                       max_steps=int(bench["max_steps"]), model=model, kernel=kernel if model == "local" else None,
                       trail=trail)
 
-    envs = {"local GPs": env_for("local"), "global GP": env_for("global")}
+    local = local_models(fusions, kernel.fusion)
+    models = [*local, GLOBAL]
+    kernels = {m: dataclasses.replace(kernel, fusion=f) for m, f in local.items()}
+    makers = {m: (lambda n, k=k: LocalGPs(lake, n, k)) for m, k in kernels.items()}
+    makers[GLOBAL] = lambda n: GlobalGP(lake, n)
+    envs = {models[0]: env_for("local"), GLOBAL: env_for("global")}
     names = checkpoint_labels(list(states))
-    flyers = {f"D-DQL ({names[p]})": policy_from_state(s, envs["local GPs"], p)[0] for p, s in states.items()}
+    flyers = {f"D-DQL ({names[p]})": policy_from_state(s, envs[models[0]], p)[0] for p, s in states.items()}
     for p in planners:  # the same planner seeds as evaluate.py's
-        flyers[PLANNER_LABELS[p]] = make_planner(p, envs[flies_on(PLANNER_LABELS[p])], seed=seed)
-    makers = {"local GPs": lambda m: LocalGPs(lake, m, kernel), "global GP": lambda m: GlobalGP(lake, m)}
+        flyers[PLANNER_LABELS[p]] = make_planner(p, envs[flies_on(PLANNER_LABELS[p], models)], seed=seed)
 
-    curves: dict = {label: {m: [] for m in MODELS} for label in flyers}
+    curves: dict = {label: {m: [] for m in models} for label in flyers}
     gaps = {}
     base = TEST_SEED + SEED_STRIDE * seed
     for label, policy in flyers.items():
-        own, gap = flies_on(label), 0.0
+        own, gap = flies_on(label, models), 0.0
         for i in range(math.ceil(episodes / b)):
             missions = run_missions(envs[own], policy, base + i * b)
             take = min(b, episodes - i * b)
             paths = with_start(missions.td, ("agents", "position"))
             online = with_start(missions.td, "nsor")[..., 0]
-            for m in MODELS:
+            for m in models:
                 replayed = replay(makers[m](b), missions.fields, paths, missions.truth)
                 if m == own:
                     gap = max(gap, float((replayed - online).abs().max()))
@@ -124,22 +144,23 @@ def summarise(curves: dict, gaps: dict, meta: dict) -> dict:
 
 def markdown(summary: dict) -> str:
     planners = list(summary["replay_gap"])
-    head = " | ".join(f"{m} 33 / 66 / 100 %" for m in MODELS)
+    models = summary.get("models", list(MODELS))
+    head = " | ".join(f"{m} 33 / 66 / 100 %" for m in models)
     lines = [f"nSoR of each planner's samples in each model, {summary['benchmark']} ({summary['scenario']}), "
              f"{summary['agents']} vehicle(s), {summary['episodes']} held-out missions (evaluation seed "
              f"{summary['seed']}); the model a planner flew with is marked *.", "",
-             f"| planner's path | {head} | local vs global (p at 33 / 66 / 100 %) |", "|---|---|---|---|"]
+             f"| planner's path | {head} | local vs global (p at 33 / 66 / 100 %) |", "|---" * (len(models) + 2) + "|"]
     for label in planners:
-        own = flies_on(label)
+        own = flies_on(label, models)
         vals = []
-        for m in MODELS:
+        for m in models:
             cell = summary["nsor"][f"{label} | {m}"]
             vals.append(" / ".join(f"{cell[p]['mean']:.3f}" for p in CHECKPOINTS) + (" *" if m == own else ""))
-        pair = summary["paired"][f"{label} | {MODELS[0]}"][f"{label} | {MODELS[1]}"]
+        pair = summary["paired"][f"{label} | {models[0]}"][f"{label} | {GLOBAL}"]
         tests = " / ".join(f"{pair[p]['p_value']:.2g}" for p in CHECKPOINTS)
         lines.append(f"| {label} | {' | '.join(vals)} | {tests} |")
     lines += ["", "Same model, different paths (p at 33 / 66 / 100 %; mean difference a - b, negative: a lower):", ""]
-    for m in MODELS:
+    for m in models:
         for i, a in enumerate(planners):
             for b in planners[i + 1:]:
                 pair = summary["paired"][f"{a} | {m}"][f"{b} | {m}"]
@@ -152,6 +173,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", action="append", required=True, help="a D-DQL checkpoint (repeat for more)")
     ap.add_argument("--planners", nargs="*", default=["pso"], choices=sorted(PLANNER_LABELS), help="baselines")
+    ap.add_argument("--fusions", nargs="+", choices=FUSIONS, default=None,
+                    help="replay into the local GPs with each of these fusions of the means (default: the policies' own)")
     ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0, help="held-out mission stream (evaluate.py's seed)")
     ap.add_argument("--batch", type=int, default=50, help="missions flown at once (evaluate.py's num_envs)")
@@ -164,9 +187,11 @@ def main(argv: list[str] | None = None) -> dict:
         torch.set_num_threads(args.threads)
     states = {p: load(p, map_location="cpu") for p in args.checkpoint}
     cfg = next(iter(states.values()))["config"]
-    curves, gaps = fly(states, args.planners, args.episodes, args.seed, args.batch)
+    curves, gaps = fly(states, args.planners, args.episodes, args.seed, args.batch, args.fusions)
     meta = {"benchmark": cfg["benchmark"]["name"], "scenario": cfg["benchmark"]["scenario"], "agents": int(cfg["agents"]),
             "episodes": args.episodes, "seed": args.seed, "checkpoints": args.checkpoint}
+    if args.fusions:
+        meta["models"] = list(next(iter(curves.values())))
     summary = summarise(curves, gaps, meta)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))

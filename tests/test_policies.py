@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
+import torchrl
 
 from lgpmarl import checkpoint, policies
 from lgpmarl.dqn import policy_from_state
@@ -48,6 +49,8 @@ def test_ship_keeps_the_network_and_settings_only(shipped):
     assert 0 < entry["missions_trained"] <= 8  # best.pt: the weights of the best periodic evaluation
     assert entry["train_seconds"] is not None and entry["train_seconds"] >= 0
     assert entry["commit"]
+    assert entry["versions"]["torch"] == torch.__version__.split("+")[0]  # the packages it was trained with
+    assert entry["versions"]["torchrl"] == torchrl.__version__ and entry["versions"]["python"] == sys.version.split()[0]
     state = checkpoint.load(shipped / entry["file"])
     assert set(state) == {"format", "config", "net", "meta"}  # no optimiser, target network or buffer
     assert state["config"]["benchmark"]["scenario"] == "paper"

@@ -36,6 +36,19 @@ def test_replay_reproduces_the_online_maps_and_scores_evaluates_missions(tmp_pat
     assert "| EG-PSO |" in table and table.count(" * |") == 2
 
 
+def test_each_fusion_is_a_model_of_its_own(tmp_path) -> None:
+    """--fusions replays into the local GPs once per fusion; the policy's own one comes first and
+    reproduces its flight; the informed fusion maps one vehicle's smooth-field samples better."""
+    summary = swap.main(["--checkpoint", str(POLICY), "--fusions", "informed", "--episodes", "4", "--batch", "4",
+                         "--out", str(tmp_path / "swap")])
+    assert summary["models"] == ["local GPs (paper)", "local GPs (informed)", "global GP"]
+    assert summary["replay_gap"]["D-DQL (wqp_paper_n1_mu_s0.pt)"] == 0.0
+    label = "D-DQL (wqp_paper_n1_mu_s0.pt)"
+    paper, informed = (summary["nsor"][f"{label} | local GPs ({f})"]["33%"]["mean"] for f in ("paper", "informed"))
+    assert informed < paper
+    assert "| local GPs (paper) 33 / 66 / 100 % | local GPs (informed)" in (tmp_path / "swap" / "table.md").read_text()
+
+
 def test_policies_of_different_benchmarks_are_refused_before_any_flight() -> None:
     from lgpmarl.checkpoint import load
 
