@@ -286,6 +286,7 @@ class EvalConfig:
     device: str = "auto"  # auto | cpu | cuda | cuda:i
     threads: int = 0  # CPU threads of this process (0: torch's default, one per core)
     out: str = "results/${benchmark.name}_n${agents}"  # output folder
+    fusion: str | None = None  # the local GPs' fusion of the means for every planner (null: the first checkpoint's)
     benchmark: BenchmarkConfig = field(default_factory=BenchmarkConfig)  # the same group as training's
     reward: RewardConfig = field(default_factory=RewardConfig)  # reward in the rollouts (not in the metrics)
 
@@ -298,6 +299,7 @@ class EvalConfig:
         _check(self.num_envs >= 1, "num_envs", self.num_envs, ">= 1")
         _check_threads(self.threads)
         _check_device(self.device)
+        _check(self.fusion is None or self.fusion in FUSIONS, "fusion", self.fusion, "null or " + _one_of(FUSIONS))
         _check("dqn" not in self.planners or bool(self.checkpoint), "checkpoint", self.checkpoint,
                "a run directory or checkpoint file when planners include dqn")
 

@@ -305,13 +305,16 @@ def evaluate(cfg) -> dict:
 
     Checkpoints are loaded before any rollout, so a missing or incompatible one fails at once.
     Every planner of the table runs with the same local-GP settings: the first checkpoint's (the
-    defaults without one), so the table compares planners, not models.
+    defaults without one), so the table compares planners, not models; ``cfg.fusion``, when set,
+    replaces their fusion of the means (a policy then flies on maps of a model it was not trained on).
     """
+    import dataclasses
     import warnings
 
     from lgpmarl.checkpoint import load
     from lgpmarl.config import check_fleet, kernel_config, resolve_device
     from lgpmarl.dqn import policy_from_state
+    from lgpmarl.gp import KernelConfig
     from lgpmarl.lake import cell_size, make_lake
     from lgpmarl.planners import make_planner
 
@@ -327,6 +330,8 @@ def evaluate(cfg) -> dict:
         warnings.warn(f"the checkpoints were trained with different GP settings {kernels}; the table uses the first's",
                       stacklevel=2)
     kernel = kernels[0] if kernels else None
+    if cfg.fusion is not None:
+        kernel = dataclasses.replace(kernel or KernelConfig(), fusion=cfg.fusion)
     trail = max([s["config"]["observation"]["trail"] for s in states.values()], default=0)
 
     def env_for(model: str) -> IPPEnv:
@@ -353,6 +358,8 @@ def evaluate(cfg) -> dict:
         print(f"evaluating {label} on {cfg.episodes} {cfg.benchmark.name} ({cfg.benchmark.scenario}) missions with {cfg.agents} agent(s)")
         results.append(evaluate_policy(env, policy, label, cfg.episodes, base_seed))
     title = f"{cfg.benchmark.name} ({cfg.benchmark.scenario} scenario), {cfg.agents} agent(s), {cfg.episodes} missions"
+    if kernel is not None and kernel.fusion != "paper":
+        title += f", the local GPs' means fused '{kernel.fusion}'"
     summ = write_outputs(results, Path(cfg.out), cfg.benchmark.max_steps, lake.to("cpu"), title,
                          cell_size(cfg.benchmark.map, cfg.benchmark.cell_m))
     print((Path(cfg.out) / "table.md").read_text())

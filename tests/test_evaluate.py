@@ -98,6 +98,7 @@ def test_evaluate_end_to_end_writes_every_file(tmp_path):
     (["planners=[dqn]"], "checkpoint"),
     (["planners=[astar]"], "planners"),
     (["episodes=0"], "episodes"),
+    (["fusion=mean"], "fusion"),
 ])
 def test_bad_input_fails_before_any_work(tmp_path, args, message):
     proc = evaluate(*args, f"out={tmp_path / 'res'}", cwd=tmp_path)
@@ -148,6 +149,25 @@ def test_policies_with_the_same_gp_settings_do_not_warn(tmp_path, recwarn):
     run_evaluation(EvalConfig(benchmark=BenchmarkConfig(name="algae", max_steps=4), agents=3, planners=["dqn"],
                               checkpoint=[str(old), str(new)], episodes=2, out=str(tmp_path)))
     assert not [w for w in recwarn if "GP settings" in str(w.message)]
+
+
+def test_fusion_override_changes_the_local_gps_only(tmp_path):
+    """``fusion=informed`` flies the policy and the lawn mower on the informed fusion; EG-PSO's global
+    GP has no fusion and keeps its row; the table says which fusion it used."""
+    from lgpmarl.config import BenchmarkConfig, EvalConfig
+    from lgpmarl.evaluation import evaluate as run_evaluation
+
+    runs = {}
+    for fusion in (None, "informed"):
+        out = tmp_path / str(fusion)
+        runs[fusion] = run_evaluation(EvalConfig(
+            benchmark=BenchmarkConfig(name="wqp", max_steps=8), agents=1, planners=["dqn", "lmpp", "pso"],
+            checkpoint=str(ROOT / "policies" / "wqp_paper_n1_mu_s0.pt"), episodes=3, fusion=fusion, out=str(out)))
+        runs[fusion]["table"] = (out / "table.md").read_text().splitlines()[0]
+    nsor = {f: {p: r["planners"][p]["100%"]["nsor"]["mean"] for p in ("D-DQL", "LMPP", "EG-PSO")} for f, r in runs.items()}
+    assert nsor["informed"]["EG-PSO"] == nsor[None]["EG-PSO"]
+    assert nsor["informed"]["D-DQL"] != nsor[None]["D-DQL"] and nsor["informed"]["LMPP"] != nsor[None]["LMPP"]
+    assert "fused 'informed'" in runs["informed"]["table"] and "fused" not in runs[None]["table"]
 
 
 def test_reward_table_holds_one_row_per_policy_beside_the_papers_sigma(tmp_path):
