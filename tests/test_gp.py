@@ -581,6 +581,19 @@ def test_maps_do_not_depend_on_the_batch(lake, benchmark, fusion):
         torch.testing.assert_close(gp.sigma[0], together.sigma[m], atol=1e-4, rtol=0)
 
 
+def bounce_models(lake, fields, kernels: dict, agents: int, steps: int, seed: int) -> dict:
+    """One LocalGPs per kernel (name -> KernelConfig), all fed the same non-reactive paths over ``fields``."""
+    from lgpmarl.gp.compare import bounce_paths
+
+    b = fields.shape[0]
+    rows = torch.arange(b)[:, None]
+    models = {name: LocalGPs(lake, b, k) for name, k in kernels.items()}
+    for cells in bounce_paths(lake, b, agents, steps, seed):
+        for m in models.values():
+            m.observe(cells, fields[rows, cells[..., 0], cells[..., 1]])
+    return models
+
+
 def test_informed_fusion_ignores_the_gps_without_data(lake):
     """gp.fusion=informed: a cell takes the means of the GPs that hold a sample, renormalised; the
     sigma map is the paper's. One sample on a centroid informs that GP alone (centroids are 7 px
@@ -606,31 +619,17 @@ def test_informed_fusion_ignores_the_gps_without_data(lake):
 def test_informed_fusion_is_more_accurate_on_smooth_fields(lake):
     """The measured reason for gp.fusion=informed: on the smooth WQP fields one vehicle's first
     third of a mission maps better when empty GPs do not pull the predictions to 0."""
-    from lgpmarl.gp.compare import bounce_paths
-
     fields = make_fields("wqp", lake, 8, seed=2, scenario="paper")
     truth = water_values(lake, fields)
-    paths = bounce_paths(lake, 8, 1, 33, 2)
-    rows = torch.arange(8)[:, None]
-    models = {f: LocalGPs(lake, 8, KernelConfig(fusion=f)) for f in ("paper", "informed")}
-    for cells in paths:
-        for m in models.values():
-            m.observe(cells, fields[rows, cells[..., 0], cells[..., 1]])
+    models = bounce_models(lake, fields, {f: KernelConfig(fusion=f) for f in ("paper", "informed")}, 1, 33, 2)
     paper, informed = nsor(models["paper"], truth), nsor(models["informed"], truth)
     assert (informed < paper).float().mean() >= 0.75 and informed.mean() < 0.9 * paper.mean()
 
 
 def test_gpytorch_backend_gives_the_closed_form_maps(lake):
     """gp.backend=gpytorch fits and predicts with GPyTorch's exact inference: the same maps."""
-    from lgpmarl.gp.compare import bounce_paths
-
     fields = make_fields("algae", lake, 3, seed=0)
-    paths = bounce_paths(lake, 3, 3, 15, 1)
-    rows = torch.arange(3)[:, None]
-    models = {b: LocalGPs(lake, 3, KernelConfig(backend=b)) for b in ("closed_form", "gpytorch")}
-    for cells in paths:
-        for m in models.values():
-            m.observe(cells, fields[rows, cells[..., 0], cells[..., 1]])
+    models = bounce_models(lake, fields, {b: KernelConfig(backend=b) for b in ("closed_form", "gpytorch")}, 3, 15, 1)
     fast, ref = models["closed_form"], models["gpytorch"]
     torch.testing.assert_close(ref.mu, fast.mu, atol=1e-3, rtol=0)
     torch.testing.assert_close(ref.sigma, fast.sigma, atol=1e-3, rtol=0)
