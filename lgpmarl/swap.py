@@ -63,9 +63,9 @@ def local_models(fusions: list[str] | None, own: str) -> dict[str, str]:
     return {f"{LOCAL} ({f})": f for f in sorted(set(fusions) | {own}, key=lambda f: (f != own, f))}
 
 
-def flies_on(label: str, models: list[str] = MODELS) -> str:
+def flies_on(label: str, models: list[str]) -> str:
     """The model a planner of the tables flies with and is scored on, as in evaluate.py: EG-PSO its global
-    GP, the others the local GPs as the policies were trained (the first of ``models``)."""
+    GP, the others the local GPs as the policies were trained (the first of ``models``, the run's list)."""
     return GLOBAL if label == PLANNER_LABELS["pso"] else models[0]
 
 
