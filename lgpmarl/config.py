@@ -351,6 +351,24 @@ def kernel_config(gp: GPConfig | dict):
                         fusion=g.fusion)
 
 
+def saved_env(saved: dict, num_envs: int, *, model: str = "local", lake=None, trail: int | None = None):
+    """The ``IPPEnv`` a checkpoint's saved config describes: its benchmark, scenario, fleet, map, GP and trail.
+
+    ``model="global"`` gives the same missions on EG-PSO's global GP (the saved GP settings are the local GPs');
+    ``lake`` reuses a map already built, ``trail`` overrides the saved observation trail (a table of several
+    checkpoints renders the longest).
+    """
+    from lgpmarl.env import IPPEnv
+    from lgpmarl.lake import make_lake
+
+    bench = saved["benchmark"]
+    return IPPEnv(bench["name"], scenario=bench["scenario"], agents=int(saved["agents"]), num_envs=num_envs,
+                  lake=lake if lake is not None else make_lake(bench["map"], zones=bench.get("zones")),
+                  max_steps=int(bench["max_steps"]), model=model,
+                  kernel=kernel_config(saved["gp"]) if model == "local" else None,
+                  trail=saved["observation"]["trail"] if trail is None else trail)
+
+
 def check_fleet(agents: int, lake) -> None:
     """``agents`` must fit the map's deployment zones (9 distinct start cells each)."""
     from lgpmarl.navigation import max_agents

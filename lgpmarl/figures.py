@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 
 from lgpmarl import policies
-from lgpmarl.config import EvalConfig, kernel_config
+from lgpmarl.config import EvalConfig, saved_env
 from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED, evaluate, run_missions, with_start
 from lgpmarl.grid import cell_benchmark
 from lgpmarl.metrics import CHECKPOINTS
@@ -87,20 +87,14 @@ def policy_missions(entry: dict, folder: Path, missions: int, seed: int):
     """(fields (M, H, W), paths (T+1, M, N, 2), lake, online nSoR (M, T+1)) of ``missions`` held-out missions of a policy."""
     from lgpmarl.checkpoint import load
     from lgpmarl.dqn import policy_from_state
-    from lgpmarl.env import IPPEnv
-    from lgpmarl.lake import make_lake
 
     state = load(folder / entry["file"])
-    cfg = state["config"]
-    bench = cfg["benchmark"]
-    lake = make_lake(bench["map"], zones=bench.get("zones"))
-    env = IPPEnv(bench["name"], scenario=bench["scenario"], agents=int(cfg["agents"]), num_envs=missions, lake=lake,
-                 max_steps=int(bench["max_steps"]), kernel=kernel_config(cfg["gp"]), trail=cfg["observation"]["trail"])
+    env = saved_env(state["config"], missions)
     policy, _ = policy_from_state(state, env)
     m = run_missions(env, policy, TEST_SEED + SEED_STRIDE * seed)
     paths = with_start(m.td, ("agents", "position"))
     online = with_start(m.td, "nsor")[..., 0]
-    return m.fields, paths.transpose(0, 1).contiguous(), lake, online
+    return m.fields, paths.transpose(0, 1).contiguous(), env.lake, online
 
 
 def local_vs_global(name: str, entry: dict, folder: Path, out: Path, missions: int, seed: int) -> dict:

@@ -30,9 +30,8 @@ import numpy as np
 import torch
 
 from lgpmarl.checkpoint import load
-from lgpmarl.config import kernel_config
+from lgpmarl.config import kernel_config, saved_env
 from lgpmarl.dqn import policy_from_state
-from lgpmarl.env import IPPEnv
 from lgpmarl.evaluation import (
     PLANNER_LABELS,
     SEED_STRIDE,
@@ -98,17 +97,12 @@ def fly(states: dict, planners: list[str], episodes: int, seed: int, batch: int,
     trail = max(s["config"]["observation"]["trail"] for s in states.values())
     b = min(batch, episodes)
 
-    def env_for(model: str) -> IPPEnv:
-        return IPPEnv(bench["name"], scenario=bench["scenario"], agents=int(first["agents"]), num_envs=b, lake=lake,
-                      max_steps=int(bench["max_steps"]), model=model, kernel=kernel if model == "local" else None,
-                      trail=trail)
-
     local = local_models(fusions, kernel.fusion)
     models = [*local, GLOBAL]
     kernels = {m: dataclasses.replace(kernel, fusion=f) for m, f in local.items()}
     makers = {m: (lambda n, k=k: LocalGPs(lake, n, k)) for m, k in kernels.items()}
     makers[GLOBAL] = lambda n: GlobalGP(lake, n)
-    envs = {models[0]: env_for("local"), GLOBAL: env_for("global")}
+    envs = {m: saved_env(first, b, model=kind, lake=lake, trail=trail) for m, kind in ((models[0], "local"), (GLOBAL, "global"))}
     names = checkpoint_labels(list(states))
     flyers = {f"D-DQL ({names[p]})": policy_from_state(s, envs[models[0]], p)[0] for p, s in states.items()}
     for p in planners:  # the same planner seeds as evaluate.py's

@@ -12,11 +12,10 @@ import torch
 import torchrl
 
 from lgpmarl import checkpoint, policies
+from lgpmarl.config import kernel_config, saved_env
 from lgpmarl.dqn import policy_from_state
-from lgpmarl.env import IPPEnv
 from lgpmarl.evaluation import run_missions
 from lgpmarl.grid import cell_benchmark, cell_policies, paper_margin
-from lgpmarl.lake import make_lake
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -124,11 +123,25 @@ def test_every_shipped_policy_loads_and_flies(folder, name):
     """Each policy in policies/ (and policies/ablations/) loads on its own map and runs a short mission safely."""
     entry = SHIPPED[folder, name]
     state = checkpoint.load(folder / entry["file"])
-    bench = state["config"]["benchmark"]
-    env = IPPEnv(bench["name"], scenario=bench["scenario"], agents=entry["agents"], num_envs=2, max_steps=5,
-                 lake=make_lake(bench["map"]), trail=state["config"]["observation"]["trail"], seed=0)
+    saved = state["config"]
+    env = saved_env({**saved, "benchmark": {**saved["benchmark"], "max_steps": 5}}, 2)  # a short mission
+    assert env.model.kernel == kernel_config(saved["gp"])  # its own GP settings (fusion included)
     policy, cfg = policy_from_state(state, env, name)
     assert cfg["seed"] == entry["seed"]
     td = run_missions(env, policy, 7).td
     assert td.get(("next", "agents", "collisions")).sum() == 0
     assert torch.isfinite(td.get(("next", "nsor"))).all()
+
+
+def test_the_figures_fly_a_shipped_policy_on_its_saved_env():
+    """``figures.policy_missions``: the held-out missions of a policy, its paths on water, its online error."""
+    from lgpmarl.figures import policy_missions
+
+    name = "wqp_paper_n1_mu_s0"
+    entry = SHIPPED[policies.POLICY_DIR, name]
+    fields, paths, lake, online = policy_missions(entry, policies.POLICY_DIR, missions=2, seed=0)
+    steps = entry["max_steps"]
+    assert fields.shape == (2, *lake.shape) and paths.shape == (steps + 1, 2, 1, 2)
+    assert online.shape == (2, steps + 1) and (online[:, -1] < online[:, 0]).all()  # it learns the field
+    rows, cols = paths[..., 0].long(), paths[..., 1].long()
+    assert lake.nav[rows, cols].all()
