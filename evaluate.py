@@ -10,23 +10,33 @@ The full comparison grid of the paper: ``python -m lgpmarl.grid --checkpoints <f
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import hydra
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from lgpmarl import checkpoint, config
+from lgpmarl import cli, config
 from lgpmarl.evaluation import evaluate
 
 config.register()
+cli.report_hydra_errors()
 
 
 @hydra.main(config_path="conf", config_name="evaluate", version_base="1.3")
 def main(raw: DictConfig) -> None:
-    cfg: config.EvalConfig = config.validate(raw, config.EvalConfig)
-    config.apply_threads(cfg.threads)
-    try:
+    session = Path(HydraConfig.get().runtime.output_dir)  # <out>/.hydra_run: the evaluation's config
+
+    def run() -> None:
+        cfg: config.EvalConfig = config.validate(raw, config.EvalConfig)
+        config.apply_threads(cfg.threads)
         evaluate(cfg)
-    except checkpoint.CheckpointError as err:
-        raise SystemExit(f"error: {err}") from None
+
+    def cleanup() -> None:  # a refused evaluation leaves no <out>/.hydra_run (nor an <out> holding only it)
+        cli.remove_if_only_hydra(session)
+        cli.remove_if_only_hydra(session.parent)
+
+    cli.guarded(run, cleanup)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,8 @@
     python plan.py policy=algae_paper_n3_mu_s0 samples=log.csv out=plan replay=true
 
 ``samples``: one row per measurement, ``step,vehicle,row,col,value`` (or ``lat,lon`` for
-``row,col`` with ``benchmark.origin=[lat,lon]`` of cell (0, 0) and ``benchmark.cell_m``). Writes to ``out``:
+``row,col`` with the map's georeference: the policy's, or ``benchmark.georef=<lat,lon grid>``, or
+``benchmark.origin=[lat,lon]`` of cell (0, 0)). Writes to ``out``:
 plan.json (per vehicle: its cell, the next cells, the moves and their Q-values), model.npz (the
 fused mean and uncertainty maps) and plan.png; with ``replay=true``, replay.csv: at every step,
 what the policy would have done beside what the fleet did.
@@ -12,15 +13,13 @@ what the policy would have done beside what the fleet did.
 
 from __future__ import annotations
 
-import sys
-
 import hydra
 from omegaconf import DictConfig
 
-from lgpmarl import checkpoint, config
-from lgpmarl.lake import MapError
+from lgpmarl import cli, config
 
 config.register()
+cli.report_hydra_errors()
 
 
 @hydra.main(config_path="conf", config_name="plan", version_base="1.3")
@@ -30,13 +29,7 @@ def main(raw: DictConfig) -> None:
     from lgpmarl import planning
 
     torch.set_num_threads(1)  # one mission's small GPs: a second thread only adds synchronisation (4x slower here)
-    try:
-        cfg: config.PlanConfig = config.validate(raw, config.PlanConfig)
-        result = planning.run(cfg)
-    except (config.ConfigError, MapError, checkpoint.CheckpointError, planning.LogError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
-    print(result)
+    print(cli.guarded(lambda: planning.run(config.validate(raw, config.PlanConfig))))
 
 
 if __name__ == "__main__":

@@ -9,8 +9,6 @@
 from __future__ import annotations
 
 import csv
-import shutil
-import sys
 import time
 from pathlib import Path
 
@@ -19,7 +17,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from lgpmarl import checkpoint, config, dqn
+from lgpmarl import build, checkpoint, cli, config, dqn
 from lgpmarl.env import IPPEnv
 from lgpmarl.evaluation import (
     SEED_STRIDE,
@@ -30,21 +28,19 @@ from lgpmarl.evaluation import (
     summarise,
 )
 from lgpmarl.gp import to_map
-from lgpmarl.lake import Lake, MapError, make_lake
+from lgpmarl.lake import Lake
 from lgpmarl.logger import RunLogger
 from lgpmarl.plots import mission_figure
 from lgpmarl.progress import Progress
 
 config.register()
-USER_ERRORS = (config.ConfigError, MapError, checkpoint.CheckpointError)
+cli.report_hydra_errors()
 
 
 def make_envs(cfg: config.TrainConfig, lake: Lake, device: torch.device) -> tuple[IPPEnv, IPPEnv]:
-    common = dict(benchmark=cfg.benchmark.name, scenario=cfg.benchmark.scenario, agents=cfg.agents, reward=cfg.reward.kind, lake=lake,
-                  max_steps=cfg.benchmark.max_steps, kernel=config.kernel_config(cfg.gp), trail=cfg.observation.trail,
-                  device=device)
-    train_env = IPPEnv(num_envs=cfg.algo.num_envs, seed=cfg.seed, **common)
-    eval_env = IPPEnv(num_envs=cfg.experiment.eval_episodes, seed=TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed, **common)
+    train_env = build.make_env(cfg, lake, num_envs=cfg.algo.num_envs, seed=cfg.seed, device=device)
+    eval_env = build.make_env(cfg, lake, num_envs=cfg.experiment.eval_episodes,
+                              seed=TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed, device=device)
     return train_env, eval_env
 
 
@@ -65,10 +61,10 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     torch.manual_seed(cfg.seed)
     ckpt_dir = run_dir / "checkpoints"
 
-    lake = make_lake(cfg.benchmark.map, zones=cfg.benchmark.zones, device=device)
-    config.check_fleet(cfg.agents, lake)
+    lake = build.mission_grid(cfg.benchmark, device, verbose=True)
+    build.check_fleet(cfg.agents, lake)
     train_env, eval_env = make_envs(cfg, lake, device)
-    b, steps = cfg.algo.num_envs, cfg.benchmark.max_steps
+    b, steps = cfg.algo.num_envs, train_env.max_steps
     per_batch = b * steps * cfg.agents  # per-agent transitions collected per batch
     if cfg.algo.buffer_size < per_batch:
         raise config.ConfigError(f"config key 'algo.buffer_size' = {cfg.algo.buffer_size} is invalid: expected "
@@ -194,14 +190,18 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
 
 
 def own_lake(cfg) -> str:
-    """The evaluate.py overrides of a run's map, zones and budget where they are not the defaults."""
+    """The evaluate.py overrides of a run's map, zones, units and budget where they are not the defaults."""
     default = config.BenchmarkConfig()
     parts = []
-    for key in ("map", "zones", "max_steps"):
+    for key in LAKE_KEYS:
         value = getattr(cfg.benchmark, key)
         if value != getattr(default, key):
             parts.append(f"benchmark.{key}={str(value).replace(' ', '')} ")
     return "".join(parts)
+
+
+#: The benchmark keys that describe the lake and the budget (an evaluation must repeat them).
+LAKE_KEYS = ("map", "cell_m", "map_cell_m", "water", "georef", "zones", "zone_m", "budget_km", "move_m", "max_steps")
 
 
 def crossed(episodes: int, batch: int, every: int) -> bool:
@@ -226,21 +226,16 @@ class EvalCSV:
             out.writerow([missions, frames, *(f"{result[k]:.6g}" for k in self.COLUMNS[2:])])
 
 
-def discard_if_empty(run_dir: Path) -> None:
-    """Remove a run folder that holds nothing but Hydra's own files (a run refused at start-up)."""
-    if run_dir.is_dir() and all(p.name == ".hydra" or p.suffix == ".log" for p in run_dir.iterdir()):
-        shutil.rmtree(run_dir, ignore_errors=True)
-
-
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(raw_cfg: DictConfig) -> float:
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    # Hydra's folder for this session; a resumed run writes to its own folder, so this one holds
+    # nothing of it (and a run refused at start-up leaves nothing either).
+    session = Path(HydraConfig.get().runtime.output_dir)
     try:
-        return run(raw_cfg, run_dir)
-    except USER_ERRORS as err:
-        discard_if_empty(run_dir)  # Hydra's folder for this session: a resumed run's own folder is elsewhere
-        print(f"error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
+        return cli.guarded(lambda: run(raw_cfg, session), lambda: cli.remove_if_only_hydra(session))
+    finally:
+        if raw_cfg.get("resume"):
+            cli.remove_if_only_hydra(session)
 
 
 if __name__ == "__main__":

@@ -70,7 +70,7 @@ def migrate(cfg: dict) -> dict:
     ``benchmark.scenario`` existed were trained on today's ``open`` generators; those from before
     ``observation.budget`` existed do not see the budget; those from before ``gp.backend`` existed
     fitted with the closed-form solver, then the only one; those from before ``gp.fusion`` existed
-    fused the paper's way.
+    fused the paper's way; those from before distances were metres are converted (``in_metres``).
     """
     from dataclasses import asdict
 
@@ -89,7 +89,41 @@ def migrate(cfg: dict) -> dict:
         cfg["gp"] = {**cfg["gp"], "backend": "closed_form"}
     if isinstance(cfg.get("gp"), dict) and "fusion" not in cfg["gp"]:
         cfg["gp"] = {**cfg["gp"], "fusion": "paper"}
+    if isinstance(cfg.get("benchmark"), dict) and "move_m" not in cfg["benchmark"]:
+        cfg = in_metres(cfg)
     return cfg
+
+
+#: The settings that were in cells (px) before the config was in metres, and their values in cells then.
+PIXEL_SETTINGS = {"move_m": 2, "zone_m": 3, "spacing_m": 7, "offset_m": 3}
+
+
+def in_metres(cfg: dict) -> dict:
+    """A config from before distances were metres (all in cells of its map) in today's keys.
+
+    Such a run moved 2 cells per step, deployed on 3x3 zones and fitted its GPs in cells; its cell
+    size is its ``benchmark.cell_m``, its shipped map's, or the paper's 290 m (a px was a px).
+    """
+    from lgpmarl.lake import REFERENCE_CELL_M, cell_size
+
+    bench = dict(cfg["benchmark"])
+    cell = cell_size(bench.get("map", "58x38"), bench.get("cell_m"))
+    if cell is None:  # a map of its own without a cell size: its cells were the paper's pixels
+        bench["cell_m"] = cell = REFERENCE_CELL_M
+    # The budget that gives its steps exactly (so a 58x38 run reads as today's defaults, max_steps unset).
+    steps = int(bench.pop("max_steps", 50))
+    bench.update(move_m=PIXEL_SETTINGS["move_m"] * cell, zone_m=PIXEL_SETTINGS["zone_m"] * cell,
+                 budget_km=steps * PIXEL_SETTINGS["move_m"] * cell / 1000, max_steps=None)
+    out = {**cfg, "benchmark": bench}
+    if isinstance(cfg.get("gp"), dict):
+        gp = dict(cfg["gp"])
+        for key in ("lengthscale", "lengthscale_min", "lengthscale_max"):
+            if key in gp:
+                gp[f"{key}_m"] = gp.pop(key) * cell
+        gp.setdefault("spacing_m", PIXEL_SETTINGS["spacing_m"] * cell)
+        gp.setdefault("offset_m", PIXEL_SETTINGS["offset_m"] * cell)
+        out["gp"] = gp
+    return out
 
 
 def check_compatible(saved_cfg: dict, cfg: dict, keys: tuple[str, ...] = MUST_MATCH) -> None:

@@ -18,6 +18,7 @@ from lgpmarl.env import REWARDS
 from lgpmarl.fields import BENCHMARKS, SCENARIOS
 from lgpmarl.gp import KernelConfig
 from lgpmarl.gp.core import BACKENDS, FUSIONS
+from lgpmarl.lake import REFERENCE_CELL_M
 from lgpmarl.observation import VIEWS
 from lgpmarl.planners import PLANNERS as BASELINES
 
@@ -56,26 +57,52 @@ def apply_threads(threads: int) -> None:
         torch.set_num_threads(threads)
 
 
+#: Seeds select mission streams spaced by SEED_STRIDE from a base: they must stay inside torch's 64-bit range.
+MAX_SEED = 2**31 - 1
+
+
+def _check_seed(seed: int) -> None:
+    _check(isinstance(seed, int) and 0 <= seed <= MAX_SEED, "seed", seed, f"an integer in [0, {MAX_SEED}]")
+
+
 def _one_of(options: tuple[str, ...]) -> str:
     return "one of " + ", ".join(repr(o) for o in options)
 
 
 @dataclass
 class BenchmarkConfig:
+    """The missions: ground truth, lake and budget. Distances are in metres (or km) and become cells of
+    the mission grid (square cells of ``cell_m``) in ``lgpmarl.build``; on 58x38 they are the paper's pixels."""
+
     name: str = "algae"  # ground truth: "algae" (drifting blooms) or "wqp" (Shekel peaks)
     scenario: str = "paper"  # "paper": the generators behind the paper's tables; "open": anywhere, any stage
-    map: str = "58x38"  # navigation map: a shipped map name, or a 0/1 .csv (commas, spaces or tabs), .npy or .png (light = water)
-    zones: list[list[int]] | None = None  # deployment-zone centres [[row, col], ...] (default: the paper's, rescaled)
-    max_steps: int = 50  # steps per mission: distance budget 100 px / 2 px per step
-    cell_m: float | None = None  # cell size in metres (reports distances in m; None: 290 m on the shipped 58x38 map)
-    origin: list[float] | None = None  # [lat, lon] of cell (0, 0)'s centre: georeferences the map (needs cell_m)
+    map: str = "58x38"  # navigation map: a shipped map name, or a mask file: text (commas, semicolons, spaces, tabs), .npy or .png
+    cell_m: float | None = None  # mission-grid cell size in metres (None: the shipped map's, 290 / 102.4; required for a file)
+    map_cell_m: Any = None  # the file's cell size in metres, or [along rows, along cols] (None: the georef's, else cell_m)
+    water: int | None = None  # value that marks water in the file, 1 or 0 (None: 1, and a map that looks inverted is refused)
+    georef: str | None = None  # the file's per-cell lat,lon grid (space-separated pairs, one map row per line)
+    zones: list[list[int]] | None = None  # deployment-zone centres [[row, col], ...] on the mission grid (default: chosen on water)
+    zone_m: float = 870.0  # side of a square deployment zone (the paper's 3 x 3 px)
+    budget_km: float = 29.0  # distance budget per vehicle (the paper's 100 px)
+    move_m: float = 580.0  # length of a move along an axis (the paper's 2 px); diagonals are sqrt(2) longer
+    max_steps: int | None = None  # steps per mission (None: budget_km / the move, 50 on the paper's map)
+    origin: list[float] | None = None  # [lat, lon] of the mission cell (0, 0)'s centre (a north-up grid; or use georef)
 
     def __post_init__(self) -> None:
         _check(self.name in BENCHMARKS, "benchmark.name", self.name, _one_of(BENCHMARKS))
         _check(self.scenario in SCENARIOS, "benchmark.scenario", self.scenario, _one_of(SCENARIOS))
-        _check(self.max_steps >= 1, "benchmark.max_steps", self.max_steps, ">= 1")
+        _check(self.max_steps is None or self.max_steps >= 1, "benchmark.max_steps", self.max_steps, "null or >= 1")
         _check(self.zones is None or (len(self.zones) >= 1 and all(len(z) == 2 for z in self.zones)),
                "benchmark.zones", self.zones, "a list of [row, col] centres")
+        _check(self.water is None or self.water in (0, 1), "benchmark.water", self.water, "1 or 0 (the value that marks water)")
+        for key in ("zone_m", "budget_km", "move_m"):
+            _check(getattr(self, key) > 0, f"benchmark.{key}", getattr(self, key), "> 0")
+        cell = self.map_cell_m
+        ok = cell is None or (isinstance(cell, int | float) and cell > 0) or (
+            isinstance(cell, list | tuple) and len(cell) == 2 and all(isinstance(c, int | float) and c > 0 for c in cell))
+        _check(ok, "benchmark.map_cell_m", cell, "a cell size in metres > 0, or [along rows, along cols]")
+        _check(self.origin is None or self.georef is None, "benchmark.origin", self.origin,
+               "null when benchmark.georef is set (the georef gives the origin)")
         check_georeference(self.origin, self.cell_m, "benchmark.")
 
 
@@ -91,9 +118,11 @@ class RewardConfig:
 class GPConfig:
     """The local GPs' kernel and fit; the defaults are ``gp.KernelConfig``'s, read from there."""
 
-    lengthscale: float = _KERNEL.lengthscale  # initial RBF lengthscale (px)
-    lengthscale_min: float = _KERNEL.lengthscale_bounds[0]  # lengthscale bounds (px)
-    lengthscale_max: float = _KERNEL.lengthscale_bounds[1]
+    lengthscale_m: float = _KERNEL.lengthscale * REFERENCE_CELL_M  # initial RBF lengthscale (m; the paper's 10 px)
+    lengthscale_min_m: float = _KERNEL.lengthscale_bounds[0] * REFERENCE_CELL_M  # lengthscale bounds (m)
+    lengthscale_max_m: float = _KERNEL.lengthscale_bounds[1] * REFERENCE_CELL_M
+    spacing_m: float = _KERNEL.spacing * REFERENCE_CELL_M  # centroid spacing D (m); a GP's radius is sqrt(2) D / 2
+    offset_m: float = _KERNEL.offset * REFERENCE_CELL_M  # row and col of the first centroid (m from cell (0, 0))
     noise: float = _KERNEL.noise  # fixed observation noise variance
     grid: int = _KERNEL.grid  # log-spaced lengthscales tried at each fit (profile likelihood start)
     steps: int = _KERNEL.steps  # Adam steps per fit after the grid start
@@ -104,10 +133,12 @@ class GPConfig:
     def __post_init__(self) -> None:
         _check(self.backend in BACKENDS, "gp.backend", self.backend, _one_of(BACKENDS))
         _check(self.fusion in FUSIONS, "gp.fusion", self.fusion, _one_of(FUSIONS))
-        _check(0 < self.lengthscale_min < self.lengthscale_max, "gp.lengthscale_min/max",
-               (self.lengthscale_min, self.lengthscale_max), "0 < min < max")
-        _check(self.lengthscale_min <= self.lengthscale <= self.lengthscale_max, "gp.lengthscale",
-               self.lengthscale, "within the bounds")
+        _check(0 < self.lengthscale_min_m < self.lengthscale_max_m, "gp.lengthscale_min_m/max_m",
+               (self.lengthscale_min_m, self.lengthscale_max_m), "0 < min < max")
+        _check(self.lengthscale_min_m <= self.lengthscale_m <= self.lengthscale_max_m, "gp.lengthscale_m",
+               self.lengthscale_m, "within the bounds")
+        _check(self.spacing_m > 0, "gp.spacing_m", self.spacing_m, "> 0")
+        _check(self.offset_m >= 0, "gp.offset_m", self.offset_m, ">= 0")
         _check(self.noise > 0, "gp.noise", self.noise, "> 0")
         _check(self.grid >= 0, "gp.grid", self.grid, ">= 0")
         _check(self.steps >= 0, "gp.steps", self.steps, ">= 0")
@@ -238,6 +269,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         _check(isinstance(self.agents, int) and self.agents >= 1, "agents", self.agents, "an integer >= 1")
+        _check_seed(self.seed)
         _check(self.buffer_every >= 1, "buffer_every", self.buffer_every, ">= 1")
         _check_threads(self.threads)
         _check_device(self.device)
@@ -297,6 +329,7 @@ class EvalConfig:
             _check(p in PLANNERS, "planners", p, _one_of(PLANNERS))
         _check(self.episodes >= 1, "episodes", self.episodes, ">= 1")
         _check(self.num_envs >= 1, "num_envs", self.num_envs, ">= 1")
+        _check_seed(self.seed)
         _check_threads(self.threads)
         _check_device(self.device)
         _check(self.fusion is None or self.fusion in FUSIONS, "fusion", self.fusion, "null or " + _one_of(FUSIONS))
@@ -323,9 +356,12 @@ class GeoreferenceConfig:
 
     origin: list[float] | None = None  # [lat, lon] of cell (0, 0) (default: the policy's benchmark.origin)
     cell_m: float | None = None  # cell size in metres (default: the policy's benchmark.cell_m)
+    georef: str | None = None  # the map file's per-cell lat,lon grid (default: the policy's benchmark.georef)
 
     def __post_init__(self) -> None:
         check_georeference(self.origin, self.cell_m, "benchmark.")
+        _check(self.origin is None or self.georef is None, "benchmark.origin", self.origin,
+               "null when benchmark.georef is set")
 
 
 @dataclass
@@ -341,40 +377,6 @@ class PlanConfig:
     def __post_init__(self) -> None:
         _check(isinstance(self.steps, int) and self.steps >= 1, "steps", self.steps, "an integer >= 1")
         _check_device(self.device)
-
-
-def kernel_config(gp: GPConfig | dict):
-    """The GP kernel settings of a ``GPConfig`` (or its dict form, as saved in checkpoints)."""
-    g = gp if isinstance(gp, GPConfig) else GPConfig(**gp)
-    return KernelConfig(lengthscale=g.lengthscale, lengthscale_bounds=(g.lengthscale_min, g.lengthscale_max),
-                        noise=g.noise, grid=g.grid, steps=g.steps, lr=g.lr, backend=g.backend,
-                        fusion=g.fusion)
-
-
-def saved_env(saved: dict, num_envs: int, *, model: str = "local", lake=None, trail: int | None = None):
-    """The ``IPPEnv`` a checkpoint's saved config describes: its benchmark, scenario, fleet, map, GP and trail.
-
-    ``model="global"`` gives the same missions on EG-PSO's global GP (the saved GP settings are the local GPs');
-    ``lake`` reuses a map already built, ``trail`` overrides the saved observation trail (a table of several
-    checkpoints renders the longest).
-    """
-    from lgpmarl.env import IPPEnv
-    from lgpmarl.lake import make_lake
-
-    bench = saved["benchmark"]
-    return IPPEnv(bench["name"], scenario=bench["scenario"], agents=int(saved["agents"]), num_envs=num_envs,
-                  lake=lake if lake is not None else make_lake(bench["map"], zones=bench.get("zones")),
-                  max_steps=int(bench["max_steps"]), model=model,
-                  kernel=kernel_config(saved["gp"]) if model == "local" else None,
-                  trail=saved["observation"]["trail"] if trail is None else trail)
-
-
-def check_fleet(agents: int, lake) -> None:
-    """``agents`` must fit the map's deployment zones (9 distinct start cells each)."""
-    from lgpmarl.navigation import max_agents
-
-    _check(agents <= max_agents(lake), "agents", agents,
-           f"at most {max_agents(lake)} on this map ({lake.zones.shape[0]} deployment zones of 9 cells)")
 
 
 def resolve_device(name: str):

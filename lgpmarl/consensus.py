@@ -12,7 +12,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import Transform
 from torchrl.envs.utils import ExplorationType, exploration_type
 
-from lgpmarl.navigation import move_targets
+from lgpmarl.navigation import MOVES, move_targets
 
 VALUE_KEY = ("agents", "action_value")
 ACTION_KEY = ("agents", "action")
@@ -20,8 +20,9 @@ MASK_KEY = ("agents", "action_mask")
 POSITION_KEY = ("agents", "position")
 
 
-def safe_consensus(values: torch.Tensor, positions: torch.Tensor, water_mask: torch.Tensor) -> torch.Tensor:
-    """Censored joint action (B, N) from action values (B, N, 8).
+def safe_consensus(values: torch.Tensor, positions: torch.Tensor, water_mask: torch.Tensor,
+                   moves: torch.Tensor = MOVES) -> torch.Tensor:
+    """Censored joint action (B, N) from action values (B, N, 8); ``moves`` are the lake's (``lake.moves``).
 
     Agents decide in descending order of their max value; each takes its best move that stays on
     water and whose target no earlier agent claimed, then claims that target. Vectorised over
@@ -30,7 +31,7 @@ def safe_consensus(values: torch.Tensor, positions: torch.Tensor, water_mask: to
     """
     b, n, _ = values.shape
     order = values.amax(-1).argsort(dim=1, descending=True)  # (B, N)
-    targets = move_targets(positions)  # (B, N, 8, 2)
+    targets = move_targets(positions, moves)  # (B, N, 8, 2)
     rows = torch.arange(b, device=values.device)
     claimed = torch.zeros(b, n, 2, dtype=positions.dtype, device=values.device)
     action = torch.zeros(b, n, dtype=torch.long, device=values.device)
@@ -53,17 +54,20 @@ def safe_consensus(values: torch.Tensor, positions: torch.Tensor, water_mask: to
 class SafeConsensus(Transform):
     """Write ``("agents", "action")`` from ``("agents", "action_value")`` by safe consensus.
 
-    Reads the values, the fleet's positions and the per-agent water masks from the tensordict.
+    Reads the values, the fleet's positions and the per-agent water masks from the tensordict;
+    ``moves`` are the lake's (``lake.moves``; the default is the paper's grid).
     """
 
-    def __init__(self):
+    def __init__(self, moves: torch.Tensor = MOVES):
         super().__init__(in_keys=[VALUE_KEY, POSITION_KEY, MASK_KEY], out_keys=[ACTION_KEY])
+        self.moves = moves.cpu()
 
     def _call(self, tensordict: TensorDictBase) -> TensorDictBase:
         values = tensordict.get(VALUE_KEY)
         lead = values.shape[:-2]
         flat = lambda t: t.reshape(-1, *t.shape[len(lead):])  # noqa: E731  (missions, N, ...)
-        action = safe_consensus(flat(values), flat(tensordict.get(POSITION_KEY)), flat(tensordict.get(MASK_KEY)))
+        action = safe_consensus(flat(values), flat(tensordict.get(POSITION_KEY)), flat(tensordict.get(MASK_KEY)),
+                                self.moves)
         tensordict.set(ACTION_KEY, action.reshape(*lead, -1))
         return tensordict
 
@@ -113,11 +117,11 @@ class RandomValues(TensorDictModuleBase):
         return tensordict
 
 
-def random_fleet_policy(seed: int = 0):
+def random_fleet_policy(seed: int = 0, moves: torch.Tensor = MOVES):
     """The epsilon = 1 policy: uniform random action values for every agent, then SafeConsensus."""
     from tensordict.nn import TensorDictModule, TensorDictSequential
 
     zeros = TensorDictModule(lambda mask: torch.zeros(mask.shape, device=mask.device),
                              in_keys=[MASK_KEY], out_keys=[VALUE_KEY])
     return TensorDictSequential(zeros, RandomValues(1.0, 1.0, 1, torch.Generator().manual_seed(seed)),
-                                SafeConsensus())
+                                SafeConsensus(moves))

@@ -19,7 +19,7 @@ from lgpmarl.env import IPPEnv
 from lgpmarl.lake import Lake
 from lgpmarl.navigation import N_ACTIONS
 from lgpmarl.nets import DuelingQNet
-from lgpmarl.observation import FRAME_KEY, Renderer
+from lgpmarl.observation import FRAME_KEY, Renderer, gap_scale
 from lgpmarl.replay import FleetReplay
 
 
@@ -41,7 +41,7 @@ def make_fleet_policy(renderer: Renderer, net: DuelingQNet,
     Collector and rollouts carry the compact state.
     """
     q = TensorDictModule(net, in_keys=[FRAME_KEY], out_keys=[VALUE_KEY])
-    modules = [renderer, q] + ([exploration] if exploration is not None else []) + [SafeConsensus()]
+    modules = [renderer, q] + ([exploration] if exploration is not None else []) + [SafeConsensus(renderer.lake.moves)]
     return TensorDictSequential(*modules, selected_out_keys=[VALUE_KEY, ACTION_KEY])
 
 
@@ -90,7 +90,7 @@ def make_target_updater(loss: DQNLoss, algo: AlgoConfig) -> SoftUpdate:
 def make_replay(env: IPPEnv, algo: AlgoConfig, obs: ObservationConfig, seed: int = 0) -> FleetReplay:
     return FleetReplay(env.n_agents, algo.buffer_size, algo.batch_size, algo.alpha, algo.beta, algo.priority_eps,
                        device=env.device, seed=seed + 104729, n_steps=algo.n_steps, gamma=algo.gamma,
-                       trail=obs.trail, coverage=obs.coverage, budget=obs.budget)
+                       trail=obs.trail, coverage=obs.coverage, budget=obs.budget, gap_scale=gap_scale(env.lake))
 
 
 def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int) -> Collector:

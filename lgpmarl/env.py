@@ -16,9 +16,9 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from lgpmarl.fields import BENCHMARKS, SCENARIOS, make_fields
-from lgpmarl.gp import GLOBAL_KERNEL, GlobalGP, KernelConfig, LocalGPs
-from lgpmarl.gp.local import RADIUS
-from lgpmarl.lake import Lake, make_lake
+from lgpmarl.gp import GlobalGP, KernelConfig, LocalGPs, global_kernel
+from lgpmarl.gp.local import lake_kernel, lake_radius
+from lgpmarl.lake import REFERENCE_CELL_M, Lake, make_lake
 from lgpmarl.metrics import nsor
 from lgpmarl.navigation import (
     N_ACTIONS,
@@ -46,9 +46,10 @@ class IPPEnv(EnvBase):
         num_envs: number of missions B stepped at once.
         reward: "mu" (change of the mean) or "sigma" (change of the uncertainty).
         lake: the map (default: the 58x38 Ypacarai map).
-        max_steps: steps per mission (distance budget 100 px / 2 px per step).
+        max_steps: steps per mission (the paper's 29 km budget / 580 m per move = 50).
         max_collisions: end a mission after more than this many rejected moves (None: never).
-        kernel: GP kernel and fit settings (default: the paper's local or global GP kernel).
+        kernel: GP kernel and fit settings in the lake's cells (default: the paper's local or global GP
+            kernel, converted to the lake's cells).
         model: "local" (the method) or "global" (one GP per mission, the PSO baseline's).
         trail: past steps of the fleet's track kept in the state (``("agents", "track")`` holds
             the positions now and in the last ``trail`` steps), for policies that draw a trail.
@@ -97,16 +98,16 @@ class IPPEnv(EnvBase):
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.lake = (lake or make_lake()).to(device)
         if agents > max_agents(self.lake):
-            raise ValueError(f"agents must be <= {max_agents(self.lake)} (9 cells per deployment zone), got {agents}")
+            raise ValueError(f"agents must be <= {max_agents(self.lake)} (one per cell of each deployment zone), got {agents}")
         check_movable(self.lake)
         self.benchmark, self.scenario, self.n_agents, self.reward_kind = benchmark, scenario, agents, reward
         self.max_steps, self.max_collisions = max_steps, max_collisions
         self.model_kind, self.trail = model, trail
         b = num_envs
         if model == "local":
-            self.model = LocalGPs(self.lake, b, kernel or KernelConfig())
+            self.model = LocalGPs(self.lake, b, kernel or lake_kernel(self.lake))
         else:
-            self.model = GlobalGP(self.lake, b, kernel or GLOBAL_KERNEL)
+            self.model = GlobalGP(self.lake, b, kernel or global_kernel(self.lake))
         self.rng = torch.Generator()
         self._set_seed(seed)
         self.rng_at_reset = self.rng.get_state()
@@ -123,7 +124,11 @@ class IPPEnv(EnvBase):
         self._make_specs()
         # Distances between water cells: influence areas (within r of an agent) and sample gaps.
         self._distance = self.lake.distances()  # (n_water, n_water)
-        self._influence = self._distance <= RADIUS
+        reach = self.model.radius if model == "local" else lake_radius(self.lake)
+        self._influence = self._distance <= reach
+        # A reward sums |change| over cells: counted in the paper's 290 m pixels, so it means the same
+        # on any grid (1.0 on 58x38).
+        self._cell_area = (self.lake.cell_m / REFERENCE_CELL_M) ** 2
 
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
@@ -222,7 +227,7 @@ class IPPEnv(EnvBase):
         action = tensordict.get(("agents", "action")).long().reshape(self.batch_size[0], self.n_agents)
         old_mu, old_sigma = self.model.mu.clone(), self.model.sigma.clone()
         new_pos, valid = resolve_moves(self.lake, self.positions, action)
-        self.distance += torch.where(valid, move_lengths(action), 0.0)
+        self.distance += torch.where(valid, move_lengths(action, self.lake.moves), 0.0)
         self.collisions += (~valid).long()
         self.track = torch.cat((new_pos[:, :, None], self.track[:, :, :-1]), 2)
         self.steps += 1
@@ -243,7 +248,10 @@ class IPPEnv(EnvBase):
         return out
 
     def compute_reward(self, delta: torch.Tensor, positions: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-        """r_j = sum_{x in I_j} |delta(x)| / rho(x) - #(other agents within 2 px); -1 on a collision.
+        """r_j = sum_{x in I_j} |delta(x)| / rho(x) - #(other agents within one move); -1 on a collision.
+
+        The sum counts cells in the paper's pixels (times the cell's area in them), so a reward is
+        the same on a finer grid of the same lake.
 
         Args:
             delta: (B, n_water) absolute change of the model map.
@@ -253,16 +261,16 @@ class IPPEnv(EnvBase):
         cell = self.lake.cell_index[positions[..., 0], positions[..., 1]]  # (B, N)
         influence = self._influence[cell].float()  # (B, N, n_water)
         rho = influence.sum(1, keepdim=True).clamp_min(1.0)
-        gain = (influence * delta[:, None, :] / rho).sum(-1)
+        gain = (influence * delta[:, None, :] / rho).sum(-1) * self._cell_area
         dist = torch.cdist(positions.float(), positions.float())
-        close = (dist <= 2.0).sum(-1) - 1  # other agents within 2 px
+        close = (dist <= float(self.lake.step)).sum(-1) - 1  # other agents within one move (2 px on 58x38)
         reward = gain - close.float()
         return torch.where(valid, reward, -1.0)
 
     # ------------------------------------------------------------------ observations
     def _observe(self) -> TensorDict:
         b, n = self.batch_size[0], self.n_agents
-        targets = move_targets(self.positions)
+        targets = move_targets(self.positions, self.lake.moves)
         agents = TensorDict(
             action_mask=on_water(self.lake, targets),
             position=self.positions.clone(),
@@ -292,11 +300,18 @@ def make_env(
     device: str | torch.device = "cpu",
     seed: int = 0,
     map_name: str = "58x38",
+    cell_m: float | None = None,
     **kwargs,
 ) -> IPPEnv:
-    """Build a batched ``IPPEnv`` without Hydra, e.g. ``make_env("algae", agents=3, num_envs=16)``."""
+    """Build a batched ``IPPEnv`` without Hydra, e.g. ``make_env("algae", agents=3, num_envs=16)``.
+
+    The map goes through the config's builder (``build.mission_grid``): a file needs ``cell_m``.
+    ``kwargs`` go to ``IPPEnv`` (e.g. ``max_steps``, ``trail``, ``model``).
+    """
+    from lgpmarl.build import mission_grid
+
     return IPPEnv(benchmark=benchmark, agents=agents, num_envs=num_envs, reward=reward,
-                  lake=make_lake(map_name), device=device, seed=seed, **kwargs)
+                  lake=mission_grid({"map": map_name, "cell_m": cell_m}, device), device=device, seed=seed, **kwargs)
 
 
 __all__ = ["IPPEnv", "make_env", "REWARDS", "MODELS"]

@@ -222,7 +222,7 @@ def table_markdown(results: list[PlannerResult], title: str = "") -> str:
 
 
 def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake, title: str = "",
-                  cell_m: float | None = None) -> dict:
+                  cell_m: float | None = None, step: int | None = None) -> dict:
     """Write the CSV, summary.json, table.md, the Wilcoxon tests, the figures and mission.gif to ``out``."""
     from lgpmarl import plots
 
@@ -239,7 +239,8 @@ def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake,
             table += f"- vs {label}: p = {t['p_value']:.3g}\n"
     table += "\n" + error_bands_markdown(summ["planners"])
     (out / "table.md").write_text(table)
-    plots.error_vs_distance(results, out / "error_vs_distance.png", max_steps, title=title, cell_m=cell_m)
+    plots.error_vs_distance(results, out / "error_vs_distance.png", max_steps, title=title, cell_m=cell_m,
+                            step=lake.step if step is None else step)
     plots.final_error_boxes(results, out / "final_error_box.png", title=title)
     plots.paths_per_planner(results, lake, out / "paths.png", title)
     plots.local_gp_panels(results[0].example, lake, out / "local_gp.png", title)
@@ -293,10 +294,15 @@ def checkpoint_labels(paths: list[str]) -> dict[str, str]:
 
 def trained_differences(trained: dict, cfg) -> list[str]:
     """The settings (benchmark, scenario, map, budget) on which a checkpoint's config differs from the evaluation's."""
+    from lgpmarl.build import grid_cell_m, mission_steps, move_cells
+
     bench = trained.get("benchmark", {})
-    keys = ("name", "scenario", "map", "max_steps")
+    keys = ("name", "scenario", "map")
     ours = {k: getattr(cfg.benchmark, k) for k in keys}
     theirs = {k: bench.get(k) for k in keys}
+    if bench:  # the resolved units and budget, so a config in metres compares with a migrated one
+        for key, of in (("cell_m", grid_cell_m), ("move cells", move_cells), ("max_steps", mission_steps)):
+            ours[key], theirs[key] = of(cfg.benchmark), of(bench)
     return [f"{'benchmark' if k == 'name' else k} {theirs[k]!r} (evaluated on {ours[k]!r})" for k in ours if theirs[k] is not None and theirs[k] != ours[k]]
 
 
@@ -311,33 +317,31 @@ def evaluate(cfg) -> dict:
     import dataclasses
     import warnings
 
+    from lgpmarl import build
     from lgpmarl.checkpoint import load
-    from lgpmarl.config import check_fleet, kernel_config, resolve_device
+    from lgpmarl.config import GPConfig, resolve_device
     from lgpmarl.dqn import policy_from_state
-    from lgpmarl.gp import KernelConfig
-    from lgpmarl.lake import cell_size, make_lake
     from lgpmarl.planners import make_planner
 
     device = resolve_device(cfg.device)
-    lake = make_lake(cfg.benchmark.map, zones=cfg.benchmark.zones, device=device)
-    check_fleet(cfg.agents, lake)
+    lake = build.mission_grid(cfg.benchmark, device, verbose=True)
+    build.check_fleet(cfg.agents, lake)
     base_seed = TEST_SEED + SEED_STRIDE * cfg.seed
 
     states = {path: load(path, map_location=device) for path in (cfg.checkpoints if "dqn" in cfg.planners else [])}
     # Resolved settings, so an older checkpoint that lacks a key later given a default compares equal.
-    kernels = [kernel_config(s["config"]["gp"]) if s["config"].get("gp") else None for s in states.values()]
+    kernels = [build.kernel_config(s["config"]["gp"], lake) if s["config"].get("gp") else None for s in states.values()]
     if len(set(kernels)) > 1:
         warnings.warn(f"the checkpoints were trained with different GP settings {kernels}; the table uses the first's",
                       stacklevel=2)
     kernel = kernels[0] if kernels else None
     if cfg.fusion is not None:
-        kernel = dataclasses.replace(kernel or KernelConfig(), fusion=cfg.fusion)
+        kernel = dataclasses.replace(kernel or build.kernel_config(GPConfig(), lake), fusion=cfg.fusion)
     trail = max([s["config"]["observation"]["trail"] for s in states.values()], default=0)
 
     def env_for(model: str) -> IPPEnv:
-        return IPPEnv(benchmark=cfg.benchmark.name, scenario=cfg.benchmark.scenario, agents=cfg.agents, num_envs=min(cfg.num_envs, cfg.episodes),
-                      reward=cfg.reward.kind, lake=lake, max_steps=cfg.benchmark.max_steps, model=model,
-                      kernel=kernel if model == "local" else None, trail=trail, device=device, seed=base_seed)
+        return build.make_env(cfg, lake, num_envs=min(cfg.num_envs, cfg.episodes), seed=base_seed, model=model,
+                              kernel=kernel, trail=trail, device=device)
 
     local_env = env_for("local")
     policies = {}
@@ -360,7 +364,6 @@ def evaluate(cfg) -> dict:
     title = f"{cfg.benchmark.name} ({cfg.benchmark.scenario} scenario), {cfg.agents} agent(s), {cfg.episodes} missions"
     if kernel is not None and kernel.fusion != "paper":
         title += f", the local GPs' means fused '{kernel.fusion}'"
-    summ = write_outputs(results, Path(cfg.out), cfg.benchmark.max_steps, lake.to("cpu"), title,
-                         cell_size(cfg.benchmark.map, cfg.benchmark.cell_m))
+    summ = write_outputs(results, Path(cfg.out), local_env.max_steps, lake.to("cpu"), title, lake.cell_m)
     print((Path(cfg.out) / "table.md").read_text())
     return summ

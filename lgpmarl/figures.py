@@ -22,7 +22,8 @@ from pathlib import Path
 import torch
 
 from lgpmarl import policies
-from lgpmarl.config import EvalConfig, saved_env
+from lgpmarl.build import saved_env
+from lgpmarl.config import EvalConfig
 from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED, evaluate, run_missions, with_start
 from lgpmarl.grid import cell_benchmark
 from lgpmarl.metrics import CHECKPOINTS

@@ -17,6 +17,7 @@ import math
 from pathlib import Path
 
 from lgpmarl import policies
+from lgpmarl.build import mission_steps
 from lgpmarl.config import BenchmarkConfig, EvalConfig, apply_threads
 from lgpmarl.evaluation import evaluate
 from lgpmarl.metrics import CHECKPOINTS
@@ -51,7 +52,7 @@ def cell_benchmark(entries: dict[str, dict], bench: str, scenario: str) -> Bench
     setups = {(e["map"], e["max_steps"]) for e in entries.values()}
     if len(setups) > 1:
         raise ValueError(f"the {bench} policies {list(entries)} were trained on different maps or budgets: {setups}")
-    map_name, steps = setups.pop() if setups else (BenchmarkConfig.map, BenchmarkConfig.max_steps)
+    map_name, steps = setups.pop() if setups else (BenchmarkConfig.map, mission_steps(BenchmarkConfig()))
     return BenchmarkConfig(name=bench, scenario=scenario, map=map_name, max_steps=steps)
 
 

@@ -16,7 +16,7 @@ from lgpmarl.lake import Lake
 
 #: Fractions of the distance budget at which the paper reports its metrics.
 CHECKPOINTS = {"33%": 0.33, "66%": 0.66, "100%": 1.0}
-PEAK_WINDOW = 5
+PEAK_WINDOW = 5  # cells on the paper's grid (1.45 km); ``peak_window`` scales it to a lake's
 PEAK_PROMINENCE = 0.1
 METRIC_KEYS = ("sor", "nsor", "peak_error_mean", "peak_error_max", "sigma_mean")
 
@@ -31,16 +31,23 @@ def nsor(truth: torch.Tensor, mu: torch.Tensor) -> torch.Tensor:
     return sor(truth, mu) / truth.sum(-1).clamp_min(1e-12)
 
 
+def peak_window(lake: Lake) -> int:
+    """The peak neighbourhood's side in ``lake``'s cells: the paper's 5 x 5 px (1.45 km), odd."""
+    return 2 * max(1, round(PEAK_WINDOW // 2 * lake.ref_cells)) + 1
+
+
 def find_peaks(
-    lake: Lake, truth: torch.Tensor, window: int = PEAK_WINDOW, prominence: float = PEAK_PROMINENCE
+    lake: Lake, truth: torch.Tensor, window: int | None = None, prominence: float = PEAK_PROMINENCE
 ) -> torch.Tensor:
     """(B, n_water) bool: the peaks of each field.
 
     A water cell is a peak when it equals the maximum of its ``window`` x ``window`` neighbourhood
+    (default ``peak_window(lake)``)
     and that neighbourhood's max - min exceeds ``prominence``, both over the water cells of the
     neighbourhood only. A field without such a cell gets its global argmax as its only peak.
     """
     nav = lake.nav
+    window = peak_window(lake) if window is None else window
     pad = window // 2
     field = to_map(lake, truth.float())[:, None]  # (B, 1, H, W)
     hi = F.max_pool2d(torch.where(nav, field, -torch.inf), window, stride=1, padding=pad)

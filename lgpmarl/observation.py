@@ -12,19 +12,23 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from lgpmarl.gp.local import RADIUS
+from lgpmarl.gp.local import lake_radius
 from lgpmarl.lake import Lake
 
 VIEWS = ("centred", "map")
 #: The paper's channels: clip(mu), sigma, the other vehicles, the vehicle itself, the navigation map.
 PAPER_CHANNELS = 5
-#: The coverage channel: distance to the nearest sample / 2r (a local GP's reach), clipped to 1.
-GAP_SCALE = 2 * RADIUS
+#: The coverage channel: distance to the nearest sample / 2r (a local GP's reach), clipped to 1: ``gap_scale``.
 
 #: Keys of the compact state, as the env writes them (per mission at the root, per agent under "agents").
 MU_KEY, SIGMA_KEY, GAP_KEY, TRACK_KEY = "model_mu", "model_sigma", "sample_gap", ("agents", "track")
 BUDGET_KEY = "budget_left"  # (..., 1) fraction of the mission's steps still to go: 1 at the start, 0 at the end
 FRAME_KEY = ("agents", "observation")
+
+
+def gap_scale(lake: Lake) -> float:
+    """2r in ``lake``'s cells: the distance to the samples at which the coverage channel reads 1."""
+    return 2 * lake_radius(lake)
 
 
 def observation_shape(lake: Lake, view: str = "centred", coverage: bool = False,
@@ -95,7 +99,7 @@ def render(
     frame[:, 3].scatter_reduce_(1, flat(track[mission, observer]), fade.expand(me.shape[0], -1), "amax")
     frame[:, 4].scatter_(1, water, 1.0)
     if gap is not None:
-        frame[:, 5].scatter_(1, water, (gap[mission].float() / GAP_SCALE).clamp(0, 1))
+        frame[:, 5].scatter_(1, water, (gap[mission].float() / gap_scale(lake)).clamp(0, 1))
     if budget is not None:
         frame[:, -1].scatter_(1, water, budget[mission].float().clamp(0, 1)[:, None].expand_as(water))
     shape = (m, n) if agent is None else (m,)
@@ -162,4 +166,4 @@ class Renderer(TensorDictModuleBase):
                 + (", reuse=True" if self.reuse else ""))
 
 
-__all__ = ["VIEWS", "PAPER_CHANNELS", "GAP_SCALE", "BUDGET_KEY", "Renderer", "observation_shape", "render"]
+__all__ = ["VIEWS", "PAPER_CHANNELS", "gap_scale", "BUDGET_KEY", "Renderer", "observation_shape", "render"]

@@ -28,40 +28,16 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from lgpmarl import checkpoint
 from lgpmarl.consensus import ACTION_KEY, VALUE_KEY
 from lgpmarl.gp import LocalGPs, to_map
-from lgpmarl.lake import Lake, cell_size, make_lake
-from lgpmarl.navigation import MOVES, max_agents, move_targets, on_water, resolve_moves
+from lgpmarl.lake import Lake
+from lgpmarl.maps import M_PER_DEG, Georeference, MapError  # noqa: F401  (Georeference: re-exported)
+from lgpmarl.navigation import max_agents, move_targets, on_water, resolve_moves
 
 #: Compass names of the 8 moves, in action order (rows grow southwards).
 MOVE_NAMES = ("S", "SE", "E", "NE", "N", "NW", "W", "SW")
-#: Metres per degree of latitude (mean WGS84 value); a degree of longitude is this times cos(lat).
-M_PER_DEG = 111_320.0
 
 
 class LogError(ValueError):
     """A measurement log that cannot describe a fleet on this map; the message names the row."""
-
-
-@dataclass(frozen=True)
-class Georeference:
-    """Cell (0, 0)'s centre at ``origin`` (lat, lon); cells of ``cell_m`` metres, rows to the south, cols to the east."""
-
-    origin: tuple[float, float]
-    cell_m: float
-
-    def to_cells(self, lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
-        """(K, 2) nearest (row, col) of points given in degrees (equirectangular: a lake is small)."""
-        lat0, lon0 = self.origin
-        row = (lat0 - lat) * M_PER_DEG / self.cell_m
-        col = (lon - lon0) * M_PER_DEG * math.cos(math.radians(lat0)) / self.cell_m
-        return np.stack((np.rint(row), np.rint(col)), -1).astype(np.int64)
-
-    def to_latlon(self, cells: np.ndarray) -> np.ndarray:
-        """(..., 2) (lat, lon) in degrees of the centres of ``cells`` (..., 2)."""
-        lat0, lon0 = self.origin
-        cells = np.asarray(cells, dtype=np.float64)
-        lat = lat0 - cells[..., 0] * self.cell_m / M_PER_DEG
-        lon = lon0 + cells[..., 1] * self.cell_m / (M_PER_DEG * math.cos(math.radians(lat0)))
-        return np.stack((lat, lon), -1)
 
 
 @dataclass
@@ -80,10 +56,10 @@ class PolicyState:
 
     def new_model(self) -> LocalGPs:
         """An empty model of one mission with the GP settings the policy was trained with."""
-        from lgpmarl.config import kernel_config
+        from lgpmarl.build import kernel_config
 
         gp = self.config.get("gp")
-        return LocalGPs(self.lake, 1, kernel_config(gp)) if gp else LocalGPs(self.lake, 1)
+        return LocalGPs(self.lake, 1, kernel_config(gp, self.lake)) if gp else LocalGPs(self.lake, 1)
 
 
 def load_planner(path: str | Path, device: torch.device | str = "cpu") -> PolicyState:
@@ -96,7 +72,9 @@ def load_planner(path: str | Path, device: torch.device | str = "cpu") -> Policy
     state = checkpoint.load(path, map_location=device)
     cfg = state["config"]
     bench = cfg.get("benchmark", {})
-    lake = make_lake(bench.get("map", "58x38"), zones=bench.get("zones"), device=device)
+    from lgpmarl.build import mission_grid
+
+    lake = mission_grid(bench or {"map": "58x38"}, device)
     trail = int(cfg["observation"]["trail"])
     if cfg["observation"].get("budget"):
         raise checkpoint.CheckpointError(
@@ -142,7 +120,7 @@ def read_log(source: str | Path, lake: Lake, geo: Georeference | None = None, ma
     """Read and check a measurement log (see the module doc); errors name the offending row.
 
     Refused: a missing column, a non-numeric or non-finite entry, two rows for one vehicle and
-    step, a vehicle off the map or on land, a move longer than one move (2 cells) per step, a
+    step, a vehicle off the map or on land, a shift that is not one of the lake's moves per step, a
     vehicle that does not report at the last step, more vehicles than ``max_vehicles``.
     """
     path = Path(source)
@@ -160,7 +138,7 @@ def read_log(source: str | Path, lake: Lake, geo: Georeference | None = None, ma
                        f"(or lat,lon in place of row,col on a georeferenced map)")
     if where == "lat,lon" and geo is None:
         raise LogError(f"{path} gives lat,lon but the map has no georeference: set benchmark.origin=[lat,lon] "
-                       f"of cell (0, 0) and benchmark.cell_m")
+                       f"of cell (0, 0) or benchmark.georef=<lat,lon grid file>")
     if not rows:
         raise LogError(f"{path}: the log has no measurement")
     table = np.zeros((len(rows), 5))
@@ -189,21 +167,26 @@ def read_log(source: str | Path, lake: Lake, geo: Georeference | None = None, ma
     return _fleet_log(path, step, vehicle, cells, table[:, 4], lake, max_vehicles)
 
 
+def _cell(cell: np.ndarray) -> str:
+    """``(19, 18)``: a cell or shift as plain integers."""
+    return f"({int(cell[0])}, {int(cell[1])})"
+
+
 def _fleet_log(path: Path, step: np.ndarray, vehicle: np.ndarray, cells: np.ndarray, values: np.ndarray,
                lake: Lake, max_vehicles: int | None) -> FleetLog:
-    line = lambda i: f"{path} line {i + 2} (step {step[i]}, vehicle {vehicle[i]})"  # noqa: E731
+    line = lambda i: f"{path} line {i + 2} (step {int(step[i])}, vehicle {int(vehicle[i])})"  # noqa: E731
     ids, v_of = np.unique(vehicle, return_inverse=True)
     limit = max_vehicles if max_vehicles is not None else max_agents(lake)
     if len(ids) > limit:
         raise LogError(f"{path}: {len(ids)} vehicles; the policy drives at most {limit} on this map "
-                       f"(9 per deployment zone, as in training)")
+                       f"(one per start cell of its deployment zones, as in training)")
     h, w = lake.shape
     nav = lake.nav.cpu().numpy()
     for i, (r, c) in enumerate(cells):
         if not (0 <= r < h and 0 <= c < w):
-            raise LogError(f"{line(i)}: cell ({r}, {c}) is outside the {h}x{w} map")
+            raise LogError(f"{line(i)}: cell ({int(r)}, {int(c)}) is outside the {h}x{w} map")
         if not nav[r, c]:
-            raise LogError(f"{line(i)}: cell ({r}, {c}) is on land")
+            raise LogError(f"{line(i)}: cell ({int(r)}, {int(c)}) is on land")
     steps, t_of = np.unique(step, return_inverse=True)
     t, n = len(steps), len(ids)
     seen = np.full((t, n), -1)
@@ -220,12 +203,16 @@ def _fleet_log(path: Path, step: np.ndarray, vehicle: np.ndarray, cells: np.ndar
     for v in range(n):
         rows = seen[:, v]
         known = np.nonzero(rows >= 0)[0]
-        for a, b in zip(known[:-1], known[1:], strict=True):  # a move is at most 2 cells per step
+        k = lake.step
+        for a, b in zip(known[:-1], known[1:], strict=True):  # each step is one move of k cells along each axis, or none
             ia, ib = rows[a], rows[b]
-            jump = np.abs(cells[ib] - cells[ia]).max()
-            if jump > 2 * (steps[b] - steps[a]):
-                raise LogError(f"{line(ib)}: moved from {tuple(cells[ia])} at step {steps[a]} to {tuple(cells[ib])}, "
-                               f"{jump} cells, more than one move (2 cells) per step")
+            shift = cells[ib] - cells[ia]
+            jump, gap = int(np.abs(shift).max()), int(steps[b] - steps[a])
+            if jump > k * gap or (shift % k).any():
+                where = f"from {_cell(cells[ia])} at step {steps[a]} to {_cell(cells[ib])}"
+                raise LogError(f"{line(ib)}: moved {where}: a step is one move of {k} cells along each axis "
+                               f"({lake.step * lake.cell_m:g} m) or none, so {gap} step(s) cannot shift it by "
+                               f"{_cell(shift)}")
         # Before its first report a vehicle stands where it first reported; after, it stays until it reports again.
         last = rows[known[0]]
         for k in range(t):
@@ -288,7 +275,7 @@ class FleetModel:
         positions = track[:, :, 0]
         n = positions.shape[1]
         agents = TensorDict(position=positions.clone(), track=track.clone(),
-                            action_mask=on_water(self.lake, move_targets(positions)), batch_size=(1, n))
+                            action_mask=on_water(self.lake, move_targets(positions, self.lake.moves)), batch_size=(1, n))
         return TensorDict(agents=agents, model_mu=self.model.mu.clone(), model_sigma=self.model.sigma.clone(),
                           sample_gap=self.gap.clone(), batch_size=(1,))
 
@@ -342,10 +329,10 @@ def plan_moves(policy: PolicyState, log: FleetLog, steps: int = 1, geo: Georefer
             entry["latlon"] = geo.to_latlon(now[v].numpy()).round(7).tolist()
             entry["next_latlon"] = geo.to_latlon(np.array(entry["next"])).round(7).tolist()
         vehicles.append(entry)
-    cell_m = geo.cell_m if geo is not None else cell_size(policy.map_name, policy.config["benchmark"].get("cell_m"))
+    cell_m = policy.lake.cell_m
     return {
         "policy": policy.path, "map": policy.map_name, "step": int(log.steps[-1]), "samples": log.n_samples,
-        "planned_steps": steps, "cell_m": cell_m, "moves": {name: MOVES[a].tolist() for a, name in enumerate(MOVE_NAMES)},
+        "planned_steps": steps, "cell_m": cell_m, "moves": {name: policy.lake.moves[a].tolist() for a, name in enumerate(MOVE_NAMES)},
         "vehicles": vehicles, "_fleet": fleet, "_moves": moves,
     }
 
@@ -406,6 +393,26 @@ def write_replay(rows: list[dict], out: str | Path) -> Path:
     return path
 
 
+def plan_georeference(policy: PolicyState, given) -> Georeference | None:
+    """The georeference of the policy's mission grid: plan.py's ``benchmark.georef`` / ``origin`` (with its
+    ``cell_m``, which must be the grid's), else the policy's own."""
+    from lgpmarl.build import georeference
+
+    if given.cell_m is not None and abs(given.cell_m - policy.lake.cell_m) > 1e-6 * policy.lake.cell_m:
+        raise LogError(f"benchmark.cell_m = {given.cell_m:g} m, but the policy's mission grid has cells of "
+                       f"{policy.lake.cell_m:g} m: omit benchmark.cell_m, or fly a policy trained on that grid")
+    bench = dict(policy.config.get("benchmark") or {"map": "58x38"})
+    if given.georef or given.origin is not None:
+        bench.update(georef=given.georef, origin=given.origin)
+    try:
+        return georeference(bench)
+    except Exception as err:  # a georef file the policy names that is not on this machine
+        if isinstance(err, MapError) and not given.georef and bench.get("georef"):
+            raise LogError(f"the policy's georeference {bench['georef']!r} cannot be read ({err}): give "
+                           "benchmark.georef=<file> or benchmark.origin=[lat,lon]") from None
+        raise
+
+
 def run(cfg) -> str:
     """``plan.py``: plan (or replay) from ``cfg`` (a ``config.PlanConfig``); returns a one-line summary."""
     import time
@@ -414,13 +421,7 @@ def run(cfg) -> str:
 
     start = time.perf_counter()
     policy = load_planner(cfg.policy, resolve_device(cfg.device))
-    bench = policy.config.get("benchmark", {})
-    origin = cfg.benchmark.origin or bench.get("origin")
-    cell_m = cell_size(policy.map_name, cfg.benchmark.cell_m or bench.get("cell_m"))
-    if origin is not None and cell_m is None:
-        raise LogError(f"benchmark.origin is set but the cell size of map {policy.map_name!r} is unknown: "
-                       f"set benchmark.cell_m (metres)")
-    geo = Georeference(tuple(origin), float(cell_m)) if origin is not None else None
+    geo = plan_georeference(policy, cfg.benchmark)
     log = read_log(cfg.samples, policy.lake, geo)
     if cfg.replay:
         rows = replay(policy, log)
@@ -440,15 +441,15 @@ def simulated_log(policy_path: str | Path, out: str | Path, steps: int = 20, see
 
     The mission is held-out mission ``seed`` of evaluation (``evaluate.py seed=0``'s first mission by default).
     """
+    from lgpmarl import build
     from lgpmarl.dqn import policy_from_state
-    from lgpmarl.env import IPPEnv
     from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED, run_missions
 
     planner = load_planner(policy_path)
     cfg = planner.config
-    bench = cfg["benchmark"]
-    env = IPPEnv(benchmark or bench["name"], scenario=bench["scenario"], agents=agents or cfg["agents"], num_envs=1,
-                 lake=planner.lake, max_steps=steps, kernel=planner.new_model().kernel, trail=planner.trail)
+    bench = {**cfg["benchmark"], "name": benchmark or cfg["benchmark"]["name"], "max_steps": steps}
+    env = build.make_env({**cfg, "benchmark": bench, "agents": agents or cfg["agents"]}, planner.lake, num_envs=1,
+                         seed=0, trail=planner.trail)
     policy, _ = policy_from_state(checkpoint.load(planner.path), env)
     cells, values = mission_log(run_missions(env, policy, TEST_SEED + SEED_STRIDE * seed).td)
     return write_log(out, cells, values)

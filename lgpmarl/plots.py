@@ -35,7 +35,7 @@ def mission_figure(field: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor, p
 
 
 def error_vs_distance(results, path, max_steps: int, metric: str = "nsor", title: str = "",
-                      cell_m: float | None = None) -> None:
+                      cell_m: float | None = None, step: int = 2) -> None:
     """Mean error against the fraction of the distance budget, with the interquartile band per planner.
 
     Quartiles, not mean +- std: a few missions where a model diverges (EG-PSO's global GP can end
@@ -51,10 +51,10 @@ def error_vs_distance(results, path, max_steps: int, metric: str = "nsor", title
     if title:
         ax.set_title(title, fontsize=9)
     ax.set_xlabel("distance budget spent (%)")
-    if cell_m is not None:  # a step is a 2-cell move: the budget in km on top
-        km = 2 * max_steps * cell_m / 1000 / 100
+    if cell_m is not None:  # a step is a move of ``step`` cells: the budget in km on top
+        km = step * max_steps * cell_m / 1000 / 100
         top = ax.secondary_xaxis("top", functions=(lambda p: p * km, lambda d: d / km))
-        top.set_xlabel("nominal distance per vehicle (km, 2 cells per step)", fontsize=8)
+        top.set_xlabel(f"nominal distance per vehicle (km, {step} cells per step)", fontsize=8)
     ax.set_ylabel("nSoR" if metric == "nsor" else metric)
     ax.grid(alpha=0.3)
     ax.legend()
@@ -110,12 +110,14 @@ def paths_per_planner(results, lake, path, title: str = "") -> None:
 def local_gp_panels(example: dict, lake, path, title: str = "") -> None:
     """The local GPs' zones over the ground truth, and the fused mean and sigma of one mission."""
     from lgpmarl.gp import to_map
-    from lgpmarl.gp.local import RADIUS, centroid_grid
+    from lgpmarl.gp.local import OFFSET_M, SPACING_M, centroid_grid, lake_radius
+    from lgpmarl.lake import cells
 
     fig, axes = plt.subplots(1, 3, figsize=(9, 4.2))
     axes[0].imshow(_masked(example["field"], lake.nav), cmap="viridis", vmin=0, vmax=1)
-    for c in centroid_grid(lake.to("cpu")).numpy():
-        axes[0].add_patch(plt.Circle((c[1], c[0]), RADIUS, fill=False, color="w", lw=0.8))
+    spacing, offset, reach = cells(SPACING_M, lake.cell_m), cells(OFFSET_M, lake.cell_m, 0), lake_radius(lake)
+    for c in centroid_grid(lake.to("cpu"), spacing, offset).numpy():
+        axes[0].add_patch(plt.Circle((c[1], c[0]), reach, fill=False, color="w", lw=0.8))
         axes[0].plot(c[1], c[0], "+", color="w", ms=4)
     mu = to_map(lake, example["mu"][None].to(lake.device))[0]
     sigma = to_map(lake, example["sigma"][None].to(lake.device))[0]

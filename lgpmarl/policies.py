@@ -25,6 +25,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from lgpmarl import checkpoint, config
+from lgpmarl.build import mission_steps
 from lgpmarl.dqn import code_commit
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,7 +46,7 @@ def describe(cfg: dict) -> dict[str, Any]:
     bench = cfg["benchmark"]
     return {"benchmark": bench["name"], "scenario": bench["scenario"], "agents": int(cfg["agents"]),
             "reward": cfg["reward"]["kind"], "seed": int(cfg["seed"]), "map": bench["map"],
-            "max_steps": int(bench["max_steps"])}
+            "max_steps": mission_steps(bench)}
 
 
 def _flat(tree: dict, prefix: str = "") -> dict[str, Any]:

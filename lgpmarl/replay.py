@@ -20,7 +20,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictPrioritizedReplayBuffer
 from torchrl.envs import Transform
 
-from lgpmarl.observation import BUDGET_KEY, GAP_KEY, GAP_SCALE, MU_KEY, SIGMA_KEY, TRACK_KEY
+from lgpmarl.gp.local import RADIUS
+from lgpmarl.observation import BUDGET_KEY, GAP_KEY, MU_KEY, SIGMA_KEY, TRACK_KEY
 
 QUANT = 255.0
 
@@ -58,6 +59,9 @@ def n_step_returns(reward: torch.Tensor, done: torch.Tensor, n: int, gamma: floa
     return ret, last, last - t + 1
 
 
+PAPER_GAP = 2 * RADIUS  # the coverage channel's range on the paper's grid (``observation.gap_scale``)
+
+
 class JoinMissionState(Transform):
     """Replay-buffer transform: each sampled transition gains its mission-step's state (and the next).
 
@@ -65,9 +69,9 @@ class JoinMissionState(Transform):
     (N, L+1, 2)) and ``agent`` at the root and under ``next``: what ``Renderer(observer="agent")`` reads.
     """
 
-    def __init__(self, missions: ReplayBuffer, coverage: bool = False, budget: bool = False):
+    def __init__(self, missions: ReplayBuffer, coverage: bool = False, budget: bool = False, gap_scale: float = PAPER_GAP):
         super().__init__(in_keys=["slot", "agent"], out_keys=[MU_KEY, SIGMA_KEY, "track"])
-        self.missions, self.coverage, self.budget = missions, coverage, budget
+        self.missions, self.coverage, self.budget, self.gap_scale = missions, coverage, budget, gap_scale
 
     def _call(self, td: TensorDictBase) -> TensorDictBase:
         shared = self.missions.storage[td.get("slot").cpu()].to(td.device)
@@ -77,7 +81,7 @@ class JoinMissionState(Transform):
             td.set((*prefix, SIGMA_KEY), dequantise(shared.get((*prefix, "sigma"))))
             td.set((*prefix, "track"), shared.get((*prefix, "track")).long())
             if self.coverage:
-                td.set((*prefix, GAP_KEY), dequantise(shared.get((*prefix, "gap"))) * GAP_SCALE)
+                td.set((*prefix, GAP_KEY), dequantise(shared.get((*prefix, "gap"))) * self.gap_scale)
             if self.budget:
                 td.set((*prefix, BUDGET_KEY), dequantise(shared.get((*prefix, "budget"))))
             td.set((*prefix, "agent"), agent)
@@ -99,22 +103,24 @@ class FleetReplay:
         trail, coverage, budget: what the policy's renderer reads: the last ``trail`` steps of the
             track, (``coverage``) the distance to the samples and (``budget``) the budget left; only
             that is stored.
+        gap_scale: the distance to the samples at which the coverage channel saturates (its stored
+            range), ``observation.gap_scale(lake)``.
         n_steps, gamma: transitions are stored with n-step returns; the loss discounts its
             bootstrap by gamma ** ``steps_to_next_obs``.
     """
 
     def __init__(self, agents: int, capacity: int, batch_size: int, alpha: float, beta: float, eps: float,
                  device: torch.device | str = "cpu", seed: int = 0, n_steps: int = 1, gamma: float = 0.99,
-                 trail: int = 0, coverage: bool = False, budget: bool = False):
+                 trail: int = 0, coverage: bool = False, budget: bool = False, gap_scale: float = PAPER_GAP):
         self.agents, self.n_steps, self.gamma, self.trail, self.coverage = agents, n_steps, gamma, trail, coverage
-        self.budget = budget
+        self.budget, self.gap_scale = budget, gap_scale
         # A dedicated generator: its state is checkpointed, so a resumed run samples the same batches.
         self.generator = torch.Generator().manual_seed(seed)
         self.missions = ReplayBuffer(storage=LazyTensorStorage(math.ceil(capacity / agents), device="cpu"))
         self.buffer = TensorDictPrioritizedReplayBuffer(
             alpha=alpha, beta=beta, eps=eps, priority_key="td_error",
             storage=LazyTensorStorage(capacity, device="cpu"), batch_size=batch_size,
-            transform=JoinMissionState(self.missions, coverage, budget), generator=self.generator,
+            transform=JoinMissionState(self.missions, coverage, budget, gap_scale), generator=self.generator,
         )
         self.device = torch.device(device)
 
@@ -158,7 +164,7 @@ class FleetReplay:
         shared = dict(mu=quantise(td.get(MU_KEY)), sigma=quantise(td.get(SIGMA_KEY)),
                       track=td.get(TRACK_KEY)[..., : self.trail + 1, :].to(torch.int16))
         if self.coverage:  # only the clipped range of the distance to the samples reaches the network
-            shared["gap"] = quantise(td.get(GAP_KEY) / GAP_SCALE)
+            shared["gap"] = quantise(td.get(GAP_KEY) / self.gap_scale)
         if self.budget:  # k / max_steps, to 1/255
             shared["budget"] = quantise(td.get(BUDGET_KEY))
         return shared

@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from lgpmarl.build import kernel_config, mission_grid, saved_env
 from lgpmarl.checkpoint import load
-from lgpmarl.config import kernel_config, saved_env
 from lgpmarl.dqn import policy_from_state
 from lgpmarl.evaluation import (
     PLANNER_LABELS,
@@ -44,7 +44,6 @@ from lgpmarl.evaluation import (
 )
 from lgpmarl.gp import GlobalGP, LocalGPs
 from lgpmarl.gp.core import FUSIONS
-from lgpmarl.lake import make_lake
 from lgpmarl.metrics import CHECKPOINTS, nsor
 from lgpmarl.planners import make_planner
 
@@ -92,8 +91,8 @@ def fly(states: dict, planners: list[str], episodes: int, seed: int, batch: int,
              for s in states.values()}
     if len(cells) > 1:
         raise ValueError(f"the checkpoints were trained on different benchmarks {sorted(cells)}; give one cell's policies")
-    lake = make_lake(bench["map"], zones=bench.get("zones"))
-    kernel = kernel_config(first["gp"])
+    lake = mission_grid(bench)
+    kernel = kernel_config(first["gp"], lake)
     trail = max(s["config"]["observation"]["trail"] for s in states.values())
     b = min(batch, episodes)
 

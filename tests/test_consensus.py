@@ -74,5 +74,5 @@ def test_map_with_a_trapped_water_cell_is_refused():
     big = np.zeros((grid.shape[0] + 9, grid.shape[1]))
     big[: grid.shape[0]] = grid
     big[grid.shape[0]:, :9] = trapped
-    with pytest.raises(ValueError, match="no 2-px move"):
+    with pytest.raises(ValueError, match="no 2-cell move"):
         IPPEnv(lake=make_lake(big))

@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 import torch
 
+from lgpmarl.build import mission_grid
 from lgpmarl.fields import BENCHMARKS, SCENARIOS, make_fields
 from lgpmarl.fields.paper import shore_correction
-from lgpmarl.lake import make_lake
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 B = 6
@@ -77,7 +77,7 @@ def test_generator_is_advanced(lake, benchmark, scenario):
 
 def test_other_map(benchmark, scenario):
     """The generators work on the fine map too."""
-    big = make_lake("150x121")
+    big = mission_grid({"map": "150x121"})
     f = make_fields(benchmark, big, 2, seed=0, scenario=scenario)
     assert f.shape == (2, 150, 121)
     assert torch.all(f[:, ~big.nav] == 0)

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from lgpmarl.lake import MapError, make_lake, read_map, validate_map
+from lgpmarl.build import mission_grid
+from lgpmarl.lake import MapError, make_lake, read_map
+from lgpmarl.maps import to_mask
 
 
 def test_shipped_58x38(lake):
@@ -22,11 +24,11 @@ def test_shipped_58x38(lake):
 
 
 def test_shipped_150x121():
-    """The fine map loads with its rescaled zones on the water."""
-    big = make_lake("150x121")
-    assert big.shape == (150, 121)
-    assert big.n_water == 6636
-    assert big.zones.shape == (3, 9, 2)
+    """The fine map is the same lake in cells of 102.4 m: moves of 6 cells, zones of 9 x 9 cells on water."""
+    big = mission_grid({"map": "150x121"})
+    assert big.shape == (150, 121) and big.cell_m == 102.4 and big.step == 6
+    assert 6500 < big.n_water <= 6636  # a few shore cells without a 6-cell move onto water are dropped
+    assert big.zones.shape == (3, 81, 2)
     assert big.nav[big.zones[..., 0], big.zones[..., 1]].all()
 
 
@@ -46,8 +48,9 @@ def test_array_and_file_sources_agree(lake, tmp_path):
     grid = lake.nav.numpy().astype(int)
     path = tmp_path / "map.txt"
     np.savetxt(path, grid, fmt="%d")
+    zones = lake.zones[:, 4].tolist()
     for source in (grid, path, str(path)):
-        other = make_lake(source)
+        other = make_lake(source, zones=zones)
         assert torch.equal(other.nav, lake.nav)
         assert torch.equal(other.zones, lake.zones)
 
@@ -69,7 +72,7 @@ def test_custom_zone():
     "grid, match",
     [
         (np.ones((4, 4, 2)), "2-D"),
-        (np.where(_small_map() > 0, 2.0, 0.0), r"0 \(land\) or 1 \(water\); found 2"),
+        (np.where(_small_map() > 0, 2.0, 0.0), r"values must be 0 or 1; found 2 at line 2, column 2"),
         (np.zeros((6, 6)), "no water"),
         (np.ones((2, 6)), "too small"),
     ],
@@ -80,7 +83,7 @@ def test_bad_arrays(grid, match):
     with pytest.raises(MapError, match=match):
         make_lake(grid, zones=((2, 2),))
     with pytest.raises(MapError, match=match):
-        validate_map(torch.as_tensor(grid))
+        to_mask(grid, "array", 1)
 
 
 def test_map_error_is_value_error():
@@ -110,14 +113,14 @@ def test_ragged_file(tmp_path):
     """Rows of different lengths are reported with the file name and the widths."""
     path = tmp_path / "ragged.txt"
     path.write_text("0 0 0 0\n0 1 1 0\n0 1 1\n0 0 0 0\n")
-    with pytest.raises(MapError, match=r"ragged\.txt: rows have different lengths \[3, 4\]"):
+    with pytest.raises(MapError, match=r"ragged\.txt line 3: 3 values where line 1 has 4"):
         read_map(path)
 
 
 def test_non_numeric_file(tmp_path):
     path = tmp_path / "letters.txt"
     path.write_text("0 0 0 0\n0 1 x 0\n0 1 1 0\n0 0 0 0\n")
-    with pytest.raises(MapError, match=r"letters\.txt: non-numeric entry"):
+    with pytest.raises(MapError, match=r"letters\.txt line 2, column 3: 'x' is not a number"):
         make_lake(path)
 
 
@@ -125,7 +128,7 @@ def test_bad_value_in_file(tmp_path):
     """A value other than 0/1 in a file is reported with its position."""
     path = tmp_path / "two.txt"
     path.write_text("0 0 0 0\n0 1 2 0\n0 1 1 0\n0 0 0 0\n")
-    with pytest.raises(MapError, match=r"found 2\.0 at \(1, 2\)"):
+    with pytest.raises(MapError, match=r"found 2 at line 2, column 3"):
         read_map(path)
 
 
@@ -144,9 +147,10 @@ def test_missing_file(tmp_path):
         make_lake("100x100")
 
 
-@pytest.mark.parametrize("delimiter", [",", " ", "\t", ", "])
+@pytest.mark.parametrize("delimiter", [",", " ", "\t", ", ", ";", "; "])
 def test_text_maps_with_any_separator(lake, tmp_path, delimiter):
-    """A 0/1 grid written with commas (the usual CSV), spaces or tabs reads the same."""
+    """A 0/1 grid written with commas (the usual CSV), semicolons (spreadsheets in many locales),
+    spaces or tabs reads the same."""
     path = tmp_path / "map.csv"
     np.savetxt(path, lake.nav.numpy().astype(int), fmt="%d", delimiter=delimiter)
     assert np.array_equal(read_map(path), lake.nav.numpy())
@@ -176,7 +180,9 @@ def test_zones_from_config_lists():
     grid = _small_map(30, 40)
     lake = make_lake(grid, zones=[[5, 5], [20, 30]])
     assert lake.zones[:, 4].tolist() == [[5, 5], [20, 30]]
-    with pytest.raises(MapError, match="benchmark.zones"):
+    with pytest.raises(MapError, match=r"e\.g\. benchmark\.zones=\[\[(\d+),(\d+)\]\]") as err:
         make_lake(grid, zones=[[0, 0]])
+    hint = [int(v) for v in err.value.args[0].split("[[")[1].split("]]")[0].split(",")]
+    assert make_lake(grid, zones=[hint]).zones.shape == (1, 9, 2)  # the hint is a valid zone
     with pytest.raises(MapError, match=r"centre \[row, col\]"):
         make_lake(grid, zones=[[5, 5, 5]])

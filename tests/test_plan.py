@@ -13,7 +13,8 @@ import pytest
 import torch
 
 from lgpmarl import checkpoint, planning
-from lgpmarl.config import ModelConfig, ObservationConfig, kernel_config
+from lgpmarl.build import kernel_config, mission_grid, mission_steps
+from lgpmarl.config import ModelConfig, ObservationConfig
 from lgpmarl.dqn import make_qnet, make_renderer, policy_from_state
 from lgpmarl.env import IPPEnv
 from lgpmarl.evaluation import run_missions
@@ -40,7 +41,7 @@ def pond_policy(tmp_path: Path) -> Path:
     state = checkpoint.load(SHIPPED)
     cfg = copy.deepcopy(state["config"])
     path, zones = pond(tmp_path)
-    cfg["benchmark"].update(map=str(path), zones=zones)
+    cfg["benchmark"].update(map=str(path), zones=zones, cell_m=290.0)
     renderer = make_renderer(make_lake(path, zones), ObservationConfig(**cfg["observation"]))
     torch.manual_seed(3)
     net = make_qnet(renderer, ModelConfig(**cfg["model"]))
@@ -51,9 +52,9 @@ def simulate(policy_file: Path, agents: int, seed: int = 11):
     """One greedy mission of the policy in the simulator: (rollout (T,), env)."""
     state = checkpoint.load(policy_file)
     bench = state["config"]["benchmark"]
-    lake = make_lake(bench["map"], zones=bench.get("zones"))
-    env = IPPEnv(bench["name"], agents=agents, num_envs=1, lake=lake, max_steps=bench["max_steps"],
-                 kernel=kernel_config(state["config"]["gp"]), trail=state["config"]["observation"]["trail"])
+    lake = mission_grid(bench)
+    env = IPPEnv(bench["name"], agents=agents, num_envs=1, lake=lake, max_steps=mission_steps(bench),
+                 kernel=kernel_config(state["config"]["gp"], lake), trail=state["config"]["observation"]["trail"])
     policy, _ = policy_from_state(state, env)
     return run_missions(env, policy, seed).td[0], env
 
@@ -134,7 +135,9 @@ def test_georeferenced_logs_plan_like_cell_logs(tmp_path):
 BAD_LOGS = {
     "land": ("0,0,0,0,0.5", "line 2 .* cell \\(0, 0\\) is on land"),
     "outside": ("0,0,99,3,0.5", "line 2 .* outside the 58x38 map"),
-    "jump": ("0,0,20,10,0.1\n1,0,26,10,0.2", "line 3 .* more than one move"),
+    "jump": ("0,0,20,10,0.1\n1,0,26,10,0.2", "line 3 .* a step is one move of 2 cells .* cannot shift it by \\(6, 0\\)"),
+    "one-cell step": ("0,0,20,10,0.1\n1,0,21,10,0.2",
+                      r"line 3 \(step 1, vehicle 0\): moved from \(20, 10\) at step 0 to \(21, 10\): a step is one move"),
     "missing at the last step": ("0,0,20,10,0.1\n0,1,30,10,0.1\n1,0,22,10,0.2", "vehicle 1 has no row at the last step 1"),
     "non-finite": ("0,0,20,10,nan", "line 2: value = 'nan' is not finite"),
     "non-numeric": ("0,0,20,ten,0.1", "line 2: col = 'ten' is not a number"),

@@ -12,7 +12,7 @@ import torch
 import torchrl
 
 from lgpmarl import checkpoint, policies
-from lgpmarl.config import kernel_config, saved_env
+from lgpmarl.build import kernel_config, mission_steps, saved_env
 from lgpmarl.dqn import policy_from_state
 from lgpmarl.evaluation import run_missions
 from lgpmarl.grid import cell_benchmark, cell_policies, paper_margin
@@ -125,7 +125,11 @@ def test_every_shipped_policy_loads_and_flies(folder, name):
     state = checkpoint.load(folder / entry["file"])
     saved = state["config"]
     env = saved_env({**saved, "benchmark": {**saved["benchmark"], "max_steps": 5}}, 2)  # a short mission
-    assert env.model.kernel == kernel_config(saved["gp"])  # its own GP settings (fusion included)
+    assert env.model.kernel == kernel_config(saved["gp"], env.lake)  # its own GP settings (fusion included)
+    # Trained when distances were pixels: converted to metres and back, its settings are exactly the pixels.
+    kernel = env.model.kernel
+    assert (kernel.lengthscale, kernel.lengthscale_bounds, kernel.spacing, kernel.offset) == (10.0, (0.5, 10.0), 7, 3)
+    assert (env.lake.step, env.lake.cell_m, mission_steps(saved["benchmark"])) == (2, 290.0, 50)
     policy, cfg = policy_from_state(state, env, name)
     assert cfg["seed"] == entry["seed"]
     td = run_missions(env, policy, 7).td

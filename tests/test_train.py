@@ -265,7 +265,7 @@ def test_a_lake_of_ones_own_trains_and_evaluates(tmp_path, smoke_run):
     grid[12:16, 18:24] = 0  # an island
     path = tmp_path / "pond.csv"
     np.savetxt(path, grid, fmt="%d", delimiter=",")
-    lake = [f"benchmark.map={path}", "benchmark.zones=[[6,8],[22,8]]", "agents=2"]
+    lake = [f"benchmark.map={path}", "benchmark.cell_m=290", "benchmark.zones=[[6,8],[22,8]]", "agents=2"]
     run = tmp_path / "run"
     train("experiment=smoke", "logger=csv", *lake, f"hydra.run.dir={run}", cwd=tmp_path)
     out = tmp_path / "res"

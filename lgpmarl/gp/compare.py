@@ -26,10 +26,10 @@ from sklearn.neighbors import KNeighborsRegressor  # noqa: E402
 from sklearn.tree import DecisionTreeRegressor  # noqa: E402
 
 from lgpmarl.fields import make_fields  # noqa: E402
-from lgpmarl.gp import GLOBAL_KERNEL, GlobalGP, LocalGPs  # noqa: E402
+from lgpmarl.gp import GLOBAL_KERNEL, GlobalGP, LocalGPs, global_kernel  # noqa: E402
 from lgpmarl.gp.core import DEFAULT_KERNEL, REFERENCE_KERNEL  # noqa: E402
 from lgpmarl.lake import Lake, make_lake  # noqa: E402
-from lgpmarl.navigation import MOVES, on_water  # noqa: E402
+from lgpmarl.navigation import on_water, zone_cells  # noqa: E402
 
 
 def bounce_paths(lake: Lake, missions: int, agents: int, steps: int, seed: int) -> torch.Tensor:
@@ -37,17 +37,18 @@ def bounce_paths(lake: Lake, missions: int, agents: int, steps: int, seed: int) 
     g = torch.Generator().manual_seed(seed)
     zones = lake.zones
     zone = torch.arange(agents) % zones.shape[0]
-    slot = torch.argsort(torch.rand(missions, zones.shape[0], 9, generator=g), -1)[:, zone, torch.arange(agents) // zones.shape[0]]
+    slot = torch.argsort(torch.rand(missions, zones.shape[0], zone_cells(lake), generator=g), -1)[:, zone, torch.arange(agents) // zones.shape[0]]
     pos = zones[zone[None].expand(missions, -1), slot]
     heading = torch.randint(0, 8, (missions, agents), generator=g)
+    moves = lake.moves.cpu()
     out = [pos]
     for _ in range(steps):
         for _attempt in range(32):
-            ok = on_water(lake, pos + MOVES[heading])
+            ok = on_water(lake, pos + moves[heading])
             if ok.all():
                 break
             heading = torch.where(ok, heading, torch.randint(0, 8, heading.shape, generator=g))
-        pos = torch.where(ok[..., None], pos + MOVES[heading], pos)
+        pos = torch.where(ok[..., None], pos + moves[heading], pos)
         out.append(pos)
     return torch.stack(out)
 
@@ -103,7 +104,7 @@ def run(missions: int, benchmark: str, agents: int, steps: int, seed: int, out: 
         "local GP": lambda: LocalGPs(lake, missions, local),
         "global GP": lambda: GlobalGP(lake, missions),
         "local GP (paper fit)": lambda: LocalGPs(lake, missions, REFERENCE_KERNEL),
-        "global GP (paper fit)": lambda: GlobalGP(lake, missions, PAPER_GLOBAL),
+        "global GP (paper fit)": lambda: GlobalGP(lake, missions, global_kernel(lake, PAPER_GLOBAL)),
         "kNN (k=5)": lambda: SklearnModel(lake, missions, lambda n: KNeighborsRegressor(n_neighbors=min(5, n))),
         "tree (depth 10)": lambda: SklearnModel(
             lake, missions, lambda n: DecisionTreeRegressor(max_depth=10, random_state=0)),

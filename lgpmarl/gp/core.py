@@ -34,8 +34,8 @@ FIT_ERRORS = (NotPSDError, NanError, RuntimeError, ValueError)
 class KernelConfig:
     """RBF kernel with a fitted output scale (the paper's C(1.0) * RBF(l) + fixed noise)."""
 
-    lengthscale: float = 10.0  # initial lengthscale, px
-    lengthscale_bounds: tuple[float, float] = (0.5, 10.0)
+    lengthscale: float = 10.0  # initial lengthscale, in cells of the mission grid (the paper's px: 2.9 km)
+    lengthscale_bounds: tuple[float, float] = (0.5, 10.0)  # cells
     outputscale: float = 1.0  # initial output scale (variance)
     outputscale_min: float = 1e-5
     outputscale_max: float | None = None  # None: unbounded above (the local GPs); the global GP's is 1e5
@@ -47,6 +47,8 @@ class KernelConfig:
     warm_start: bool = True  # start each fit from the last hyper-parameters (else from the initial ones)
     backend: str = "closed_form"  # "closed_form" (gp.exact) or "gpytorch" (BatchExactGP): see BACKENDS
     fusion: str = "paper"  # how the local GPs' means are fused: see FUSIONS (the global GP has none)
+    spacing: int = 7  # local GPs: centroid spacing D in cells (the radius is sqrt(2) D / 2); unused by the global GP
+    offset: int = 3  # local GPs: the first centroid's row and col, in cells
 
     def __post_init__(self) -> None:
         lo, hi = self.lengthscale_bounds
@@ -63,6 +65,8 @@ class KernelConfig:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.fusion not in FUSIONS:
             raise ValueError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
+        if self.spacing < 1 or self.offset < 0:
+            raise ValueError(f"spacing must be >= 1 and offset >= 0 cells, got {self.spacing}, {self.offset}")
         if self.optimizer not in ("adam", "lbfgs"):
             raise ValueError(f"optimizer must be 'adam' or 'lbfgs', got {self.optimizer!r}")
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import torch
 
 from lgpmarl.gp import exact
@@ -10,16 +12,20 @@ from lgpmarl.gp.exact import Hypers
 from lgpmarl.gp.local import SampleModel
 from lgpmarl.lake import Lake
 
-#: The global GP of the PSO baseline: C(1.0) * RBF(100, bounds (0.5, 1e4)), noise 1e-3, fitted by 3
-#: Adam steps per step from where the last step left it, with no profile-likelihood grid. The paper's
-#: fit (L-BFGS from C = 1, l = 100 at every step) stays in the likelihood's basin around its start;
-#: a grid over (0.5, 1e4) jumps to the degenerate maximum at the lengthscale bound (a huge output
-#: scale, a flat mean), which ended 1 EG-PSO mission in 10 above nSoR 2 on algae. On 50 held-out
-#: missions (3 vehicles) the grid-free fit gives EG-PSO 0.25 instead of 0.50 on algae, 0.074
-#: instead of 0.077 on WQP, at a fraction of the cost; the paper's own fit gives 0.34 on 20 algae
-#: missions at 55x the cost.
+#: The global GP of the PSO baseline on the paper's grid (px of 290 m): C(1.0) * RBF(100, bounds
+#: (0.5, 1e4)), noise 1e-3, fitted by 3 Adam steps per step from where the last step left it, with no
+#: profile-likelihood grid (a grid over the bounds jumps to the degenerate maximum at the lengthscale
+#: bound: a huge output scale and a flat mean; the docs' performance page has the measurements).
 GLOBAL_KERNEL = KernelConfig(lengthscale=100.0, lengthscale_bounds=(0.5, 1e4), noise=1e-3, grid=0, steps=3,
                              outputscale_max=1e5)
+#: The same lengthscales in metres (29 km, bounds 145 m and 2 900 km).
+GLOBAL_LENGTHSCALE_M = (29_000.0, 145.0, 2_900_000.0)
+
+
+def global_kernel(lake: Lake, base: KernelConfig = GLOBAL_KERNEL) -> KernelConfig:
+    """``base`` with the global GP's lengthscales in metres converted to ``lake``'s cells (unchanged on 58x38)."""
+    start, lo, hi = (lake.cells(m) for m in GLOBAL_LENGTHSCALE_M)
+    return replace(base, lengthscale=start, lengthscale_bounds=(lo, hi))
 
 
 class GlobalGP(SampleModel):
@@ -28,10 +34,10 @@ class GlobalGP(SampleModel):
     Same interface as ``LocalGPs``. Its cost grows cubically with the number of samples.
     """
 
-    def __init__(self, lake: Lake, batch: int, kernel: KernelConfig = GLOBAL_KERNEL,
+    def __init__(self, lake: Lake, batch: int, kernel: KernelConfig | None = None,
                  dtype: torch.dtype = torch.float64):
         self._init_store(lake, batch, dtype)
-        self.kernel = kernel
+        self.kernel = kernel = global_kernel(lake) if kernel is None else kernel
         self.hypers = Hypers(batch, kernel, lake.device, dtype)
         water = lake.water.to(dtype)
         self.d2 = exact.sq_dist(water, water)  # (n_water, n_water), gathered per update

@@ -18,13 +18,41 @@ from lgpmarl.gp.core import DEFAULT_KERNEL, KernelConfig, gpytorch_update
 from lgpmarl.gp.exact import Hypers
 from lgpmarl.lake import Lake
 
+#: The paper's centroid spacing D and first centroid, in metres (7 and 3 px of 290 m).
+SPACING_M = 2030.0
+OFFSET_M = 870.0
 SPACING = 7
 OFFSET = 3
-RADIUS = math.sqrt(2) * SPACING / 2  # 4.95 px
+RADIUS = math.sqrt(2) * SPACING / 2  # 4.95 px: the paper's radius on its own grid (gp_radius(SPACING))
+
+
+def gp_radius(spacing: int) -> float:
+    """A local GP's training radius in cells, sqrt(2) D / 2 (the paper's 1.44 km): its cells cover the lake."""
+    return math.sqrt(2) * spacing / 2
+
+
+def lake_radius(lake: Lake) -> float:
+    """The local GPs' radius in ``lake``'s cells at the paper's spacing (the reach used by rewards and views)."""
+    from lgpmarl.lake import cells
+
+    return gp_radius(cells(SPACING_M, lake.cell_m))
+
+
+def lake_kernel(lake: Lake, base: KernelConfig = DEFAULT_KERNEL) -> KernelConfig:
+    """``base`` (in the paper's px) with its distances in ``lake``'s cells: unchanged on 58x38."""
+    from dataclasses import replace
+
+    from lgpmarl.lake import REFERENCE_CELL_M, cells
+
+    lo, hi = base.lengthscale_bounds
+    return replace(base, lengthscale=lake.cells(base.lengthscale * REFERENCE_CELL_M),
+                   lengthscale_bounds=(lake.cells(lo * REFERENCE_CELL_M), lake.cells(hi * REFERENCE_CELL_M)),
+                   spacing=cells(base.spacing * REFERENCE_CELL_M, lake.cell_m),
+                   offset=cells(base.offset * REFERENCE_CELL_M, lake.cell_m, 0))
 
 
 def centroid_grid(lake: Lake, spacing: int = SPACING, offset: int = OFFSET) -> torch.Tensor:
-    """(K, 2) centroids every ``spacing`` px from ``offset``, stopping before dim-offset, on water."""
+    """(K, 2) centroids every ``spacing`` cells from ``offset``, stopping before dim-offset, on water."""
     h, w = lake.shape
     rows = torch.arange(offset, h - offset, spacing)
     cols = torch.arange(offset, w - offset, spacing)
@@ -109,8 +137,9 @@ class LocalGPs(SampleModel):
     Args:
         lake: the navigation map.
         batch: number of missions B.
-        kernel: kernel settings and fit schedule.
-        radius: training radius r; a GP predicts on the water cells within 2r.
+        kernel: kernel settings and fit schedule, in cells (default: the paper's, ``lake_kernel``).
+        radius: training radius r in cells (default sqrt(2) D / 2 for the kernel's spacing D); a GP
+            predicts on the water cells within 2r.
         dtype: floating type of the GP algebra. float64 (default): the fitted GPs are often
             ill-conditioned (an output scale of hundreds over a lengthscale twice the radius,
             with noise 1e-5), and in float32 a mission's maps then change by up to 0.02 with the
@@ -122,15 +151,15 @@ class LocalGPs(SampleModel):
         self,
         lake: Lake,
         batch: int,
-        kernel: KernelConfig = DEFAULT_KERNEL,
-        radius: float = RADIUS,
-        spacing: int = SPACING,
+        kernel: KernelConfig | None = None,
+        radius: float | None = None,
         dtype: torch.dtype = torch.float64,
     ):
         self._init_store(lake, batch, dtype)
-        self.kernel = kernel
+        self.kernel = kernel = lake_kernel(lake) if kernel is None else kernel
         dev = lake.device
-        self.centroids = centroid_grid(lake, spacing)
+        self.radius = radius = gp_radius(kernel.spacing) if radius is None else radius
+        self.centroids = centroid_grid(lake, kernel.spacing, kernel.offset)
         water = lake.water.to(dtype)
         dist = torch.cdist(self.centroids.to(dtype), water)  # (K, n_water)
         self.member = dist <= radius  # (K, n_water): cell trains GP k

@@ -130,7 +130,7 @@ def make_planner(name: str, env, seed: int = 0, **kwargs) -> TensorDictSequentia
     if key not in planners:
         raise ValueError(f"unknown planner {name!r}; expected one of {sorted(planners)}")
     planner = planners[key](env, seed=seed, **kwargs)
-    return TensorDictSequential(planner, SafeConsensus())
+    return TensorDictSequential(planner, SafeConsensus(env.lake.moves))
 
 
 PLANNERS = ("lmpp", "rwpp", "pso")

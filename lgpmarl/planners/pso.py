@@ -9,7 +9,7 @@ with r_i = c_i * U(0, 1) drawn per dimension, e(d) = d / |d| (0 where d = 0), an
 (compared with the *current* measurement, unlike the public implementation's stale comparison),
 gbest the fleet's best of those, and argmax sigma / argmax mu are taken over the model maps the
 env exposes (root ``model_sigma`` / ``model_mu`` on ``env.lake.water``). The preference of move a
-is the cosine between v and MOVES[a]; SafeConsensus then picks the best admissible move, which
+is the cosine between v and the lake's move a; SafeConsensus then picks the best admissible move, which
 plays the role of the implementation's "snap to the closest water cell". Meant to run with the
 global GP: ``IPPEnv(..., model="global")``.
 """
@@ -20,7 +20,6 @@ import torch
 from tensordict import TensorDictBase
 
 from lgpmarl.consensus import POSITION_KEY
-from lgpmarl.navigation import MOVES
 from lgpmarl.planners import MEASUREMENT_KEY, Planner
 
 #: (w, c1, c2, c3, c4) of the paper's EG-PSO.
@@ -35,13 +34,14 @@ def unit(d: torch.Tensor, eps: float = 1e-9) -> torch.Tensor:
 
 
 class EGPSO(Planner):
-    """EG-PSO planner; writes ("agents", "action_value") = cos(v, MOVES[a]).
+    """EG-PSO planner; writes ("agents", "action_value") = cos(v, move a).
 
     Args:
         env: the ``IPPEnv`` (its lake and fleet size are used).
         seed: seed of the random coefficients.
         coefficients: (w, c1, c2, c3, c4).
-        speed: (v_min, v_max), the clamp of |v| in px per step.
+        speed: (v_min, v_max), the clamp of |v| in the paper's px (290 m) per step. Only v's direction
+            picks the move and the attractors enter as unit vectors, so the same values hold on any grid.
     """
 
     extra_in_keys = (MEASUREMENT_KEY, MU_KEY, SIGMA_KEY)
@@ -56,6 +56,7 @@ class EGPSO(Planner):
         self.c = torch.tensor(c)
         self.v_min, self.v_max = float(speed[0]), float(speed[1])
         self.water = env.lake.water.clone()  # (n_water, 2) long
+        self.moves = env.lake.moves.clone()
 
     def init_state(self, m: int, n: int, device: torch.device) -> None:
         self.velocity = torch.zeros(m, n, 2, device=device)
@@ -102,5 +103,5 @@ class EGPSO(Planner):
                         self.v_min * random_dir)
         self.velocity = v
 
-        moves = MOVES.to(dev).float()
+        moves = self.moves.to(dev).float()
         return (v @ moves.T) / (v.norm(dim=-1, keepdim=True) * moves.norm(dim=-1))
