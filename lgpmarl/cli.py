@@ -71,7 +71,7 @@ def _hydra_message(ex: BaseException) -> str:
     head = one_line(str(cause if cause is not None else ex).split("\n    full_key")[0])
     if key:
         return f"config key '{key}': {head.splitlines()[0]}"
-    first = one_line(str(ex))
+    first = one_line(str(ex).split("Config search path")[0])
     return first if cause is None else f"{first}: {head}"
 
 
