@@ -43,7 +43,6 @@ from lgpmarl.fields import BENCHMARKS, SCENARIOS, make_fields
 from lgpmarl.gp import LocalGPs
 from lgpmarl.gp.compare import bounce_paths
 from lgpmarl.gp.core import DEFAULT_KERNEL, REFERENCE_KERNEL
-from lgpmarl.lake import make_lake
 from lgpmarl.metrics import nsor
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,11 +53,27 @@ def sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
+def paper_lake():
+    """The shipped 58x38 mission grid, from the config builder: the GP studies run on the paper's map."""
+    from lgpmarl import build
+
+    return build.mission_grid({"map": "58x38"})
+
+
+def bench_env(batch: int, device: torch.device | str = "cpu", steps: int | None = None, kernel=None,
+              agents: int = 3, map_name: str = "58x38") -> IPPEnv:
+    """The algae env of ``agents`` vehicles on ``map_name`` from the config builder (as train.py builds it)."""
+    from lgpmarl import build
+    from lgpmarl.config import BenchmarkConfig, TrainConfig
+
+    cfg = TrainConfig(agents=agents, benchmark=BenchmarkConfig(map=map_name, max_steps=steps))
+    return build.make_env(cfg, build.mission_grid(cfg.benchmark, device), num_envs=batch, seed=0, kernel=kernel)
+
+
 def env_steps_per_second(batch: int, device: torch.device, steps: int = 50, kernel=None) -> float:
     """Mission-steps per second of full missions (reset excluded) with random safe actions."""
-    env = IPPEnv("algae", agents=3, num_envs=batch, device=device, seed=0, max_steps=steps,
-                 **({"kernel": kernel} if kernel else {}))
-    policy = random_fleet_policy()
+    env = bench_env(batch, device, steps, kernel)
+    policy = random_fleet_policy(moves=env.lake.moves)
     env.rollout(2, policy, break_when_any_done=False)  # warm-up
     td = env.reset()
     sync(device)
@@ -101,7 +116,7 @@ def accuracy(missions: int = 32, steps: int = 50) -> dict:
 
     ``default_vs_best`` is (default - best) / best: at most 0.02 is the target.
     """
-    lake = make_lake()
+    lake = paper_lake()
     out = {}
     for bench in BENCHMARKS:
         for scenario in SCENARIOS:
@@ -116,7 +131,7 @@ def accuracy(missions: int = 32, steps: int = 50) -> dict:
 
 def backends(missions: int = 16, steps: int = 50) -> dict:
     """The local GPs' two backends on the same samples: time per mission-step and final nSoR."""
-    lake = make_lake()
+    lake = paper_lake()
     fields = make_fields("algae", lake, missions, 0)
     paths = bounce_paths(lake, missions, 3, steps, 1)
     out = {}
@@ -172,8 +187,8 @@ def replay_memory(capacity: int = 500_000) -> dict:
     from lgpmarl.config import AlgoConfig, ObservationConfig
     from lgpmarl.dqn import make_replay
 
-    env = IPPEnv("algae", agents=3, num_envs=16, seed=0)
-    batch = env.rollout(50, random_fleet_policy(), break_when_any_done=False)
+    env = bench_env(16)
+    batch = env.rollout(50, random_fleet_policy(moves=env.lake.moves), break_when_any_done=False)
     gc.collect()
     rss0 = psutil.Process().memory_info().rss
     replay = make_replay(env, AlgoConfig(buffer_size=capacity), ObservationConfig())
@@ -222,7 +237,7 @@ def collected_bytes_per_mission_step(agents: int = 3) -> float:
     from lgpmarl.config import AlgoConfig, ModelConfig, ObservationConfig
     from lgpmarl.dqn import make_exploration, make_fleet_policy, make_qnet, make_renderer
 
-    env = IPPEnv("algae", agents=agents, num_envs=2, seed=0, max_steps=3)
+    env = bench_env(2, steps=3, agents=agents)
     renderer = make_renderer(env.lake, ObservationConfig())
     policy = make_fleet_policy(renderer, make_qnet(renderer, ModelConfig()), make_exploration(AlgoConfig(), 10, 0))
     data = env.rollout(3, policy, break_when_any_done=False)

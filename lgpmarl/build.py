@@ -95,8 +95,9 @@ def mission_grid(bench: BenchmarkConfig | dict, device: torch.device | str = "cp
         raise MapError(f"{bench.map}: no water cell has a move of {step} cells ({bench.move_m:g} m) onto water")
     if verbose and (resampled or dropped):
         src_txt = f"{src[0]:g} m" if src[0] == src[1] else f"{src[0]:g} x {src[1]:g} m"
-        print(f"map {bench.map}: {before} of {src_txt} -> mission grid {describe(grid)} of {cell_m:g} m "
-              f"({dropped} cells dropped: cut off from the main water body or with no {step}-cell move onto water)")
+        print(f"map {bench.map}: {before} of {src_txt} -> mission grid {describe(grid)} of {cell_m:g} m; "
+              f"{dropped} water cells dropped (cut off from the main water body, or with no move of {step} cells "
+              "onto water)")
     side = zone_side(bench.zone_m, cell_m)
     zones = bench.zones
     if zones is None and not resampled and str(bench.map) in SHIPPED_ZONES:
@@ -120,11 +121,19 @@ def georeference(bench: BenchmarkConfig | dict) -> Georeference | None:
 
 def kernel_config(gp: GPConfig | dict, lake: Lake) -> KernelConfig:
     """The local GPs' settings in ``lake``'s cells from a ``GPConfig`` in metres (or its saved dict form)."""
+    from lgpmarl.gp.local import centroid_grid
+
     g = gp if isinstance(gp, GPConfig) else GPConfig(**gp)
+    spacing, offset = cells(g.spacing_m, lake.cell_m), cells(g.offset_m, lake.cell_m, 0)
+    h, w = lake.shape
+    if len(centroid_grid(lake, spacing, offset)) == 0:
+        raise ConfigError(f"config key 'gp.spacing_m' = {g.spacing_m:g} (offset {g.offset_m:g} m) puts no local-GP "
+                          f"centroid on the water of this {h * lake.cell_m:g} x {w * lake.cell_m:g} m map: set "
+                          "gp.spacing_m and gp.offset_m to a fraction of the lake (the paper: 2030 and 870 m)")
     return KernelConfig(lengthscale=lake.cells(g.lengthscale_m),
                         lengthscale_bounds=(lake.cells(g.lengthscale_min_m), lake.cells(g.lengthscale_max_m)),
                         noise=g.noise, grid=g.grid, steps=g.steps, lr=g.lr, backend=g.backend, fusion=g.fusion,
-                        spacing=cells(g.spacing_m, lake.cell_m), offset=cells(g.offset_m, lake.cell_m, 0))
+                        spacing=spacing, offset=offset)
 
 
 def check_fleet(agents: int, lake: Lake) -> None:

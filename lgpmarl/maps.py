@@ -227,8 +227,8 @@ def tidy(mask: np.ndarray, step: int) -> np.ndarray:
 
 
 def describe(mask: np.ndarray) -> str:
-    """``58x38 cells, 827 water, 0 islands``."""
-    return f"{mask.shape[0]}x{mask.shape[1]} cells, {int(mask.sum())} water, {islands(mask)} islands"
+    """``58x38 cells (827 water, 0 islands)``."""
+    return f"{mask.shape[0]}x{mask.shape[1]} cells ({int(mask.sum())} water, {islands(mask)} islands)"
 
 
 # ------------------------------------------------------------------------------ georeference

@@ -91,3 +91,14 @@ def test_the_envs_of_every_entry_point_agree():
                          "gp": {}, "observation": {"trail": 10}}, 2)
     assert a.model.kernel == b.model.kernel and a.max_steps == b.max_steps == 50
     assert math.isclose(a._cell_area, 1.0) and a.trail == b.trail == 10
+
+
+def test_a_lake_smaller_than_the_local_gps_names_their_spacing():
+    from lgpmarl.lake import make_lake
+
+    grid = np.zeros((30, 30), dtype=int)
+    grid[2:-2, 2:-2] = 1
+    pond = make_lake(grid, cell_m=5.0, step=2)  # a 150 m pond: the paper's 2 km spacing puts no centroid on it
+    with pytest.raises(ConfigError, match="gp.spacing_m"):
+        build.kernel_config(GPConfig(), pond)
+    assert build.kernel_config(GPConfig(spacing_m=35.0, offset_m=15.0), pond).spacing == 7

@@ -125,7 +125,7 @@ def test_fine_mask_to_mission_grid(tmp_path, capsys):
     lake = mission_grid({"map": str(path), "water": 0, "map_cell_m": 1.0, "cell_m": 10.0, "move_m": 20.0,
                          "zone_m": 30.0}, verbose=True)
     out = capsys.readouterr().out
-    assert "300x200 cells" in out and "mission grid 30x20 cells" in out and "2 islands" in out
+    assert "300x200 cells (" in out and "mission grid 30x20 cells (" in out and "2 islands" in out
     assert "deployment zones chosen on water" in out
     assert lake.shape == (30, 20) and lake.step == 2 and lake.cell_m == 10.0
     assert lake.zones.shape == (3, 9, 2)

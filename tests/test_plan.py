@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from lgpmarl import checkpoint, planning
+from lgpmarl import checkpoint, config, planning
 from lgpmarl.build import kernel_config, mission_grid, mission_steps
 from lgpmarl.config import ModelConfig, ObservationConfig
 from lgpmarl.dqn import make_qnet, make_renderer, policy_from_state
@@ -203,3 +203,37 @@ def test_a_policy_that_reads_the_budget_is_refused_clearly(tmp_path):
     path = checkpoint.save(tmp_path / "budget.pt", {"config": cfg, "net": state["net"]})
     with pytest.raises(checkpoint.CheckpointError, match="remaining budget"):
         planning.load_planner(path)
+
+
+def test_a_policy_on_a_georeferenced_fine_mask_plans_from_lat_lon(tmp_path):
+    """A 1 m obstacle mask with its per-cell lat,lon grid (rotated, cells not square in metres), resampled to
+    5 m cells: a lat,lon log lands on the mission cells the georeference gives, and the plan reads it."""
+    from test_maps import fine_lake, latlon_grid, write
+
+    from lgpmarl.build import georeference
+
+    mask = fine_lake(150, 100)
+    write(tmp_path / "lake_1m.csv", ~mask, ";")
+    (tmp_path / "grid.txt").write_text(latlon_grid(150, 100, row_m=2.0, col_m=1.0, heading=20.0))
+    bench = {"map": str(tmp_path / "lake_1m.csv"), "water": 0, "georef": str(tmp_path / "grid.txt"),
+             "cell_m": 5.0, "move_m": 10.0, "zone_m": 15.0}
+    lake = mission_grid(bench)
+    assert lake.shape == (60, 20)  # 150 rows of 2 m and 100 cols of 1 m, in 5 m cells
+    state = checkpoint.load(SHIPPED)
+    cfg = copy.deepcopy(state["config"])
+    cfg["benchmark"].update(bench)
+    cfg["gp"].update(spacing_m=35.0, offset_m=15.0, lengthscale_m=50.0, lengthscale_min_m=2.5, lengthscale_max_m=50.0)
+    torch.manual_seed(3)
+    net = make_qnet(make_renderer(lake, ObservationConfig(**cfg["observation"])), ModelConfig(**cfg["model"]))
+    policy = planning.load_planner(checkpoint.save(tmp_path / "geo.pt", {"config": cfg, "net": net.state_dict()}))
+    geo = planning.plan_georeference(policy, config.GeoreferenceConfig())
+    assert geo == georeference(bench) and geo.heading == pytest.approx(20.0, abs=1e-3)
+    start = lake.zones[0, 0]
+    cells = np.array([start.tolist(), (start + lake.moves[2]).tolist()])
+    latlon = geo.to_latlon(cells)
+    rows = ["step,vehicle,lat,lon,value"] + [f"{t},0,{latlon[t, 0]:.9f},{latlon[t, 1]:.9f},0.5" for t in range(2)]
+    (tmp_path / "log.csv").write_text("\n".join(rows) + "\n")
+    log = planning.read_log(tmp_path / "log.csv", policy.lake, geo)
+    assert log.cells[:, 0].tolist() == cells.tolist()
+    plan = planning.plan_moves(policy, log, 1, geo)
+    assert len(plan["vehicles"]) == 1 and plan["cell_m"] == 5.0

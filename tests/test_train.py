@@ -258,25 +258,35 @@ def test_buffer_smaller_than_a_batch_is_refused(tmp_path):
     assert proc.returncode != 0 and "algo.buffer_size" in proc.stderr
 
 
-def test_a_lake_of_ones_own_trains_and_evaluates(tmp_path, smoke_run):
-    """A 30x40 comma-separated lake with its own zones: train, evaluate; the 58x38 policy refuses it."""
-    grid = np.zeros((30, 40), dtype=int)
-    grid[2:-2, 3:-3] = 1
-    grid[12:16, 18:24] = 0  # an island
+def test_a_lake_of_ones_own_trains_evaluates_and_plans(tmp_path, smoke_run):
+    """A 5 m obstacle mask (1 = land, semicolons, an island) resampled to 10 m cells with zones chosen on
+    water: train, evaluate with all four planners, plan; the 58x38 policy refuses it."""
+    fine = np.ones((60, 80), dtype=int)
+    fine[4:-4, 6:-6] = 0
+    fine[24:32, 36:48] = 1  # an island
     path = tmp_path / "pond.csv"
-    np.savetxt(path, grid, fmt="%d", delimiter=",")
-    lake = [f"benchmark.map={path}", "benchmark.cell_m=290", "benchmark.zones=[[6,8],[22,8]]", "agents=2"]
+    np.savetxt(path, fine, fmt="%d", delimiter=";")
+    lake = [f"benchmark.map={path}", "benchmark.water=0", "benchmark.map_cell_m=5", "benchmark.cell_m=10",
+            "benchmark.move_m=20", "benchmark.zone_m=30", "agents=2"]
+    gp = ["gp.spacing_m=70", "gp.offset_m=30", "gp.lengthscale_m=100", "gp.lengthscale_min_m=5", "gp.lengthscale_max_m=100"]
     run = tmp_path / "run"
-    train("experiment=smoke", "logger=csv", *lake, f"hydra.run.dir={run}", cwd=tmp_path)
-    out = tmp_path / "res"
+    out = train("experiment=smoke", "logger=csv", *lake, *gp, f"hydra.run.dir={run}", cwd=tmp_path).stdout
+    assert "mission grid 30x40 cells (" in out and "1 islands" in out and "deployment zones chosen on water" in out
+    res = tmp_path / "res"
     proc = subprocess.run([sys.executable, str(ROOT / "evaluate.py"), *lake, "benchmark.max_steps=10",
-                           "planners=[dqn,lmpp]", f"checkpoint={run}", "episodes=2", "num_envs=2", f"out={out}"],
+                           "planners=[dqn,lmpp,rwpp,pso]", f"checkpoint={run}", "episodes=2", "num_envs=2", f"out={res}"],
                           cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "D-DQL" in (out / "table.md").read_text()
+    table = (res / "table.md").read_text()
+    assert all(name in table for name in ("D-DQL", "LMPP", "RWPP", "EG-PSO"))
+    log = tmp_path / "log.csv"
+    subprocess.run([sys.executable, "-m", "lgpmarl.planning", str(run), str(log), "--steps", "4"], cwd=tmp_path,
+                   check=True, capture_output=True, timeout=300)
+    proc = subprocess.run([sys.executable, str(ROOT / "plan.py"), f"policy={run}", f"samples={log}",
+                           f"out={tmp_path / 'plan'}"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0 and (tmp_path / "plan" / "plan.json").is_file(), proc.stderr[-3000:]
     proc = subprocess.run([sys.executable, str(ROOT / "evaluate.py"), *lake, "planners=[dqn]",
                            f"checkpoint={smoke_run}", "episodes=2", "num_envs=2", f"out={tmp_path / 'x'}"],
                           cwd=tmp_path, capture_output=True, text=True, timeout=600)
-    assert proc.returncode != 0
-    assert f"trained on map '58x38' and does not fit map '{path}'" in proc.stderr
-    assert "retrain on this map" in proc.stderr
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1
+    assert "gp.spacing_m" in proc.stderr  # its local GPs, 2 km apart, do not fit a 400 m pond

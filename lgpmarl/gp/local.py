@@ -54,12 +54,12 @@ def lake_kernel(lake: Lake, base: KernelConfig = DEFAULT_KERNEL) -> KernelConfig
 def centroid_grid(lake: Lake, spacing: int = SPACING, offset: int = OFFSET) -> torch.Tensor:
     """(K, 2) centroids every ``spacing`` cells from ``offset``, stopping before dim-offset, on water."""
     h, w = lake.shape
-    rows = torch.arange(offset, h - offset, spacing)
-    cols = torch.arange(offset, w - offset, spacing)
+    rows = torch.arange(offset, max(offset, h - offset), spacing)
+    cols = torch.arange(offset, max(offset, w - offset), spacing)
     grid = torch.cartesian_prod(rows, cols)
+    if len(grid) == 0:
+        return grid.to(lake.device)
     keep = lake.nav.cpu()[grid[:, 0], grid[:, 1]]
-    if not keep.any():
-        raise ValueError("no local-GP centroid falls on water; use a smaller spacing")
     return grid[keep].to(lake.device)
 
 
@@ -160,6 +160,8 @@ class LocalGPs(SampleModel):
         dev = lake.device
         self.radius = radius = gp_radius(kernel.spacing) if radius is None else radius
         self.centroids = centroid_grid(lake, kernel.spacing, kernel.offset)
+        if len(self.centroids) == 0:
+            raise ValueError("no local-GP centroid falls on water; use a smaller spacing")
         water = lake.water.to(dtype)
         dist = torch.cdist(self.centroids.to(dtype), water)  # (K, n_water)
         self.member = dist <= radius  # (K, n_water): cell trains GP k
@@ -167,7 +169,8 @@ class LocalGPs(SampleModel):
             raise ValueError("no water cell lies within the local-GP radius of a centroid")
         self.train_cells, self.train_valid = _padded_neighbourhoods(dist, radius)
         self.test_cells, self.test_valid = _padded_neighbourhoods(dist, 2 * radius)
-        weights = torch.softmax(-dist, dim=0)  # exp(-d) fusion, normalised over the K GPs
+        # exp(-d) fusion with d in the paper's pixels (290 m; the lake's cells on 58x38), normalised over the K GPs.
+        weights = torch.softmax(-dist / lake.ref_cells, dim=0)
         self.test_weight = torch.gather(weights, 1, self.test_cells) * self.test_valid
         k = self.n_gps
         train_x, test_x = water[self.train_cells], water[self.test_cells]  # (K, M, 2), (K, T, 2)
