@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint train sweep evaluate reproduce oracle figures swap bench compare-gp clean
+.PHONY: install test test-slow lint train sweep evaluate reproduce oracle figures swap bench compare-gp resolution clean
 
 install: $(STAMP)
 
@@ -50,6 +50,16 @@ bench: install  ## throughput benchmarks -> bench/results.json
 
 compare-gp: install  ## local vs global GP (and kNN, tree) on the same samples, paper scenario -> bench/gp_compare_paper/
 	$(PY) -m lgpmarl.gp.compare --out bench/gp_compare_paper
+
+resolution: install  ## the baselines on the same lake at 290 m and 102.4 m cells, EG-PSO on other lakes -> results/metres/
+	for b in algae wqp; do for m in 58x38 150x121; do \
+		$(PY) evaluate.py benchmark=$$b benchmark.map=$$m agents=3 "planners=[lmpp,rwpp,pso]" episodes=300 \
+			num_envs=$$([ $$m = 58x38 ] && echo 50 || echo 10) seed=0 out=results/metres/$${b}_$${m}_n3 || exit 1; done; done
+	for lake in ellipse40x30 L50x60; do for b in algae wqp; do for s in paper open; do \
+		$(PY) evaluate.py benchmark=$$b benchmark.scenario=$$s benchmark.map=examples/lakes/$$lake.csv benchmark.cell_m=290 \
+			agents=3 "planners=[lmpp,pso]" episodes=100 num_envs=50 seed=0 out=results/metres/lakes/$${lake}_$${b}_$$s || exit 1; \
+		done; done; done
+	$(PY) -m lgpmarl.resolution --results results/metres
 
 clean:
 	rm -rf outputs multirun .pytest_cache

@@ -38,8 +38,8 @@ cli.report_hydra_errors()
 
 
 def make_envs(cfg: config.TrainConfig, lake: Lake, device: torch.device) -> tuple[IPPEnv, IPPEnv]:
-    train_env = build.make_env(cfg, lake, num_envs=cfg.algo.num_envs, seed=cfg.seed, device=device)
-    eval_env = build.make_env(cfg, lake, num_envs=cfg.experiment.eval_episodes,
+    train_env = build.config_env(cfg, lake, num_envs=cfg.algo.num_envs, seed=cfg.seed, device=device)
+    eval_env = build.config_env(cfg, lake, num_envs=cfg.experiment.eval_episodes,
                               seed=TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed, device=device)
     return train_env, eval_env
 

@@ -67,7 +67,7 @@ def bench_env(batch: int, device: torch.device | str = "cpu", steps: int | None 
     from lgpmarl.config import BenchmarkConfig, TrainConfig
 
     cfg = TrainConfig(agents=agents, benchmark=BenchmarkConfig(map=map_name, max_steps=steps))
-    return build.make_env(cfg, build.mission_grid(cfg.benchmark, device), num_envs=batch, seed=0, kernel=kernel)
+    return build.config_env(cfg, build.mission_grid(cfg.benchmark, device), num_envs=batch, seed=0, kernel=kernel)
 
 
 def env_steps_per_second(batch: int, device: torch.device, steps: int = 50, kernel=None) -> float:

@@ -5,7 +5,9 @@ env here, from a ``BenchmarkConfig`` (or the dict a checkpoint saved), so a map 
 reaches all of them. Distances are metres in the config and cells from here on:
 
     lake = build.mission_grid(cfg.benchmark)          # reads, converts, resamples, tidies, zones
-    env = build.make_env(cfg, lake, num_envs=16, seed=0)
+    env = build.config_env(cfg, lake, num_envs=16, seed=0)
+
+``make_env`` is the same without Hydra: ``make_env("algae", agents=3, num_envs=16, map_name="58x38")``.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from lgpmarl.lake import SHIPPED_ZONES, Lake, cell_size, cells, make_lake, read_
 from lgpmarl.maps import Georeference, MapError, describe, read_georef, resample, tidy
 
 __all__ = ["benchmark_config", "grid_cell_m", "move_cells", "mission_steps", "mission_grid", "georeference",
-           "kernel_config", "make_env", "saved_env", "check_fleet"]
+           "kernel_config", "config_env", "make_env", "saved_env", "check_fleet"]
 
 
 def benchmark_config(bench: BenchmarkConfig | dict) -> BenchmarkConfig:
@@ -145,7 +147,7 @@ def check_fleet(agents: int, lake: Lake) -> None:
                           f"map ({lake.zones.shape[0]} deployment zones of {zone_cells(lake)} cells)")
 
 
-def make_env(cfg: Any, lake: Lake, *, num_envs: int, seed: int, model: str = "local",
+def config_env(cfg: Any, lake: Lake, *, num_envs: int, seed: int, model: str = "local",
              kernel: KernelConfig | None = None, trail: int | None = None, reward: str | None = None,
              device: torch.device | str | None = None) -> IPPEnv:
     """The ``IPPEnv`` of a train or eval config (or a checkpoint's saved config dict) on ``lake``.
@@ -180,4 +182,24 @@ def saved_env(saved: dict, num_envs: int, *, model: str = "local", lake: Lake | 
     built, ``trail`` overrides the saved observation trail (a table of several checkpoints renders the longest).
     """
     lake = lake if lake is not None else mission_grid(saved["benchmark"])
-    return make_env(saved, lake, num_envs=num_envs, seed=seed, model=model, trail=trail)
+    return config_env(saved, lake, num_envs=num_envs, seed=seed, model=model, trail=trail)
+
+
+def make_env(
+    benchmark: str = "algae",
+    agents: int = 3,
+    num_envs: int = 16,
+    reward: str = "mu",
+    device: str | torch.device = "cpu",
+    seed: int = 0,
+    map_name: str = "58x38",
+    cell_m: float | None = None,
+    **kwargs,
+) -> IPPEnv:
+    """Build a batched ``IPPEnv`` without Hydra, e.g. ``make_env("algae", agents=3, num_envs=16)``.
+
+    The map goes through the config's builder (``build.mission_grid``): a file needs ``cell_m``.
+    ``kwargs`` go to ``IPPEnv`` (e.g. ``max_steps``, ``trail``, ``model``).
+    """
+    return IPPEnv(benchmark=benchmark, agents=agents, num_envs=num_envs, reward=reward,
+                  lake=mission_grid({"map": map_name, "cell_m": cell_m}, device), device=device, seed=seed, **kwargs)

@@ -292,26 +292,4 @@ class IPPEnv(EnvBase):
         return nsor(self.truth, self.model.mu)
 
 
-def make_env(
-    benchmark: str = "algae",
-    agents: int = 3,
-    num_envs: int = 16,
-    reward: str = "mu",
-    device: str | torch.device = "cpu",
-    seed: int = 0,
-    map_name: str = "58x38",
-    cell_m: float | None = None,
-    **kwargs,
-) -> IPPEnv:
-    """Build a batched ``IPPEnv`` without Hydra, e.g. ``make_env("algae", agents=3, num_envs=16)``.
-
-    The map goes through the config's builder (``build.mission_grid``): a file needs ``cell_m``.
-    ``kwargs`` go to ``IPPEnv`` (e.g. ``max_steps``, ``trail``, ``model``).
-    """
-    from lgpmarl.build import mission_grid
-
-    return IPPEnv(benchmark=benchmark, agents=agents, num_envs=num_envs, reward=reward,
-                  lake=mission_grid({"map": map_name, "cell_m": cell_m}, device), device=device, seed=seed, **kwargs)
-
-
-__all__ = ["IPPEnv", "make_env", "REWARDS", "MODELS"]
+__all__ = ["IPPEnv", "REWARDS", "MODELS"]

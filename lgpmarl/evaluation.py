@@ -340,7 +340,7 @@ def evaluate(cfg) -> dict:
     trail = max([s["config"]["observation"]["trail"] for s in states.values()], default=0)
 
     def env_for(model: str) -> IPPEnv:
-        return build.make_env(cfg, lake, num_envs=min(cfg.num_envs, cfg.episodes), seed=base_seed, model=model,
+        return build.config_env(cfg, lake, num_envs=min(cfg.num_envs, cfg.episodes), seed=base_seed, model=model,
                               kernel=kernel, trail=trail, device=device)
 
     local_env = env_for("local")

@@ -448,7 +448,7 @@ def simulated_log(policy_path: str | Path, out: str | Path, steps: int = 20, see
     planner = load_planner(policy_path)
     cfg = planner.config
     bench = {**cfg["benchmark"], "name": benchmark or cfg["benchmark"]["name"], "max_steps": steps}
-    env = build.make_env({**cfg, "benchmark": bench, "agents": agents or cfg["agents"]}, planner.lake, num_envs=1,
+    env = build.config_env({**cfg, "benchmark": bench, "agents": agents or cfg["agents"]}, planner.lake, num_envs=1,
                          seed=0, trail=planner.trail)
     policy, _ = policy_from_state(checkpoint.load(planner.path), env)
     cells, values = mission_log(run_missions(env, policy, TEST_SEED + SEED_STRIDE * seed).td)

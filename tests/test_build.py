@@ -86,7 +86,7 @@ def test_the_envs_of_every_entry_point_agree():
     """train.py's, evaluate.py's and a checkpoint's env come from one builder: the same settings."""
     cfg = TrainConfig(agents=2)
     lake = build.mission_grid(cfg.benchmark)
-    a = build.make_env(cfg, lake, num_envs=2, seed=0)
+    a = build.config_env(cfg, lake, num_envs=2, seed=0)
     b = build.saved_env({"benchmark": {"map": "58x38", "name": "algae"}, "agents": 2,
                          "gp": {}, "observation": {"trail": 10}}, 2)
     assert a.model.kernel == b.model.kernel and a.max_steps == b.max_steps == 50

@@ -3,6 +3,7 @@
 import pytest
 import torch
 
+from lgpmarl.build import make_env
 from lgpmarl.config import AlgoConfig, ModelConfig, ObservationConfig
 from lgpmarl.dqn import (
     make_fleet_policy,
@@ -12,7 +13,6 @@ from lgpmarl.dqn import (
     make_replay,
     make_target_updater,
 )
-from lgpmarl.env import make_env
 from lgpmarl.nets import DuelingQNet
 
 PAPER_MODEL = ModelConfig(name="paper", convs=[[64, 3, 1], [32, 3, 1], [16, 3, 1]], hidden=[512, 256, 256, 256])

@@ -4,8 +4,9 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
+from lgpmarl.build import make_env
 from lgpmarl.consensus import random_fleet_policy
-from lgpmarl.env import IPPEnv, make_env
+from lgpmarl.env import IPPEnv
 from lgpmarl.navigation import MOVES, on_water, resolve_moves
 
 

@@ -3,8 +3,8 @@
 import torch
 from tensordict import TensorDict
 
+from lgpmarl.build import make_env
 from lgpmarl.consensus import random_fleet_policy
-from lgpmarl.env import make_env
 from lgpmarl.gp.local import RADIUS
 from lgpmarl.observation import BUDGET_KEY, Renderer, render
 

@@ -13,8 +13,8 @@ import pytest
 import torch
 
 from lgpmarl import checkpoint, config
+from lgpmarl.build import make_env
 from lgpmarl.dqn import load_policy
-from lgpmarl.env import make_env
 from lgpmarl.evaluation import rollout, summarise
 
 ROOT = Path(__file__).resolve().parents[1]
