@@ -50,14 +50,16 @@ def parse_numbers(text: str, origin: str) -> np.ndarray:
         if len(row) != len(first):
             raise MapError(f"{origin} line {line}: {len(row)} values where line {first_line} has {len(first)}; "
                            "a map is a rectangle (one row per line)")
-    out = np.empty((len(rows), len(first)))
-    for i, (line, row) in enumerate(rows):
-        for j, token in enumerate(row):
-            try:
-                out[i, j] = float(token)
-            except ValueError:
-                raise MapError(f"{origin} line {line}, column {j + 1}: {excerpt(token)} is not a number") from None
-    return out
+    try:
+        return np.array([row for _, row in rows], dtype=float)
+    except ValueError:  # find the entry to name
+        for line, row in rows:
+            for j, token in enumerate(row):
+                try:
+                    float(token)
+                except ValueError:
+                    raise MapError(f"{origin} line {line}, column {j + 1}: {excerpt(token)} is not a number") from None
+        raise
 
 
 def read_values(source: str | Path, text: str | None = None) -> np.ndarray:
