@@ -201,7 +201,8 @@ def own_lake(cfg) -> str:
 
 
 #: The benchmark keys that describe the lake and the budget (an evaluation must repeat them).
-LAKE_KEYS = ("map", "cell_m", "map_cell_m", "water", "georef", "zones", "zone_m", "budget_km", "move_m", "max_steps")
+LAKE_KEYS = ("map", "cell_m", "map_cell_m", "water", "georef", "zones", "zone_m", "budget_km", "move_m", "max_steps",
+             "field_cell_m")
 
 
 def crossed(episodes: int, batch: int, every: int) -> bool:

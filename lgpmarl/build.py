@@ -170,7 +170,7 @@ def config_env(cfg: Any, lake: Lake, *, num_envs: int, seed: int, model: str = "
     check_fleet(int(get("agents")), lake)
     return IPPEnv(bench.name, scenario=bench.scenario, agents=int(get("agents")), num_envs=num_envs, reward=reward,
                   lake=lake, max_steps=mission_steps(bench), model=model,
-                  kernel=kernel if model == "local" else None, trail=int(trail),
+                  kernel=kernel if model == "local" else None, trail=int(trail), field_cell_m=bench.field_cell_m,
                   device=lake.device if device is None else device, seed=seed)
 
 

@@ -86,6 +86,7 @@ class BenchmarkConfig:
     budget_km: float = 29.0  # distance budget per vehicle (the paper's 100 px)
     move_m: float = 580.0  # length of a move along an axis (the paper's 2 px); diagonals are sqrt(2) longer
     max_steps: int | None = None  # steps per mission (None: budget_km / the move, 50 on the paper's map)
+    field_cell_m: float = 290.0  # the algae generators' pixel: blooms are drawn on it (the paper's 290 m), smaller for a small lake
     origin: list[float] | None = None  # [lat, lon] of the mission cell (0, 0)'s centre (a north-up grid; or use georef)
 
     def __post_init__(self) -> None:
@@ -95,7 +96,7 @@ class BenchmarkConfig:
         _check(self.zones is None or (len(self.zones) >= 1 and all(len(z) == 2 for z in self.zones)),
                "benchmark.zones", self.zones, "a list of [row, col] centres")
         _check(self.water is None or self.water in (0, 1), "benchmark.water", self.water, "1 or 0 (the value that marks water)")
-        for key in ("zone_m", "budget_km", "move_m"):
+        for key in ("zone_m", "budget_km", "move_m", "field_cell_m"):
             _check(getattr(self, key) > 0, f"benchmark.{key}", getattr(self, key), "> 0")
         cell = self.map_cell_m
         ok = cell is None or (isinstance(cell, int | float) and cell > 0) or (

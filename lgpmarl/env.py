@@ -53,6 +53,7 @@ class IPPEnv(EnvBase):
         model: "local" (the method) or "global" (one GP per mission, the PSO baseline's).
         trail: past steps of the fleet's track kept in the state (``("agents", "track")`` holds
             the positions now and in the last ``trail`` steps), for policies that draw a trail.
+        field_cell_m: the algae generators' pixel in metres (the paper's 290 m; see ``lgpmarl.fields``).
         device, seed: torch device and the seed of the missions.
 
     Missions are drawn from the env's generator, so they depend on the batch size. Setting
@@ -77,6 +78,7 @@ class IPPEnv(EnvBase):
         device: torch.device | str = "cpu",
         seed: int = 0,
         scenario: str = "paper",
+        field_cell_m: float = REFERENCE_CELL_M,
     ):
         if benchmark not in BENCHMARKS:
             raise ValueError(f"benchmark must be one of {BENCHMARKS}, got {benchmark!r}")
@@ -102,7 +104,7 @@ class IPPEnv(EnvBase):
         check_movable(self.lake)
         self.benchmark, self.scenario, self.n_agents, self.reward_kind = benchmark, scenario, agents, reward
         self.max_steps, self.max_collisions = max_steps, max_collisions
-        self.model_kind, self.trail = model, trail
+        self.model_kind, self.trail, self.field_cell_m = model, trail, float(field_cell_m)
         b = num_envs
         if model == "local":
             self.model = LocalGPs(self.lake, b, kernel or lake_kernel(self.lake))
@@ -203,12 +205,12 @@ class IPPEnv(EnvBase):
         """Ground truths (K, H, W) and start cells (K, N, 2) of the missions ``idx`` being reset."""
         if self.mission_seeds is None:
             k = idx.numel()
-            fields = make_fields(self.benchmark, self.lake, k, self.rng, self.scenario)
+            fields = make_fields(self.benchmark, self.lake, k, self.rng, self.scenario, self.field_cell_m)
             return fields.to(self.device), start_cells(self.lake, k, self.n_agents, self.rng)
         drawn = []
         for seed in self.mission_seeds.reshape(-1)[idx.cpu()].tolist():
             g = torch.Generator().manual_seed(int(seed))
-            drawn.append((make_fields(self.benchmark, self.lake, 1, g, self.scenario),
+            drawn.append((make_fields(self.benchmark, self.lake, 1, g, self.scenario, self.field_cell_m),
                           start_cells(self.lake, 1, self.n_agents, g)))
         fields, starts = zip(*drawn, strict=True)
         return torch.cat(fields).to(self.device), torch.cat(starts)

@@ -31,7 +31,7 @@ SHIPPED_ZONES = {"58x38": DEFAULT_ZONES, "150x121": ((41, 36), (54, 33), (73, 36
 DIRECTIONS = ((1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1))
 
 __all__ = ["Lake", "MapError", "make_lake", "read_map", "cell_size", "cells", "zone_side", "auto_zones",
-           "MAPS", "REFERENCE_CELL_M", "SHIPPED_CELL_M", "DIRECTIONS"]
+           "grid_lake", "MAPS", "REFERENCE_CELL_M", "SHIPPED_CELL_M", "DIRECTIONS"]
 
 
 def cell_size(map_name: str, cell_m: float | None = None) -> float | None:
@@ -114,6 +114,15 @@ class Lake:
     @property
     def device(self) -> torch.device:
         return self.nav.device
+
+
+def grid_lake(mask: np.ndarray, cell_m: float, step: int = 2) -> Lake:
+    """A ``Lake`` of a boolean mask without deployment zones (what the field generators need)."""
+    nav = torch.as_tensor(np.ascontiguousarray(mask, dtype=bool))
+    water = torch.nonzero(nav).long()
+    cell_index = torch.full(nav.shape, -1, dtype=torch.long)
+    cell_index[water[:, 0], water[:, 1]] = torch.arange(water.shape[0])
+    return Lake(nav, water, cell_index, torch.zeros(0, 1, 2, dtype=torch.long), cell_m=float(cell_m), step=step)
 
 
 def _zone_offsets(side: int) -> np.ndarray:

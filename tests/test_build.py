@@ -102,3 +102,31 @@ def test_a_lake_smaller_than_the_local_gps_names_their_spacing():
     with pytest.raises(ConfigError, match="gp.spacing_m"):
         build.kernel_config(GPConfig(), pond)
     assert build.kernel_config(GPConfig(spacing_m=35.0, offset_m=15.0), pond).spacing == 7
+
+
+@pytest.mark.parametrize("scenario", ["paper", "open"])
+def test_blooms_are_the_same_in_metres_at_two_resolutions(scenario):
+    """Drawn on the paper's 290 m pixels and interpolated, the 150x121 map's blooms cover the same km^2."""
+    from lgpmarl.fields import make_fields
+
+    area = {}
+    for name in ("58x38", "150x121"):
+        lake = build.mission_grid({"map": name})
+        f = make_fields("algae", lake, 64, 0, scenario)[:, lake.nav]
+        area[name] = float((f > 0.05).float().sum(1).mean()) * (lake.cell_m / 1000) ** 2
+        assert f.max() <= 1 and f.min() >= 0
+    assert area["150x121"] == pytest.approx(area["58x38"], rel=0.15)
+
+
+def test_a_small_lake_draws_its_blooms_on_a_smaller_pixel(tmp_path):
+    from lgpmarl.fields import make_fields
+    from lgpmarl.lake import make_lake
+    from lgpmarl.maps import MapError
+
+    grid = np.zeros((30, 30), dtype=int)
+    grid[2:-2, 2:-2] = 1
+    pond = make_lake(grid, cell_m=10.0, step=2)  # a 260 m pond: under one of the paper's 290 m pixels
+    with pytest.raises(MapError, match="benchmark.field_cell_m"):
+        make_fields("algae", pond, 2, 0)
+    f = make_fields("algae", pond, 2, 0, pixel_m=20.0)
+    assert f.shape == (2, 30, 30) and f.max() > 0

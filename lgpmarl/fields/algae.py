@@ -1,8 +1,4 @@
-"""Algae-bloom benchmark: particle blooms advected by a vortex current and pushed off the shore.
-
-Sizes are in the paper's 290 m pixels and scale with ``lake.ref_cells`` (1 on 58x38), particle
-counts with its square, so a bloom is the same in metres on any grid.
-"""
+"""Algae-bloom benchmark: particle blooms advected by a vortex current and pushed off the shore."""
 
 from __future__ import annotations
 
@@ -15,7 +11,7 @@ from lgpmarl.lake import Lake
 
 MAX_BLOOMS = 5
 PARTICLES = (81, 99)  # particles per bloom, inclusive range
-SPREAD = (3.0, 7.0)  # variance of a bloom's initial Gaussian cloud, px^2 (290 m pixels)
+SPREAD = (3.0, 7.0)  # variance of a bloom's initial Gaussian cloud, px^2
 MAX_ADVECTION_STEPS = 50  # the mission starts after U{0..this} steps of drift
 DT = (0.1, 0.2)
 SHORE_GAIN = 2.0
@@ -37,14 +33,11 @@ def smooth(x: torch.Tensor, sigma: float) -> torch.Tensor:
     return F.conv2d(x[:, None], k, padding=k.shape[-1] // 2)[:, 0]
 
 
-def shore_push(nav: torch.Tensor, scale: float = 1.0) -> torch.Tensor:
-    """(H, W, 2) field pointing from the shore into the water: the gradient of the smoothed map, per pixel.
-
-    ``scale``: the paper's pixel in cells (the smoothing is 1 pixel wide; the gradient is per pixel).
-    """
-    soft = smooth(nav.float()[None], 1.0 * scale)[0]
+def shore_push(nav: torch.Tensor) -> torch.Tensor:
+    """(H, W, 2) field pointing from the shore into the water: the gradient of the smoothed map."""
+    soft = smooth(nav.float()[None], 1.0)[0]
     gr, gc = torch.gradient(soft)
-    return torch.stack((gr, gc), -1) * scale
+    return torch.stack((gr, gc), -1)
 
 
 def _alive(pos: torch.Tensor, alive: torch.Tensor, nav: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -56,13 +49,13 @@ def _alive(pos: torch.Tensor, alive: torch.Tensor, nav: torch.Tensor) -> tuple[t
     return cell, alive & inside & nav[cell[..., 0], cell[..., 1]]
 
 
-def _raster(cell: torch.Tensor, alive: torch.Tensor, nav: torch.Tensor, scale: float = 1.0) -> torch.Tensor:
+def _raster(cell: torch.Tensor, alive: torch.Tensor, nav: torch.Tensor) -> torch.Tensor:
     b = cell.shape[0]
     h, w = nav.shape
     flat = (cell[..., 0] * w + cell[..., 1]).reshape(b, -1)
     density = torch.zeros(b, h * w, device=cell.device)
     density.scatter_add_(1, flat, alive.reshape(b, -1).float())
-    return smooth(density.reshape(b, h, w), SMOOTH_SIGMA * scale) * nav
+    return smooth(density.reshape(b, h, w), SMOOTH_SIGMA) * nav
 
 
 def algae_fields(lake: Lake, batch: int, generator: torch.Generator) -> torch.Tensor:
@@ -75,30 +68,28 @@ def algae_fields(lake: Lake, batch: int, generator: torch.Generator) -> torch.Te
     g, dev = generator, generator.device
     nav = lake.nav.to(dev)
     h, w = nav.shape
-    s = lake.ref_cells
-    lo, hi = (max(1, round(p * s * s)) for p in PARTICLES)
     n_blooms = torch.randint(1, MAX_BLOOMS + 1, (batch, 1), generator=g, device=dev)
-    n_part = torch.randint(lo, hi + 1, (batch, MAX_BLOOMS, 1), generator=g, device=dev)
+    n_part = torch.randint(PARTICLES[0], PARTICLES[1] + 1, (batch, MAX_BLOOMS, 1), generator=g, device=dev)
     exists = (torch.arange(MAX_BLOOMS, device=dev) < n_blooms)[..., None] & (
-        torch.arange(hi, device=dev) < n_part
+        torch.arange(PARTICLES[1], device=dev) < n_part
     )  # (B, blooms, particles)
     water = lake.water.to(dev).float()
     centre = water[torch.randint(0, water.shape[0], (batch, MAX_BLOOMS), generator=g, device=dev)]
     spread = SPREAD[0] + (SPREAD[1] - SPREAD[0]) * torch.rand(batch, MAX_BLOOMS, 1, 1, generator=g, device=dev)
-    noise = torch.randn(batch, MAX_BLOOMS, hi, 2, generator=g, device=dev)
-    pos = (centre[:, :, None] + (spread * (s * s)).sqrt() * noise).reshape(batch, -1, 2)
+    noise = torch.randn(batch, MAX_BLOOMS, PARTICLES[1], 2, generator=g, device=dev)
+    pos = (centre[:, :, None] + spread.sqrt() * noise).reshape(batch, -1, 2)
     alive = exists.reshape(batch, -1)
     cell, alive = _alive(pos, alive, nav)
-    initial = _raster(cell, alive, nav, s)
+    initial = _raster(cell, alive, nav)
 
     steps = torch.randint(0, MAX_ADVECTION_STEPS + 1, (batch, 1), generator=g, device=dev)
-    dt = (DT[0] + (DT[1] - DT[0]) * torch.rand(batch, 1, 1, generator=g, device=dev)) * s  # pixels -> cells
-    push = shore_push(nav, s) * SHORE_GAIN
+    dt = DT[0] + (DT[1] - DT[0]) * torch.rand(batch, 1, 1, generator=g, device=dev)
+    push = shore_push(nav) * SHORE_GAIN
     centre_map = torch.tensor([h / 2, w / 2], device=dev)
     for t in range(MAX_ADVECTION_STEPS):
         moving = (t < steps)[..., None]  # (B, 1, 1): missions still drifting
         rel = pos - centre_map
-        r = rel.norm(dim=-1, keepdim=True).clamp_min(1.0 * s)
+        r = rel.norm(dim=-1, keepdim=True).clamp_min(1.0)
         jitter = torch.rand(pos.shape, generator=g, device=dev)
         vortex = torch.stack((-rel[..., 1], rel[..., 0]), -1) / r + jitter
         gain = torch.rand(pos.shape[:-1] + (1,), generator=g, device=dev)
@@ -106,7 +97,7 @@ def algae_fields(lake: Lake, batch: int, generator: torch.Generator) -> torch.Te
         pos = torch.where(moving, pos + dt * velocity, pos)
         cell, alive = _alive(pos, alive, nav)
 
-    field = _raster(cell, alive, nav, s)
+    field = _raster(cell, alive, nav)
     # A mission whose particles all left the water keeps its undispersed bloom.
     empty = field.amax((-2, -1), keepdim=True) <= 0
     field = torch.where(empty, initial, field)

@@ -3,11 +3,6 @@
 Narrower than the paper's text: two algae blooms seeded in the lake's middle band, drifted one
 step; WQP peaks placed with the row/col scaling of the environment that produced the tables (so
 the south of the lake never holds a maximum). Batched over missions and particles, no loops.
-
-Sizes are the paper's in its 290 m pixels and scale with ``lake.ref_cells`` (1 on 58x38): a bloom's
-spread and drift, the smoothing and the shore push are distances, and a bloom keeps its particles
-per square metre (100 per bloom on 58x38). Positions (bloom centres, the vortex's centre, the
-Shekel frame) are fractions of the map, as in the paper's definitions.
 """
 
 from __future__ import annotations
@@ -19,7 +14,7 @@ from lgpmarl.fields.shekel import normalise_over_water
 from lgpmarl.lake import Lake
 
 BLOOM_PARTICLES = 100
-BLOOM_VARIANCES = (7.0, 3.0)  # px^2 (290 m pixels), first and second bloom
+BLOOM_VARIANCES = (7.0, 3.0)  # px^2, first and second bloom
 DRIFT_DT = 0.2
 SHORE_GAIN = 2.0
 SMOOTH_SIGMA = 0.8
@@ -27,7 +22,7 @@ MAX_PEAKS = 4
 MAX_REDRAWS = 16  # missions whose bloom missed the water entirely are drawn again
 
 
-def shore_correction(nav: torch.Tensor, gain: float = SHORE_GAIN) -> tuple[torch.Tensor, torch.Tensor]:
+def shore_correction(nav: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """(H, W) corrections subtracted from a particle's row and col on its cell.
 
     Twice the map's one-cell difference, ``2 (g[i, j] - g[i, j-1])`` for the row and
@@ -37,7 +32,7 @@ def shore_correction(nav: torch.Tensor, gain: float = SHORE_GAIN) -> tuple[torch
     g = nav.float()
     left = torch.nn.functional.pad(g, (1, 0))[:, :-1]  # g[i, j-1]
     up = torch.nn.functional.pad(g, (0, 0, 1, 0))[:-1]  # g[i-1, j]
-    return gain * (g - left), gain * (g - up)
+    return SHORE_GAIN * (g - left), SHORE_GAIN * (g - up)
 
 
 def _cells(pos: torch.Tensor, nav: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -49,15 +44,12 @@ def _cells(pos: torch.Tensor, nav: torch.Tensor) -> tuple[torch.Tensor, torch.Te
     return cell, inside & nav[cell[..., 0], cell[..., 1]]
 
 
-def _drift(pos: torch.Tensor, alive: torch.Tensor, nav: torch.Tensor, g: torch.Generator, scale: float = 1.0):
-    """One step of the bloom dynamics for particles (B, P, 2); returns positions and alive mask.
-
-    ``scale``: the paper's pixel in cells (velocities are in pixels per unit time).
-    """
+def _drift(pos: torch.Tensor, alive: torch.Tensor, nav: torch.Tensor, g: torch.Generator):
+    """One step of the bloom dynamics for particles (B, P, 2); returns positions and alive mask."""
     h, w = nav.shape
     dev = pos.device
     cell, _ = _cells(pos, nav)
-    corr_row, corr_col = shore_correction(nav, SHORE_GAIN * scale)
+    corr_row, corr_col = shore_correction(nav)
     c_row, c_col = corr_row[cell[..., 0], cell[..., 1]], corr_col[cell[..., 0], cell[..., 1]]
     centre = torch.tensor([h / 2, w / 2], device=dev)
     r = (pos - centre + 1e-6).norm(dim=-1)
@@ -67,7 +59,7 @@ def _drift(pos: torch.Tensor, alive: torch.Tensor, nav: torch.Tensor, g: torch.G
     gain = torch.rand(pos.shape, generator=g, device=dev)
     velocity = torch.where(open_water, vortex, 0.0).clamp(-1, 1) * gain
     limit = torch.tensor([h - 1, w - 1], device=dev, dtype=pos.dtype)
-    moved = torch.minimum(pos.clamp_min(0), limit) - torch.stack((c_row, c_col), -1) + (DRIFT_DT * scale) * velocity
+    moved = torch.minimum(pos.clamp_min(0), limit) - torch.stack((c_row, c_col), -1) + DRIFT_DT * velocity
     _, on = _cells(moved, nav)
     return moved, alive & on
 
@@ -76,20 +68,19 @@ def _bloom_draw(lake: Lake, batch: int, g: torch.Generator) -> torch.Tensor:
     dev = g.device
     nav = lake.nav.to(dev)
     h, w = nav.shape
-    n_blooms, s = len(BLOOM_VARIANCES), lake.ref_cells
-    particles = max(1, round(BLOOM_PARTICLES * s * s))
+    n_blooms = len(BLOOM_VARIANCES)
     rows = torch.randint(int(h / 4), int(3 * h / 4), (batch, n_blooms), generator=g, device=dev)
     cols = torch.randint(int(w / 2), int(2 * w / 3), (batch, n_blooms), generator=g, device=dev)
     centre = torch.stack((rows, cols), -1).float()  # (B, blooms, 2)
-    spread = torch.tensor([v * s * s for v in BLOOM_VARIANCES], device=dev).sqrt()[None, :, None, None]
-    noise = torch.randn(batch, n_blooms, particles, 2, generator=g, device=dev)
+    spread = torch.tensor(BLOOM_VARIANCES, device=dev).sqrt()[None, :, None, None]
+    noise = torch.randn(batch, n_blooms, BLOOM_PARTICLES, 2, generator=g, device=dev)
     pos = (centre[:, :, None] + spread * noise).reshape(batch, -1, 2)
     _, alive = _cells(pos, nav)
-    pos, alive = _drift(pos, alive, nav, g, s)
+    pos, alive = _drift(pos, alive, nav, g)
     cell, _ = _cells(pos, nav)
     flat = (cell[..., 0] * w + cell[..., 1]).masked_fill(~alive, h * w)  # dead particles go to a spare slot
     occupancy = torch.zeros(batch, h * w + 1, device=dev).scatter_(1, flat, 1.0)[:, :-1]
-    return smooth(occupancy.reshape(batch, h, w), SMOOTH_SIGMA * s) * nav
+    return smooth(occupancy.reshape(batch, h, w), SMOOTH_SIGMA) * nav
 
 
 def paper_algae_fields(lake: Lake, batch: int, generator: torch.Generator) -> torch.Tensor:
