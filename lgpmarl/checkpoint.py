@@ -91,6 +91,8 @@ def migrate(cfg: dict) -> dict:
         cfg["gp"] = {**cfg["gp"], "fusion": "paper"}
     if isinstance(cfg.get("benchmark"), dict) and "move_m" not in cfg["benchmark"]:
         cfg = in_metres(cfg)
+    if isinstance(cfg.get("benchmark"), dict) and "field_cell_m" not in cfg["benchmark"]:
+        cfg["benchmark"] = {**cfg["benchmark"], "field_cell_m": 290.0}  # the paper's pixel, then the only one
     return cfg
 
 

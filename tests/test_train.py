@@ -267,7 +267,7 @@ def test_a_lake_of_ones_own_trains_evaluates_and_plans(tmp_path, smoke_run):
     path = tmp_path / "pond.csv"
     np.savetxt(path, fine, fmt="%d", delimiter=";")
     lake = [f"benchmark.map={path}", "benchmark.water=0", "benchmark.map_cell_m=5", "benchmark.cell_m=10",
-            "benchmark.move_m=20", "benchmark.zone_m=30", "agents=2"]
+            "benchmark.move_m=20", "benchmark.zone_m=30", "benchmark.field_cell_m=20", "agents=2"]
     gp = ["gp.spacing_m=70", "gp.offset_m=30", "gp.lengthscale_m=100", "gp.lengthscale_min_m=5", "gp.lengthscale_max_m=100"]
     run = tmp_path / "run"
     out = train("experiment=smoke", "logger=csv", *lake, *gp, f"hydra.run.dir={run}", cwd=tmp_path).stdout
