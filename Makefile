@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint train sweep evaluate reproduce oracle figures swap bench compare-gp resolution clean
+.PHONY: install test test-slow lint train sweep evaluate reproduce oracle figures swap bench bench-lakes compare-gp resolution clean
 
 install: $(STAMP)
 
@@ -47,6 +47,9 @@ swap: install  ## path or model? WQP 1 vehicle: D-DQL's and EG-PSO's samples in 
 
 bench: install  ## throughput benchmarks -> bench/results.json
 	$(PY) -m lgpmarl.bench
+
+bench-lakes: install  ## large lakes: env cost and memory against water cells, training frames/s 150x121 vs 58x38 -> bench/lakes/
+	$(PY) -m lgpmarl.studies.lakes --eval-missions 300
 
 compare-gp: install  ## local vs global GP (and kNN, tree) on the same samples, paper scenario -> bench/gp_compare_paper/
 	$(PY) -m lgpmarl.gp.compare --out bench/gp_compare_paper

@@ -70,11 +70,12 @@ def migrate(cfg: dict) -> dict:
     ``benchmark.scenario`` existed were trained on today's ``open`` generators; those from before
     ``observation.budget`` existed do not see the budget; those from before ``gp.backend`` existed
     fitted with the closed-form solver, then the only one; those from before ``gp.fusion`` existed
-    fused the paper's way; those from before distances were metres are converted (``in_metres``).
+    fused the paper's way; those from before distances were metres are converted (``in_metres``);
+    those from before the window view get its settings' defaults.
     """
     from dataclasses import asdict
 
-    from lgpmarl.config import PAPER_OBSERVATION
+    from lgpmarl.config import PAPER_OBSERVATION, ObservationConfig
 
     cfg = dict(cfg)
     if "observation" not in cfg and isinstance(cfg.get("model"), dict):
@@ -93,6 +94,10 @@ def migrate(cfg: dict) -> dict:
         cfg = in_metres(cfg)
     if isinstance(cfg.get("benchmark"), dict) and "field_cell_m" not in cfg["benchmark"]:
         cfg["benchmark"] = {**cfg["benchmark"], "field_cell_m": 290.0}  # the paper's pixel, then the only one
+    if isinstance(cfg.get("observation"), dict) and "window_m" not in cfg["observation"]:
+        # from before the window view: its settings at their defaults (unused by the other views)
+        window = {k: v for k, v in asdict(ObservationConfig()).items() if k in ("window_m", "pixel_m")}
+        cfg["observation"] = {**cfg["observation"], **window}
     return cfg
 
 

@@ -19,7 +19,7 @@ from lgpmarl.fields import BENCHMARKS, SCENARIOS
 from lgpmarl.gp import KernelConfig
 from lgpmarl.gp.core import BACKENDS, FUSIONS
 from lgpmarl.lake import REFERENCE_CELL_M
-from lgpmarl.observation import VIEWS
+from lgpmarl.observation import VIEWS, WINDOW_M
 from lgpmarl.planners import PLANNERS as BASELINES
 
 
@@ -154,10 +154,15 @@ class ObservationConfig:
     trail: int = 10  # past steps of its own path an agent sees (0: its position only, the paper's)
     coverage: bool = True  # a sixth channel: distance to the nearest sample (not in the paper)
     budget: bool = False  # one more channel: the fraction of the mission's budget left (not in the paper)
+    window_m: float = WINDOW_M  # view=window: the window's radius in metres (beside it, the whole lake at the same size)
+    pixel_m: float = REFERENCE_CELL_M  # view=window: the pixel both views are drawn on, in metres (the paper's 290 m)
 
     def __post_init__(self) -> None:
         _check(self.view in VIEWS, "observation.view", self.view, _one_of(VIEWS))
         _check(0 <= self.trail <= 255, "observation.trail", self.trail, "in [0, 255]")
+        _check(self.pixel_m > 0, "observation.pixel_m", self.pixel_m, "> 0")
+        _check(self.pixel_m <= self.window_m <= 200 * self.pixel_m, "observation.window_m", self.window_m,
+               f"in [pixel_m, 200 pixel_m] = [{self.pixel_m:g}, {200 * self.pixel_m:g}]")
 
 
 #: The paper's observation (5 channels in the map's frame); also what checkpoints from before
@@ -285,6 +290,7 @@ def register() -> None:
     cs.store(name="plan_schema", node=PlanConfig)
     cs.store(group="observation", name="centred", node=ObservationConfig())
     cs.store(group="observation", name="paper", node=PAPER_OBSERVATION)
+    cs.store(group="observation", name="window", node=ObservationConfig(view="window"))
 
 
 def validate(cfg: DictConfig, schema: type = TrainConfig) -> Any:

@@ -20,12 +20,18 @@ from lgpmarl.lake import Lake
 from lgpmarl.navigation import N_ACTIONS
 from lgpmarl.nets import DuelingQNet
 from lgpmarl.observation import FRAME_KEY, Renderer, gap_scale
+from lgpmarl.raster import Raster
 from lgpmarl.replay import FleetReplay
 
 
-def make_renderer(lake: Lake, obs: ObservationConfig, observer: str | None = None, reuse: bool = False) -> Renderer:
-    """The observation renderer for ``obs`` on ``lake``: the fleet's layout, or one agent per row."""
-    return Renderer(lake, obs.view, obs.trail, obs.coverage, observer, reuse, obs.budget)
+def make_renderer(lake: Lake, obs: ObservationConfig, observer: str | None = None, reuse: bool = False,
+                  pooled: bool = False) -> Renderer:
+    """The observation renderer for ``obs`` on ``lake``: the fleet's layout, or one agent per row.
+
+    ``pooled``: the maps it reads are already on the window view's raster (the replay's, ``make_replay``).
+    """
+    return Renderer(lake, obs.view, obs.trail, obs.coverage, observer, reuse, obs.budget, obs.window_m, obs.pixel_m,
+                    pooled)
 
 
 def make_qnet(renderer: Renderer, cfg: ModelConfig, device: torch.device | str = "cpu") -> DuelingQNet:
@@ -71,7 +77,7 @@ def make_loss(lake: Lake, obs: ObservationConfig, net: DuelingQNet, algo: AlgoCo
     transition's frames from the compact replay batch.
     """
     value_net = TensorDictSequential(
-        make_renderer(lake, obs, observer="agent", reuse=True),
+        make_renderer(lake, obs, observer="agent", reuse=True, pooled=obs.view == "window"),
         TensorDictModule(net, in_keys=["observation"], out_keys=["action_value"]),
         QValueModule(action_space="categorical", action_mask_key="action_mask"),
     )
@@ -88,9 +94,13 @@ def make_target_updater(loss: DQNLoss, algo: AlgoConfig) -> SoftUpdate:
 
 
 def make_replay(env: IPPEnv, algo: AlgoConfig, obs: ObservationConfig, seed: int = 0) -> FleetReplay:
+    """The replay of ``env``'s transitions; a window policy's maps are stored pooled on its raster (its
+    size then grows with the lake's area, not its cells), and ``make_loss``'s renderer reads them so."""
+    pool = Raster(env.lake.to("cpu"), obs.pixel_m).pool if obs.view == "window" else None
     return FleetReplay(env.n_agents, algo.buffer_size, algo.batch_size, algo.alpha, algo.beta, algo.priority_eps,
                        device=env.device, seed=seed + 104729, n_steps=algo.n_steps, gamma=algo.gamma,
-                       trail=obs.trail, coverage=obs.coverage, budget=obs.budget, gap_scale=gap_scale(env.lake))
+                       trail=obs.trail, coverage=obs.coverage, budget=obs.budget, gap_scale=gap_scale(env.lake),
+                       pool=pool)
 
 
 def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int) -> Collector:

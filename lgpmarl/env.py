@@ -124,10 +124,8 @@ class IPPEnv(EnvBase):
         self.distance = torch.zeros(b, n, device=device)
         self.collisions = torch.zeros(b, n, dtype=torch.long, device=device)
         self._make_specs()
-        # Distances between water cells: influence areas (within r of an agent) and sample gaps.
-        self._distance = self.lake.distances()  # (n_water, n_water)
-        reach = self.model.radius if model == "local" else lake_radius(self.lake)
-        self._influence = self._distance <= reach
+        # An agent's influence area: the water cells within a local GP's radius of it.
+        self._reach = self.model.radius if model == "local" else lake_radius(self.lake)
         # A reward sums |change| over cells: counted in the paper's 290 m pixels, so it means the same
         # on any grid (1.0 on 58x38).
         self._cell_area = (self.lake.cell_m / REFERENCE_CELL_M) ** 2
@@ -217,8 +215,7 @@ class IPPEnv(EnvBase):
 
     def _gap_to(self, positions: torch.Tensor) -> torch.Tensor:
         """(K, n_water) distance from every water cell to the nearest of ``positions`` (K, N, 2)."""
-        cell = self.lake.cell_index[positions[..., 0], positions[..., 1]]
-        return self._distance[cell].amin(1)
+        return self.lake.distances_to(positions).amin(1)
 
     def _sample(self, positions: torch.Tensor) -> torch.Tensor:
         b = torch.arange(positions.shape[0], device=self.device)[:, None]
@@ -260,8 +257,7 @@ class IPPEnv(EnvBase):
             positions: (B, N, 2) positions after the move.
             valid: (B, N) executed moves.
         """
-        cell = self.lake.cell_index[positions[..., 0], positions[..., 1]]  # (B, N)
-        influence = self._influence[cell].float()  # (B, N, n_water)
+        influence = (self.lake.distances_to(positions) <= self._reach).float()  # (B, N, n_water)
         rho = influence.sum(1, keepdim=True).clamp_min(1.0)
         gain = (influence * delta[:, None, :] / rho).sum(-1) * self._cell_area
         dist = torch.cdist(positions.float(), positions.float())

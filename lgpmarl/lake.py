@@ -102,6 +102,14 @@ class Lake:
         """A distance in metres in this grid's cells (not rounded)."""
         return metres / self.cell_m
 
+    def distances_to(self, cells: torch.Tensor) -> torch.Tensor:
+        """(..., n_water) Euclidean distances in cells from ``cells`` (..., 2) long to every water cell.
+
+        Exact (integer squares), and computed on demand: nothing of size n_water^2 is kept.
+        """
+        d = self.water - cells[..., None, :]
+        return (d * d).sum(-1).float().sqrt()
+
     def distances(self) -> torch.Tensor:
         """(n_water, n_water) Euclidean distances between the water cells, in cells."""
         water = self.water.float()

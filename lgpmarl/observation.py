@@ -13,9 +13,10 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from lgpmarl.gp.local import lake_radius
-from lgpmarl.lake import Lake
+from lgpmarl.lake import REFERENCE_CELL_M, Lake
+from lgpmarl.raster import Raster, coarse_index, coarse_water, window_side
 
-VIEWS = ("centred", "map")
+VIEWS = ("centred", "map", "window")
 #: The paper's channels: clip(mu), sigma, the other vehicles, the vehicle itself, the navigation map.
 PAPER_CHANNELS = 5
 #: The coverage channel: distance to the nearest sample / 2r (a local GP's reach), clipped to 1: ``gap_scale``.
@@ -24,6 +25,8 @@ PAPER_CHANNELS = 5
 MU_KEY, SIGMA_KEY, GAP_KEY, TRACK_KEY = "model_mu", "model_sigma", "sample_gap", ("agents", "track")
 BUDGET_KEY = "budget_left"  # (..., 1) fraction of the mission's steps still to go: 1 at the start, 0 at the end
 FRAME_KEY = ("agents", "observation")
+#: The window view's radius: 5.8 km, 10 moves (20 of the paper's pixels: a 41 x 41 window).
+WINDOW_M = 5800.0
 
 
 def gap_scale(lake: Lake) -> float:
@@ -106,6 +109,84 @@ def render(
     return frame.reshape(*shape, channels, fh, fw)
 
 
+def window_shape(side: int, coverage: bool = False, budget: bool = False) -> tuple[int, int, int]:
+    """(C, side, side) of a window observation: the window's channels, then the whole lake's."""
+    return (2 * (PAPER_CHANNELS + int(coverage) + int(budget)), side, side)
+
+
+def render_window(
+    raster: Raster, mu: torch.Tensor, sigma: torch.Tensor, track: torch.Tensor, side: int,
+    agent: torch.Tensor | None = None, gap: torch.Tensor | None = None, budget: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Frames of a fixed size on any lake: a window around the agent, beside a view of the whole lake.
+
+    Args:
+        raster: the lake's pixels (``lgpmarl.raster.Raster``).
+        mu, sigma: (M, n_pixels) the model's maps pooled on the raster (``raster.pool``).
+        track: (M, N, L+1, 2) long grid cells of the fleet now and in the last L steps.
+        side: pixels along a side of both views (odd).
+        agent: (M,) index of the observing agent; None gives every agent, (M, N, C, ...).
+        gap: optional (M, n_pixels) pooled distance to the samples, already scaled to [0, 1].
+        budget: optional (M,) fraction of the budget left.
+
+    Returns:
+        (M, C, side, side) or (M, N, C, side, side) float32. Channels, for the window (the raster's
+        pixels within side // 2 of the agent's, the agent at the centre; beyond the lake 0) and then
+        for the whole lake (the raster shrunk to fit, means over the pixels it merges): clip(mu),
+        clip(sigma), the other agents, the agent and its fading path, the water fraction, then the gap
+        and the budget left when given.
+    """
+    track = raster.pixels(track)
+    positions = track[:, :, 0]
+    m, n, length = track.shape[:3]
+    dev = positions.device
+    if agent is None:
+        mission = torch.arange(m, device=dev).repeat_interleave(n)
+        observer = torch.arange(n, device=dev).repeat(m)
+    else:
+        mission, observer = torch.arange(m, device=dev), agent.long()
+    o, size, half = mission.shape[0], side * side, side // 2
+    maps = [mu.float().clamp(0, 1), sigma.float().clamp(0, 1)] + ([gap.float().clamp(0, 1)] if gap is not None else [])
+    others = (torch.arange(n, device=dev) != observer[:, None]).float()  # (O, N)
+    fade = (1.0 - torch.arange(length, device=dev) / length).expand(o, -1)
+    channels = PAPER_CHANNELS + len(maps) - 2 + int(budget is not None)
+
+    # The window: raster pixels relative to the agent's; the ones outside it go to a spare last slot.
+    me = positions[mission, observer]  # (O, 2)
+
+    def local(pixels: torch.Tensor) -> torch.Tensor:  # (O, K, 2) -> (O, K) flat window index
+        d = pixels - me[:, None] + half
+        inside = ((d >= 0) & (d < side)).all(-1)
+        return torch.where(inside, d[..., 0] * side + d[..., 1], size)
+
+    near = torch.zeros(o, channels, size + 1, device=dev)
+    water = local(raster.water[None].expand(o, -1, -1))
+    for ch, values in zip((0, 1, 5), maps, strict=False):
+        near[:, ch].scatter_(1, water, values[mission])
+    near[:, 2].scatter_add_(1, local(positions[mission]), others)
+    near[:, 3].scatter_reduce_(1, local(track[mission, observer]), fade, "amax")
+    near[:, 4].scatter_(1, water, raster.water_fraction.float().expand(o, -1))
+
+    # The whole lake: per-mission means over the merged pixels, then each observer's fleet and path.
+    where = coarse_index(raster.shape, raster.water, side)
+    count = torch.zeros(size, device=dev).index_add_(0, where, torch.ones_like(where, dtype=torch.float))
+    lake = torch.zeros(m, channels, size, device=dev)
+    for ch, values in zip((0, 1, 5), maps, strict=False):
+        lake[:, ch].index_add_(1, where, values)
+    lake /= count.clamp_min(1)
+    lake[:, 4] = coarse_water(raster, side)
+    far = lake[mission]
+    far[:, 2].scatter_add_(1, coarse_index(raster.shape, positions[mission], side), others)
+    far[:, 3].scatter_reduce_(1, coarse_index(raster.shape, track[mission, observer], side), fade, "amax")
+    if budget is not None:
+        wet = (count > 0).float()
+        near[:, -1] = budget[mission].float().clamp(0, 1)[:, None] * (near[:, 4] > 0)
+        far[:, -1] = budget[mission].float().clamp(0, 1)[:, None] * wet
+    frame = torch.cat((near[..., :size], far), 1)
+    shape = (m, n) if agent is None else (m,)
+    return frame.reshape(*shape, 2 * channels, side, side)
+
+
 class Renderer(TensorDictModuleBase):
     """TensorDict module: compact mission state -> the agents' frames (the head of the Q-network).
 
@@ -125,12 +206,15 @@ class Renderer(TensorDictModuleBase):
     """
 
     def __init__(self, lake: Lake, view: str = "centred", trail: int = 0, coverage: bool = False,
-                 observer: str | None = None, reuse: bool = False, budget: bool = False):
+                 observer: str | None = None, reuse: bool = False, budget: bool = False,
+                 window_m: float = WINDOW_M, pixel_m: float = REFERENCE_CELL_M, pooled: bool = False):
         super().__init__()
         if view not in VIEWS:
             raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
         self.lake, self.view, self.trail, self.coverage, self.observer = lake, view, int(trail), bool(coverage), observer
-        self.budget, self.reuse = bool(budget), reuse
+        self.budget, self.reuse, self.pooled = bool(budget), reuse, bool(pooled)
+        self.window_m, self.pixel_m = float(window_m), float(pixel_m)
+        self.raster = Raster(lake, pixel_m) if view == "window" else None
         self.track_key = TRACK_KEY if observer is None else "track"
         self.in_keys = [MU_KEY, SIGMA_KEY, self.track_key] + ([GAP_KEY] if coverage else []) + \
             ([BUDGET_KEY] if budget else []) + ([observer] if observer else [])
@@ -139,6 +223,8 @@ class Renderer(TensorDictModuleBase):
     @property
     def shape(self) -> tuple[int, int, int]:
         """(C, H', W') of one frame."""
+        if self.view == "window":
+            return window_shape(window_side(self.window_m, self.pixel_m), self.coverage, self.budget)
         return observation_shape(self.lake, self.view, self.coverage, self.budget)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -151,18 +237,28 @@ class Renderer(TensorDictModuleBase):
         if track.shape[-2] < self.trail + 1:
             raise ValueError(f"the policy draws a trail of {self.trail} steps, the state holds a track of "
                              f"{track.shape[-2] - 1}: build the env with trail >= {self.trail}")
+        track = track[..., : self.trail + 1, :].long()
         lake = self.lake if self.lake.device == mu.device else self.lake.to(mu.device)
         agent = flat(tensordict.get(self.observer)) if self.observer else None
         gap = flat(tensordict.get(GAP_KEY)) if self.coverage else None
         budget = flat(tensordict.get(BUDGET_KEY))[:, 0] if self.budget else None
-        frame = render(lake, flat(mu), flat(tensordict.get(SIGMA_KEY)), track[..., : self.trail + 1, :].long(),
-                       agent, self.view, gap, budget)
+        mu, sigma = flat(mu), flat(tensordict.get(SIGMA_KEY))
+        if self.view == "window":
+            raster = self.raster = self.raster.to(mu.device)
+            if not self.pooled:
+                mu, sigma = raster.pool(mu), raster.pool(sigma)
+                gap = raster.pool(gap) if gap is not None else None
+            gap = (gap / gap_scale(lake)) if gap is not None else None
+            frame = render_window(raster, mu, sigma, track, window_side(self.window_m, self.pixel_m), agent, gap, budget)
+        else:
+            frame = render(lake, mu, sigma, track, agent, self.view, gap, budget)
         tensordict.set(self.out_keys[0], frame.reshape(*lead, *frame.shape[1:]))
         return tensordict
 
     def extra_repr(self) -> str:
-        return (f"view={self.view!r}, trail={self.trail}, coverage={self.coverage}, budget={self.budget}, "
-                f"observer={self.observer!r}"
+        window = f", window_m={self.window_m:g}, pixel_m={self.pixel_m:g}" if self.view == "window" else ""
+        return (f"view={self.view!r}{window}, trail={self.trail}, coverage={self.coverage}, budget={self.budget}, "
+                f"observer={self.observer!r}" + (", pooled=True" if self.pooled else "")
                 + (", reuse=True" if self.reuse else ""))
 
 

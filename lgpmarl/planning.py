@@ -252,7 +252,6 @@ class FleetModel:
     def __init__(self, policy: PolicyState, n_vehicles: int):
         self.lake, self.trail = policy.lake, policy.trail
         self.model = policy.new_model()
-        self._distance = self.lake.distances()
         self.gap = torch.full((1, self.lake.n_water), float("inf"), device=self.lake.device)
         self.track = torch.zeros(1, n_vehicles, self.trail + 1, 2, dtype=torch.long, device=self.lake.device)
         self.steps = 0
@@ -263,9 +262,8 @@ class FleetModel:
             self.track[:] = cells[None, :, None]
         else:
             self.track = torch.cat((cells[None, :, None], self.track[:, :, :-1]), 2)
-        index = self.lake.cell_index[cells[reported, 0], cells[reported, 1]]  # where samples were taken
-        if index.numel():
-            self.gap = torch.minimum(self.gap, self._distance[index].amin(0, keepdim=True))
+        if reported.any():  # the distance to the samples taken
+            self.gap = torch.minimum(self.gap, self.lake.distances_to(cells[reported]).amin(0, keepdim=True))
         self.model.observe(cells[None], values[None], reported[None])
         self.steps += 1
 

@@ -14,6 +14,7 @@ Bytes per per-agent transition: see ``bytes_per_transition``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -107,13 +108,16 @@ class FleetReplay:
             range), ``observation.gap_scale(lake)``.
         n_steps, gamma: transitions are stored with n-step returns; the loss discounts its
             bootstrap by gamma ** ``steps_to_next_obs``.
+        pool: optional map of the per-cell maps (..., n_water) to what is stored (a window policy's
+            raster pooling, ``raster.Raster.pool``); the sampled maps are then the pooled ones.
     """
 
     def __init__(self, agents: int, capacity: int, batch_size: int, alpha: float, beta: float, eps: float,
                  device: torch.device | str = "cpu", seed: int = 0, n_steps: int = 1, gamma: float = 0.99,
-                 trail: int = 0, coverage: bool = False, budget: bool = False, gap_scale: float = PAPER_GAP):
+                 trail: int = 0, coverage: bool = False, budget: bool = False, gap_scale: float = PAPER_GAP,
+                 pool: Callable[[torch.Tensor], torch.Tensor] | None = None):
         self.agents, self.n_steps, self.gamma, self.trail, self.coverage = agents, n_steps, gamma, trail, coverage
-        self.budget, self.gap_scale = budget, gap_scale
+        self.budget, self.gap_scale, self.pool = budget, gap_scale, pool or (lambda maps: maps)
         # A dedicated generator: its state is checkpointed, so a resumed run samples the same batches.
         self.generator = torch.Generator().manual_seed(seed)
         self.missions = ReplayBuffer(storage=LazyTensorStorage(math.ceil(capacity / agents), device="cpu"))
@@ -161,10 +165,11 @@ class FleetReplay:
 
     def _shared(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
         """What all agents of a mission-step share, compact: the model maps, the tracks (the gaps)."""
-        shared = dict(mu=quantise(td.get(MU_KEY)), sigma=quantise(td.get(SIGMA_KEY)),
+        pool = self.pool
+        shared = dict(mu=quantise(pool(td.get(MU_KEY))), sigma=quantise(pool(td.get(SIGMA_KEY))),
                       track=td.get(TRACK_KEY)[..., : self.trail + 1, :].to(torch.int16))
         if self.coverage:  # only the clipped range of the distance to the samples reaches the network
-            shared["gap"] = quantise(td.get(GAP_KEY) / self.gap_scale)
+            shared["gap"] = quantise(pool(td.get(GAP_KEY)) / self.gap_scale)
         if self.budget:  # k / max_steps, to 1/255
             shared["budget"] = quantise(td.get(BUDGET_KEY))
         return shared

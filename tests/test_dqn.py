@@ -30,7 +30,7 @@ def policy_for(env, obs=CENTRED, model=LEAN):
 
 def learner_frames(env, batch, obs=CENTRED):
     """The frames the loss's renderer draws from a replay batch (and its next states)."""
-    renderer = make_renderer(env.lake, obs, observer="agent")
+    renderer = make_renderer(env.lake, obs, observer="agent", pooled=obs.view == "window")
     return renderer(batch.clone())["observation"], renderer(batch["next"].clone())["observation"]
 
 
@@ -76,10 +76,14 @@ def test_replay_renders_map_frame_observations():
     assert torch.all(obs[:, 3].sum((-1, -2)) == 1)  # the paper's 'own' channel
 
 
-@pytest.mark.parametrize("obs", [CENTRED, ObservationConfig(budget=True)], ids=["centred", "budget"])
-def test_learner_frames_equal_the_acting_frames_within_quantisation(obs):
-    """What the loss sees of a transition is what the policy saw when it acted (8-bit maps aside)."""
-    env = make_env("algae", agents=2, num_envs=2, max_steps=5, seed=1)
+@pytest.mark.parametrize(("obs", "map_name"), [(CENTRED, "58x38"), (ObservationConfig(budget=True), "58x38"),
+                                               (ObservationConfig(view="window", budget=True), "150x121")],
+                         ids=["centred", "budget", "window"])
+def test_learner_frames_equal_the_acting_frames_within_quantisation(obs, map_name):
+    """What the loss sees of a transition is what the policy saw when it acted (8-bit maps aside).
+
+    The window view's replay keeps the maps pooled on its raster (883 pixels for 6 636 cells)."""
+    env = make_env("algae", agents=2, num_envs=2, max_steps=5, seed=1, map_name=map_name)
     replay = make_replay(env, AlgoConfig(batch_size=64, buffer_size=100), obs)
     _, policy = policy_for(env, obs)
     data = env.rollout(5, policy, break_when_any_done=False)
@@ -92,6 +96,8 @@ def test_learner_frames_equal_the_acting_frames_within_quantisation(obs):
         acted = renderer(data[prefix].clone() if prefix else data.clone())["agents", "observation"]
         stored = acted[mission, step, agent]
         assert (seen - stored).abs().max() <= 1.0 / 255 + 1e-6
+    stored_maps = replay.missions.storage[0].get("mu").shape[-1]
+    assert stored_maps == (make_renderer(env.lake, obs).raster.n_pixels if obs.view == "window" else env.lake.n_water)
 
 
 def test_collected_state_is_compact():

@@ -54,7 +54,9 @@ class Hypers:
 
 def sq_dist(x1: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
     """Squared distances (..., n, m) between point sets (..., n, 2) and (..., m, 2)."""
-    return ((x1[..., :, None, :] - x2[..., None, :, :]) ** 2).sum(-1)
+    d0 = x1[..., :, None, 0] - x2[..., None, :, 0]  # per axis: no (..., n, m, 2) intermediate
+    d1 = x1[..., :, None, 1] - x2[..., None, :, 1]
+    return d0 * d0 + d1 * d1
 
 
 def rbf(d2: torch.Tensor, ls: torch.Tensor, os_: torch.Tensor) -> torch.Tensor:

@@ -39,8 +39,7 @@ class GlobalGP(SampleModel):
         self._init_store(lake, batch, dtype)
         self.kernel = kernel = global_kernel(lake) if kernel is None else kernel
         self.hypers = Hypers(batch, kernel, lake.device, dtype)
-        water = lake.water.to(dtype)
-        self.d2 = exact.sq_dist(water, water)  # (n_water, n_water), gathered per update
+        self._water = lake.water.to(dtype)  # distances from the samples' cells per update: no n_water^2 matrix
         self.mu = torch.zeros(batch, lake.n_water, device=lake.device)
         self.sigma = torch.ones(batch, lake.n_water, device=lake.device)
 
@@ -57,7 +56,8 @@ class GlobalGP(SampleModel):
         if missions.numel() == 0:
             return changed
         order, valid_slots = exact.pack(self.sampled[missions])
-        d2 = self.d2[order[:, :, None], order[:, None, :]]
+        x = self._water[order]  # (M, n, 2) the samples' cells (padding slots: any cell, masked by the noise)
+        d2 = exact.sq_dist(x, x)
         y = torch.where(valid_slots, torch.gather(self.values[missions], 1, order), 0.0)
         noise = exact.padded_noise(valid_slots, self.kernel.noise, self.dtype)
         raw = self.hypers.raw[missions]
@@ -65,7 +65,7 @@ class GlobalGP(SampleModel):
             raw = self.hypers.initial().expand_as(raw)
         raw = exact.fit(raw, d2, y, noise, valid_slots.sum(1), self.hypers, self.kernel.steps, self.kernel.lr)
         self.hypers.raw[missions] = raw
-        mean, std = exact.predict(raw, d2, y, noise, self.d2[order], self.hypers)
+        mean, std = exact.predict(raw, d2, y, noise, exact.sq_dist(x, self._water), self.hypers)
         self.mu = self.mu.index_put((missions,), mean.float())
         self.sigma = self.sigma.index_put((missions,), std.float())
         return changed

@@ -173,10 +173,6 @@ class LocalGPs(SampleModel):
         weights = torch.softmax(-dist / lake.ref_cells, dim=0)
         self.test_weight = torch.gather(weights, 1, self.test_cells) * self.test_valid
         k = self.n_gps
-        train_x, test_x = water[self.train_cells], water[self.test_cells]  # (K, M, 2), (K, T, 2)
-        # The geometry of every GP is fixed: distances are computed once and gathered per update.
-        self.d2_train = exact.sq_dist(train_x, train_x)  # (K, M, M)
-        self.d2_test = exact.sq_dist(train_x, test_x)  # (K, M, T)
         self.hypers = Hypers(batch * k, kernel, dev, dtype)
         # Per-GP posterior on its own test cells, cached: only refitted GPs are recomputed.
         self.gp_mean = torch.zeros(batch * k, self.test_cells.shape[1], dtype=dtype, device=dev)
@@ -223,8 +219,11 @@ class LocalGPs(SampleModel):
         observed = self.sampled[mission[:, None], cells] & self.train_valid[k]
         order, valid = exact.pack(observed)
         cells = torch.gather(cells, 1, order)
-        d2 = self.d2_train[k[:, None, None], order[:, :, None], order[:, None, :]]
-        d2_star = self.d2_test[k[:, None], order]  # (G, n, T)
+        # Distances from the samples' coordinates (exact: integer cells), per update: (G, n, n) and
+        # (G, n, T), so memory grows with the GPs' cells, not with their square.
+        water = self.lake.water.to(self.dtype)
+        x = water[cells]
+        d2, d2_star = exact.sq_dist(x, x), exact.sq_dist(x, water[self.test_cells[k]])
         y = torch.where(valid, self.values[mission[:, None], cells], 0.0)
         noise = exact.padded_noise(valid, self.kernel.noise, self.dtype)
         n_obs = valid.sum(1)
@@ -234,7 +233,6 @@ class LocalGPs(SampleModel):
         if self.kernel.backend == "gpytorch":
             if self.kernel.grid > 0:  # the same profile-likelihood start, then GPyTorch's Adam and posterior
                 raw = exact.grid_start(raw, d2, y, noise, n_obs, self.hypers)
-            water = self.lake.water.to(self.dtype)
             x_star = water[self.test_cells[k]]
             raw, mean, std = gpytorch_update(raw, water[cells], y, valid, x_star, self.kernel)
         else:
