@@ -11,7 +11,7 @@ install: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --upgrade pip
-	$(PY) -m pip install -e '.[test]'
+	$(PY) -m pip install -e '.[test,docs]'
 	touch $(STAMP)
 
 test: install  ## the test suite (< 15 min on 2 cores)
@@ -33,26 +33,26 @@ evaluate: install  ## baselines on held-out missions (add checkpoint=<run dir> f
 	$(PY) evaluate.py
 
 reproduce: install  ## the results tables from the shipped policies (policies/) -> results/grid/
-	$(PY) -m lgpmarl.grid --episodes 300 --out results/grid
+	$(PY) -m lgpmarl.studies.reproduce --episodes 300 --out results/grid
 
 oracle: install  ## each cell's sample budget placed evenly over the lake or the field, beside the grid -> results/oracle/
-	$(PY) -m lgpmarl.oracle --episodes 300 --grid results/grid --out results/oracle
+	$(PY) -m lgpmarl.studies.oracle --episodes 300 --grid results/grid --out results/oracle
 
 figures: install  ## the uncertainty table, local vs global GP on D-DQL samples, mu vs sigma -> results/figures/
-	$(PY) -m lgpmarl.figures --grid results/grid --out results/figures
+	$(PY) -m lgpmarl.studies.figures --grid results/grid --out results/figures
 
 swap: install  ## path or model? WQP 1 vehicle: D-DQL's and EG-PSO's samples in both models -> results/swap/
-	$(PY) -m lgpmarl.swap --checkpoint policies/wqp_paper_n1_mu_s0.pt --checkpoint policies/ablations/wqp_paper_n1_mu_nstep5_s0.pt \
+	$(PY) -m lgpmarl.studies.swap --checkpoint policies/wqp_paper_n1_mu_s0.pt --checkpoint policies/ablations/wqp_paper_n1_mu_nstep5_s0.pt \
 		--episodes 300 --seed 0 --out results/swap/wqp_paper_n1_seed0
 
 bench: install  ## throughput benchmarks -> bench/results.json
-	$(PY) -m lgpmarl.bench
+	$(PY) -m lgpmarl.studies.bench
 
 bench-lakes: install  ## large lakes: env cost and memory against water cells, training frames/s 150x121 vs 58x38 -> bench/lakes/
 	$(PY) -m lgpmarl.studies.lakes --eval-missions 300
 
 compare-gp: install  ## local vs global GP (and kNN, tree) on the same samples, paper scenario -> bench/gp_compare_paper/
-	$(PY) -m lgpmarl.gp.compare --out bench/gp_compare_paper
+	$(PY) -m lgpmarl.studies.gp_compare --out bench/gp_compare_paper
 
 resolution: install  ## the baselines on the same lake at 290 m and 102.4 m cells, EG-PSO on other lakes -> results/metres/
 	for b in algae wqp; do for m in 58x38 150x121; do \
@@ -62,7 +62,7 @@ resolution: install  ## the baselines on the same lake at 290 m and 102.4 m cell
 		$(PY) evaluate.py benchmark=$$b benchmark.scenario=$$s benchmark.map=examples/lakes/$$lake.csv benchmark.cell_m=290 \
 			agents=3 "planners=[lmpp,pso]" episodes=100 num_envs=50 seed=0 out=results/metres/lakes/$${lake}_$${b}_$$s || exit 1; \
 		done; done; done
-	$(PY) -m lgpmarl.resolution --results results/metres
+	$(PY) -m lgpmarl.studies.resolution --results results/metres
 
 clean:
 	rm -rf outputs multirun .pytest_cache

@@ -5,7 +5,7 @@
 
 Writes to ``out``: metrics.csv (per mission, per step), summary.json, table.md (with Wilcoxon
 p-values) and the figures. Every planner sees the identical missions (fields and start cells).
-The full comparison grid of the paper: ``python -m lgpmarl.grid --checkpoints <folder>``.
+The full comparison grid of the paper: ``python -m lgpmarl.studies.reproduce --checkpoints <folder>``.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from lgpmarl import cli, config
+from lgpmarl import cli, config, runtime
 from lgpmarl.evaluation import evaluate
 
 config.register()
@@ -29,7 +29,7 @@ def main(raw: DictConfig) -> None:
 
     def run() -> None:
         cfg: config.EvalConfig = config.validate(raw, config.EvalConfig)
-        config.apply_threads(cfg.threads)
+        runtime.apply_threads(cfg.threads)
         evaluate(cfg)
 
     def cleanup() -> None:  # a refused evaluation leaves no <out>/.hydra_run (nor an <out> holding only it)

@@ -17,7 +17,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from lgpmarl import build, checkpoint, cli, config, dqn
+from lgpmarl import build, checkpoint, cli, config, dqn, runtime
 from lgpmarl.env import IPPEnv
 from lgpmarl.evaluation import (
     SEED_STRIDE,
@@ -50,14 +50,16 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     if raw_cfg.resume:
         ckpt = checkpoint.resolve(raw_cfg.resume)
         saved = checkpoint.load(ckpt)
-        raw_cfg = config.resumed_config(saved["config"], list(HydraConfig.get().overrides.task))
+        raw_cfg = runtime.resumed_config(saved["config"], list(HydraConfig.get().overrides.task))
         run_dir = ckpt.parent.parent if ckpt.parent.name == "checkpoints" else ckpt.parent
     cfg: config.TrainConfig = config.validate(raw_cfg)
+    if cfg.experiment.name == "grid" and saved is None:
+        print("notice: experiment=grid is now experiment=long (the same settings)")
     cfg_dict = OmegaConf.to_container(raw_cfg, resolve=True)
     if saved is not None:
         checkpoint.check_compatible(saved["config"], cfg_dict)
-    device = config.resolve_device(cfg.device)
-    config.apply_threads(cfg.threads)
+    device = runtime.resolve_device(cfg.device)
+    runtime.apply_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     ckpt_dir = run_dir / "checkpoints"
 

@@ -15,7 +15,7 @@ import torch
 
 from lgpmarl.fields import make_fields
 from lgpmarl.gp import GlobalGP, KernelConfig, LocalGPs
-from lgpmarl.gp.compare import bounce_paths
+from lgpmarl.studies.gp_compare import bounce_paths
 from lgpmarl.lake import make_lake
 
 VARIANTS = {

@@ -15,6 +15,8 @@ FORMAT = "lgpmarl-checkpoint-v1"
 MUST_MATCH = ("observation", "model")
 #: Observation settings that older checkpoints filed under ``model``.
 OBSERVATION_KEYS = ("view", "trail", "coverage")
+#: The shipped policies (``lgpmarl.studies.policies`` ships them; plan.py finds them by name here).
+POLICY_DIR = Path(__file__).resolve().parents[1] / "policies"
 
 
 class CheckpointError(RuntimeError):
@@ -111,7 +113,8 @@ def in_metres(cfg: dict) -> dict:
     Such a run moved 2 cells per step, deployed on 3x3 zones and fitted its GPs in cells; its cell
     size is its ``benchmark.cell_m``, its shipped map's, or the paper's 290 m (a px was a px).
     """
-    from lgpmarl.lake import REFERENCE_CELL_M, cell_size
+    from lgpmarl.defaults import REFERENCE_CELL_M
+    from lgpmarl.lake import cell_size
 
     bench = dict(cfg["benchmark"])
     cell = cell_size(bench.get("map", "58x38"), bench.get("cell_m"))

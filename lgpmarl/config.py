@@ -14,13 +14,18 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import MissingMandatoryValue
 
-from lgpmarl.env import REWARDS
-from lgpmarl.fields import BENCHMARKS, SCENARIOS
-from lgpmarl.gp import KernelConfig
-from lgpmarl.gp.core import BACKENDS, FUSIONS
-from lgpmarl.lake import REFERENCE_CELL_M
-from lgpmarl.observation import VIEWS, WINDOW_M
-from lgpmarl.planners import PLANNERS as BASELINES
+from lgpmarl.defaults import (
+    BACKENDS,
+    BASELINES,
+    BENCHMARKS,
+    FUSIONS,
+    REFERENCE_CELL_M,
+    REWARDS,
+    SCENARIOS,
+    VIEWS,
+    WINDOW_M,
+    KernelConfig,
+)
 
 
 class ConfigError(ValueError):
@@ -41,20 +46,6 @@ def _check_device(device: str) -> None:
 
 def _check_threads(threads: int) -> None:
     _check(isinstance(threads, int) and threads >= 0, "threads", threads, "an integer >= 0 (0: one per core)")
-
-
-def apply_threads(threads: int) -> None:
-    """Set this process's CPU threads (0 keeps torch's default of one per core).
-
-    Two processes that each take every core do not share the machine, they stall each other: a
-    second run beside a training run made its learning step 25x slower on 2 cores. Runs started by
-    hand on one machine should split the cores (``threads=1`` each on 2 cores); Hydra's joblib
-    launcher already limits its workers.
-    """
-    if threads:
-        import torch
-
-        torch.set_num_threads(threads)
 
 
 #: Seeds select mission streams spaced by SEED_STRIDE from a base: they must stay inside torch's 64-bit range.
@@ -384,39 +375,3 @@ class PlanConfig:
     def __post_init__(self) -> None:
         _check(isinstance(self.steps, int) and self.steps >= 1, "steps", self.steps, "an integer >= 1")
         _check_device(self.device)
-
-
-def resolve_device(name: str):
-    """'auto' -> cuda when available, else cpu; a CUDA device on a machine without one is an error."""
-    import torch
-
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError(f"config key 'device' = {name!r}: CUDA is not available here")
-    return torch.device(name)
-
-
-#: Keys a resumed run may change: its length, its session limit, logging and where it runs.
-RESUMABLE = ("experiment.episodes", "experiment.stop_after", "experiment.eval_every", "experiment.eval_episodes",
-             "logger", "device", "threads", "save_buffer", "buffer_every")
-
-
-def resumed_config(saved: dict, overrides: list[str]) -> DictConfig:
-    """The saved run's config with the command line's key overrides applied on top.
-
-    ``python train.py resume=<run dir>`` continues with the run's own settings; key overrides such
-    as ``experiment.episodes=20000`` extend or adjust it. Switching a group (``reward=sigma``) would
-    make a different run, so it is refused.
-    """
-    cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), saved)
-    cfg.experiment.stop_after = None  # a session limit belongs to the session that set it
-    for item in overrides:
-        key = item.split("=", 1)[0].lstrip("+~")
-        if key == "resume":
-            continue
-        if not any(key == k or key.startswith(k + ".") for k in RESUMABLE):
-            raise ConfigError(f"config key '{key}' cannot be changed when resuming a run "
-                              f"(only {', '.join(RESUMABLE)}): it would make a different experiment")
-        cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist([item.lstrip("+")]))
-    return cfg

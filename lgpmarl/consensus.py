@@ -12,12 +12,8 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import Transform
 from torchrl.envs.utils import ExplorationType, exploration_type
 
+from lgpmarl.keys import ACTION_KEY, MASK_KEY, POSITION_KEY, VALUE_KEY
 from lgpmarl.navigation import MOVES, move_targets
-
-VALUE_KEY = ("agents", "action_value")
-ACTION_KEY = ("agents", "action")
-MASK_KEY = ("agents", "action_mask")
-POSITION_KEY = ("agents", "position")
 
 
 def safe_consensus(values: torch.Tensor, positions: torch.Tensor, water_mask: torch.Tensor,

@@ -15,10 +15,12 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from lgpmarl.fields import BENCHMARKS, SCENARIOS, make_fields
+from lgpmarl.defaults import BENCHMARKS, MODELS, REFERENCE_CELL_M, REWARDS, SCENARIOS
+from lgpmarl.fields import make_fields
 from lgpmarl.gp import GlobalGP, KernelConfig, LocalGPs, global_kernel
 from lgpmarl.gp.local import lake_kernel, lake_radius
-from lgpmarl.lake import REFERENCE_CELL_M, Lake, make_lake
+from lgpmarl.keys import BUDGET_KEY, GAP_KEY, MU_KEY, NSOR_KEY, SIGMA_KEY, STEP_KEY
+from lgpmarl.lake import Lake, make_lake
 from lgpmarl.metrics import nsor
 from lgpmarl.navigation import (
     N_ACTIONS,
@@ -30,9 +32,6 @@ from lgpmarl.navigation import (
     resolve_moves,
     start_cells,
 )
-
-REWARDS = ("mu", "sigma")
-MODELS = ("local", "global")
 
 
 class IPPEnv(EnvBase):
@@ -143,16 +142,15 @@ class IPPEnv(EnvBase):
             measurement=Unbounded((b, n, 1), device=dev),
             shape=(b, n),
         )
-        self.observation_spec = Composite(
-            agents=agents_obs,
-            model_mu=Unbounded((b, nw), device=dev),
-            model_sigma=Unbounded((b, nw), device=dev),
-            sample_gap=Unbounded((b, nw), device=dev),
-            nsor=Unbounded((b, 1), device=dev),
-            step=Bounded(0, self.max_steps, (b, 1), dtype=torch.long, device=dev),
-            budget_left=Bounded(0.0, 1.0, (b, 1), device=dev),
-            shape=(b,),
-        )
+        self.observation_spec = Composite({
+            "agents": agents_obs,
+            MU_KEY: Unbounded((b, nw), device=dev),
+            SIGMA_KEY: Unbounded((b, nw), device=dev),
+            GAP_KEY: Unbounded((b, nw), device=dev),
+            NSOR_KEY: Unbounded((b, 1), device=dev),
+            STEP_KEY: Bounded(0, self.max_steps, (b, 1), dtype=torch.long, device=dev),
+            BUDGET_KEY: Bounded(0.0, 1.0, (b, 1), device=dev),
+        }, shape=(b,))
         self.action_spec = Composite(
             agents=Composite(action=Categorical(N_ACTIONS, shape=(b, n), device=dev), shape=(b, n)), shape=(b,)
         )
@@ -279,11 +277,11 @@ class IPPEnv(EnvBase):
             batch_size=(b, n),
             device=self.device,
         )
-        return TensorDict(
-            agents=agents, model_mu=self.model.mu.clone(), model_sigma=self.model.sigma.clone(),
-            sample_gap=self.gap.clone(), nsor=self.nsor()[:, None], step=self.steps[:, None].clone(),
-            budget_left=(1 - self.steps[:, None] / self.max_steps).float(), batch_size=(b,), device=self.device,
-        )
+        return TensorDict({
+            "agents": agents, MU_KEY: self.model.mu.clone(), SIGMA_KEY: self.model.sigma.clone(),
+            GAP_KEY: self.gap.clone(), NSOR_KEY: self.nsor()[:, None], STEP_KEY: self.steps[:, None].clone(),
+            BUDGET_KEY: (1 - self.steps[:, None] / self.max_steps).float(),
+        }, batch_size=(b,), device=self.device)
 
     def nsor(self) -> torch.Tensor:
         """(B,) normalised sum of absolute errors of the current model over the water."""

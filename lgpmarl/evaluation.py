@@ -14,6 +14,7 @@ from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from lgpmarl.env import IPPEnv
+from lgpmarl.keys import MU_KEY, POSITION_KEY, SIGMA_KEY
 from lgpmarl.metrics import (
     CHECKPOINTS,
     METRIC_KEYS,
@@ -81,18 +82,18 @@ def with_start(td: TensorDictBase, key) -> torch.Tensor:
 
 def paths(td: TensorDictBase, mission: int = 0) -> torch.Tensor:
     """(T+1, N, 2) positions of one mission, start included."""
-    return with_start(td[mission:mission + 1], ("agents", "position"))[0]
+    return with_start(td[mission:mission + 1], POSITION_KEY)[0]
 
 
 def final_maps(td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
     """(B, n_water) model mean and sigma at the end of each mission."""
-    return td.get(("next", "model_mu"))[:, -1], td.get(("next", "model_sigma"))[:, -1]
+    return td.get(("next", MU_KEY))[:, -1], td.get(("next", SIGMA_KEY))[:, -1]
 
 
 def step_metrics(env: IPPEnv, missions: Missions) -> dict[str, torch.Tensor]:
     """Every metric at every step, start included: name -> (B, T+1)."""
     td = missions.td
-    mu, sigma = with_start(td, "model_mu"), with_start(td, "model_sigma")
+    mu, sigma = with_start(td, MU_KEY), with_start(td, SIGMA_KEY)
     b, t1 = mu.shape[:2]
     truth = missions.truth[:, None].expand(b, t1, -1).reshape(b * t1, -1)
     out = mission_metrics(env.lake, truth, mu.reshape(b * t1, -1), sigma.reshape(b * t1, -1))
@@ -269,9 +270,9 @@ def evaluate_policy(env: IPPEnv, policy, label: str, episodes: int, seed: int) -
             first = missions.td[:1]
             example = {"field": missions.fields[0].cpu(), "paths": paths(missions.td).cpu(),
                        "mu": mu[0].cpu(), "sigma": sigma[0].cpu(), "label": label,
-                       "mu_steps": with_start(first, "model_mu")[0].cpu(),
-                       "sigma_steps": with_start(first, "model_sigma")[0].cpu(),
-                       "start": missions.td.get(("agents", "position"))[:, 0].cpu()}
+                       "mu_steps": with_start(first, MU_KEY)[0].cpu(),
+                       "sigma_steps": with_start(first, SIGMA_KEY)[0].cpu(),
+                       "start": missions.td.get(POSITION_KEY)[:, 0].cpu()}
     return PlannerResult(label, {k: torch.cat(v).numpy() for k, v in metrics.items()},
                          torch.cat(collisions).numpy(), example, bands)
 
@@ -319,9 +320,10 @@ def evaluate(cfg) -> dict:
 
     from lgpmarl import build
     from lgpmarl.checkpoint import load
-    from lgpmarl.config import GPConfig, resolve_device
+    from lgpmarl.config import GPConfig
     from lgpmarl.dqn import policy_from_state
     from lgpmarl.planners import make_planner
+    from lgpmarl.runtime import resolve_device
 
     device = resolve_device(cfg.device)
     lake = build.mission_grid(cfg.benchmark, device, verbose=True)

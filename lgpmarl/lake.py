@@ -13,13 +13,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from lgpmarl.defaults import REFERENCE_CELL_M
 from lgpmarl.maps import MapError, parse_numbers, read_values, to_mask
 
 DATA_DIR = Path(__file__).parent / "data"
 #: Maps shipped with the package, by short name.
 MAPS = {"58x38": "ypacarai_58x38.csv", "150x121": "ypacarai_150x121.csv"}
-#: The paper's pixel: every distance of the method is defined on the 58x38 map's 290 m cells.
-REFERENCE_CELL_M = 290.0
 #: Cell size in metres of the shipped maps; 150x121 is the same lake with the same water area.
 SHIPPED_CELL_M = {"58x38": 290.0, "150x121": 102.4}
 #: Deployment-zone centres on the 58x38 map (the paper's Z1-Z3).

@@ -12,6 +12,7 @@ import torch
 import torch.nn.functional as F
 
 from lgpmarl.gp import to_map
+from lgpmarl.keys import MU_KEY, SIGMA_KEY
 from lgpmarl.lake import Lake
 
 #: Fractions of the distance budget at which the paper reports its metrics.
@@ -126,9 +127,9 @@ def checkpoint_metrics(lake: Lake, truth: torch.Tensor, rollout, max_steps: int 
     ``rollout["next", "model_mu"][:, k - 1]``.
     """
     nxt = rollout.get("next")
-    t = nxt.get("model_mu").shape[1]
+    t = nxt.get(MU_KEY).shape[1]
     steps = budget_checkpoints(max_steps or t)
-    return {name: mission_metrics(lake, truth, nxt.get("model_mu")[:, k - 1], nxt.get("model_sigma")[:, k - 1])
+    return {name: mission_metrics(lake, truth, nxt.get(MU_KEY)[:, k - 1], nxt.get(SIGMA_KEY)[:, k - 1])
             for name, k in steps.items()}
 
 

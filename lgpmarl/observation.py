@@ -12,21 +12,17 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from lgpmarl.defaults import REFERENCE_CELL_M, VIEWS, WINDOW_M
 from lgpmarl.gp.local import lake_radius
-from lgpmarl.lake import REFERENCE_CELL_M, Lake
+from lgpmarl.keys import BUDGET_KEY, FRAME_KEY, GAP_KEY, MU_KEY, SIGMA_KEY, TRACK_KEY
+from lgpmarl.lake import Lake
 from lgpmarl.raster import Raster, coarse_index, coarse_water, window_side
 
-VIEWS = ("centred", "map", "window")
 #: The paper's channels: clip(mu), sigma, the other vehicles, the vehicle itself, the navigation map.
 PAPER_CHANNELS = 5
 #: The coverage channel: distance to the nearest sample / 2r (a local GP's reach), clipped to 1: ``gap_scale``.
 
 #: Keys of the compact state, as the env writes them (per mission at the root, per agent under "agents").
-MU_KEY, SIGMA_KEY, GAP_KEY, TRACK_KEY = "model_mu", "model_sigma", "sample_gap", ("agents", "track")
-BUDGET_KEY = "budget_left"  # (..., 1) fraction of the mission's steps still to go: 1 at the start, 0 at the end
-FRAME_KEY = ("agents", "observation")
-#: The window view's radius: 5.8 km, 10 moves (20 of the paper's pixels: a 41 x 41 window).
-WINDOW_M = 5800.0
 
 
 def gap_scale(lake: Lake) -> float:

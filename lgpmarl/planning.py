@@ -26,10 +26,10 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from lgpmarl import checkpoint
-from lgpmarl.consensus import ACTION_KEY, VALUE_KEY
 from lgpmarl.gp import LocalGPs, to_map
+from lgpmarl.keys import ACTION_KEY, POSITION_KEY, VALUE_KEY
 from lgpmarl.lake import Lake
-from lgpmarl.maps import M_PER_DEG, Georeference, MapError  # noqa: F401  (Georeference: re-exported)
+from lgpmarl.maps import Georeference, MapError
 from lgpmarl.navigation import max_agents, move_targets, on_water, resolve_moves
 
 #: Compass names of the 8 moves, in action order (rows grow southwards).
@@ -64,8 +64,8 @@ class PolicyState:
 
 def load_planner(path: str | Path, device: torch.device | str = "cpu") -> PolicyState:
     """The greedy fleet policy of a checkpoint (a file, a run dir or a shipped policy's name) on its own map."""
+    from lgpmarl.checkpoint import POLICY_DIR
     from lgpmarl.dqn import fleet_policy
-    from lgpmarl.policies import POLICY_DIR
 
     shipped = POLICY_DIR / f"{path}.pt"
     path = shipped if not Path(path).exists() and shipped.is_file() else path
@@ -226,7 +226,7 @@ def _fleet_log(path: Path, step: np.ndarray, vehicle: np.ndarray, cells: np.ndar
 
 def mission_log(td, mission: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     """The log of one simulated mission of a rollout ``td`` (B, T): cells (T+1, N, 2) and measurements (T+1, N)."""
-    cells = torch.cat((td.get(("agents", "position"))[mission], td.get(("next", "agents", "position"))[mission, -1:]))
+    cells = torch.cat((td.get(POSITION_KEY)[mission], td.get(("next", *POSITION_KEY))[mission, -1:]))
     values = torch.cat((td.get(("agents", "measurement"))[mission], td.get(("next", "agents", "measurement"))[mission, -1:]))
     return cells, values[..., 0]
 
@@ -415,7 +415,7 @@ def run(cfg) -> str:
     """``plan.py``: plan (or replay) from ``cfg`` (a ``config.PlanConfig``); returns a one-line summary."""
     import time
 
-    from lgpmarl.config import resolve_device
+    from lgpmarl.runtime import resolve_device
 
     start = time.perf_counter()
     policy = load_planner(cfg.policy, resolve_device(cfg.device))

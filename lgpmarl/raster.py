@@ -20,7 +20,8 @@ import math
 
 import torch
 
-from lgpmarl.lake import REFERENCE_CELL_M, Lake
+from lgpmarl.defaults import REFERENCE_CELL_M
+from lgpmarl.lake import Lake
 
 
 class Raster:

@@ -22,7 +22,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictPrioritizedR
 from torchrl.envs import Transform
 
 from lgpmarl.gp.local import RADIUS
-from lgpmarl.observation import BUDGET_KEY, GAP_KEY, MU_KEY, SIGMA_KEY, TRACK_KEY
+from lgpmarl.keys import BUDGET_KEY, GAP_KEY, MASK_KEY, MU_KEY, SIGMA_KEY, TRACK_KEY
 
 QUANT = 255.0
 
@@ -152,11 +152,11 @@ class FleetReplay:
         agent_td = TensorDict(
             slot=slot, agent=torch.arange(n, dtype=torch.int16).expand(m, n),
             action=data.get(("agents", "action")),
-            action_mask=data.get(("agents", "action_mask")),
+            action_mask=data.get(MASK_KEY),
             steps_to_next_obs=steps.to(torch.uint8).reshape(m, 1, 1).expand(m, n, 1),
             next=TensorDict(
                 reward=ret, done=done, terminated=terminated,
-                action_mask=nxt.get(("agents", "action_mask")), batch_size=[m, n],
+                action_mask=nxt.get(MASK_KEY), batch_size=[m, n],
             ),
             batch_size=[m, n],
         ).reshape(-1)

@@ -108,7 +108,7 @@ def test_bad_input_fails_before_any_work(tmp_path, args, message):
 
 
 def test_grid_holds_the_papers_cells():
-    from lgpmarl.grid import PAPER
+    from lgpmarl.studies.reproduce import PAPER
 
     assert set(PAPER) == {(b, n) for b in ("wqp", "algae") for n in (1, 2, 3)}
 
@@ -116,7 +116,7 @@ def test_grid_holds_the_papers_cells():
 def test_a_grid_run_of_some_cells_keeps_the_other_cells_of_its_folder(tmp_path):
     """Rerunning the 3-vehicle cells updates them in the folder's table; cells of other settings go,
     and an unreadable summary is kept aside, not lost."""
-    from lgpmarl.grid import earlier_cells, merge_cells, table
+    from lgpmarl.studies.reproduce import earlier_cells, merge_cells, table
 
     settings = {"scenario": "paper", "reward": "mu", "episodes": 300, "seed": 0, "num_envs": 50}
     other = {**settings, "seed": 1}
@@ -171,10 +171,10 @@ def test_fusion_override_changes_the_local_gps_only(tmp_path):
 
 
 def test_reward_table_holds_one_row_per_policy_beside_the_papers_sigma(tmp_path):
-    from lgpmarl import policies
     from lgpmarl.config import BenchmarkConfig, EvalConfig
     from lgpmarl.evaluation import evaluate as run_evaluation
-    from lgpmarl.figures import reward_table
+    from lgpmarl.studies import policies
+    from lgpmarl.studies.figures import reward_table
 
     index = policies.read_index(ROOT / "policies")
     names = ["algae_paper_n3_mu_s0", "algae_paper_n3_sigma_s0"]

@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from lgpmarl.build import mission_grid
-from lgpmarl.fields import BENCHMARKS, SCENARIOS, make_fields
+from lgpmarl.defaults import BENCHMARKS, SCENARIOS
+from lgpmarl.fields import make_fields
 from lgpmarl.fields.paper import shore_correction
 
 pytestmark = pytest.mark.usefixtures("one_thread")

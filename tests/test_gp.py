@@ -563,7 +563,7 @@ def test_flat_likelihood_keeps_the_current_lengthscale():
 @pytest.mark.parametrize("benchmark, fusion", [("algae", "paper"), ("wqp", "paper"), ("wqp", "informed")])
 def test_maps_do_not_depend_on_the_batch(lake, benchmark, fusion):
     """The same samples give the same maps whether a mission runs alone or beside seven others."""
-    from lgpmarl.gp.compare import bounce_paths
+    from lgpmarl.studies.gp_compare import bounce_paths
 
     fields = make_fields(benchmark, lake, 8, seed=3, scenario="paper")
     paths = bounce_paths(lake, 8, 3, 30, 2)
@@ -583,7 +583,7 @@ def test_maps_do_not_depend_on_the_batch(lake, benchmark, fusion):
 
 def bounce_models(lake, fields, kernels: dict, agents: int, steps: int, seed: int) -> dict:
     """One LocalGPs per kernel (name -> KernelConfig), all fed the same non-reactive paths over ``fields``."""
-    from lgpmarl.gp.compare import bounce_paths
+    from lgpmarl.studies.gp_compare import bounce_paths
 
     b = fields.shape[0]
     rows = torch.arange(b)[:, None]

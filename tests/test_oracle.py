@@ -7,10 +7,10 @@ import json
 import pytest
 import torch
 
-from lgpmarl import oracle
 from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED
 from lgpmarl.fields import make_fields
 from lgpmarl.gp import LocalGPs
+from lgpmarl.studies import oracle
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from lgpmarl import checkpoint, config, planning
+from lgpmarl import checkpoint, config, maps, planning
 from lgpmarl.build import kernel_config, mission_grid, mission_steps
 from lgpmarl.config import ModelConfig, ObservationConfig
 from lgpmarl.dqn import make_qnet, make_renderer, policy_from_state
@@ -20,7 +20,7 @@ from lgpmarl.env import IPPEnv
 from lgpmarl.evaluation import run_missions
 from lgpmarl.lake import make_lake
 from lgpmarl.navigation import MOVES
-from lgpmarl.policies import POLICY_DIR, read_index
+from lgpmarl.studies.policies import POLICY_DIR, read_index
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = POLICY_DIR / next(iter(read_index().values()))["file"]
@@ -117,7 +117,7 @@ def test_georeferenced_logs_plan_like_cell_logs(tmp_path):
     td, _ = simulate(SHIPPED, 3)
     cells, values = planning.mission_log(td[None])
     planner = planning.load_planner(SHIPPED)
-    geo = planning.Georeference((-25.25, -57.40), 290.0)
+    geo = maps.Georeference((-25.25, -57.40), 290.0)
     assert np.array_equal(geo.to_cells(*geo.to_latlon(cells[:12].reshape(-1, 2).numpy()).T), cells[:12].reshape(-1, 2))
     by_cell = planning.read_log(planning.write_log(tmp_path / "cells.csv", cells[:12], values[:12]), planner.lake)
     latlon = geo.to_latlon(cells[:12].numpy())

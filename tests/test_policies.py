@@ -11,11 +11,12 @@ import pytest
 import torch
 import torchrl
 
-from lgpmarl import checkpoint, policies
+from lgpmarl import checkpoint
 from lgpmarl.build import kernel_config, mission_steps, saved_env
 from lgpmarl.dqn import policy_from_state
 from lgpmarl.evaluation import run_missions
-from lgpmarl.grid import cell_benchmark, cell_policies, paper_margin
+from lgpmarl.studies import policies
+from lgpmarl.studies.reproduce import cell_benchmark, cell_policies, paper_margin
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -139,7 +140,7 @@ def test_every_shipped_policy_loads_and_flies(folder, name):
 
 def test_the_figures_fly_a_shipped_policy_on_its_saved_env():
     """``figures.policy_missions``: the held-out missions of a policy, its paths on water, its online error."""
-    from lgpmarl.figures import policy_missions
+    from lgpmarl.studies.figures import policy_missions
 
     name = "wqp_paper_n1_mu_s0"
     entry = SHIPPED[policies.POLICY_DIR, name]

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from lgpmarl import swap
 from lgpmarl.env import IPPEnv
 from lgpmarl.evaluation import TEST_SEED, evaluate_policy
 from lgpmarl.planners import make_planner
+from lgpmarl.studies import swap
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

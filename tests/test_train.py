@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from lgpmarl import checkpoint, config
+from lgpmarl import checkpoint, runtime
 from lgpmarl.build import make_env
 from lgpmarl.dqn import load_policy
 from lgpmarl.evaluation import rollout, summarise
@@ -134,7 +134,7 @@ def test_old_checkpoints_migrate_their_observation_settings(tmp_path, smoke_run)
     assert checkpoint.load(tmp_path / "without_budget.pt")["config"]["observation"] == observation
     checkpoint.save(tmp_path / "oldest.pt", state)
     assert checkpoint.load(tmp_path / "oldest.pt")["config"]["observation"] == \
-        {"view": "map", "trail": 0, "coverage": False, "budget": False}
+        {"view": "map", "trail": 0, "coverage": False, "budget": False, "window_m": 5800.0, "pixel_m": 290.0}
     gp = {k: v for k, v in state["config"]["gp"].items() if k != "backend"}  # from before gp.backend existed
     checkpoint.save(tmp_path / "without_backend.pt", {**state, "config": {**state["config"], "gp": gp}})
     assert checkpoint.load(tmp_path / "without_backend.pt")["config"]["gp"]["backend"] == "closed_form"
@@ -185,9 +185,9 @@ def test_bad_config_fails_at_start_up(tmp_path, override, key):
 def test_threads_key_sets_the_process_threads():
     before = torch.get_num_threads()
     try:
-        config.apply_threads(1)
+        runtime.apply_threads(1)
         assert torch.get_num_threads() == 1
-        config.apply_threads(0)  # 0 leaves the current setting alone
+        runtime.apply_threads(0)  # 0 leaves the current setting alone
         assert torch.get_num_threads() == 1
     finally:
         torch.set_num_threads(before)

@@ -1,10 +1,7 @@
 # @package _global_
-# The shipped policies (policies/, README "Results"): the paper's 10 000 missions with the learner
-# of experiment=quick (faster learning rate and target updates, 3-step targets), ~50 min here.
+# The old name of experiment=long (the shipped policies were trained under it): the same settings,
+# and train.py prints a notice.
+defaults:
+  - long
 experiment:
   name: grid
-algo:
-  learning_starts: 50
-  lr: 5.0e-4
-  tau: 0.005
-  n_steps: 3

@@ -19,14 +19,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from lgpmarl.defaults import BENCHMARKS, REFERENCE_CELL_M, SCENARIOS
 from lgpmarl.fields.algae import algae_fields
 from lgpmarl.fields.paper import paper_algae_fields, paper_shekel_fields
 from lgpmarl.fields.shekel import shekel_fields
-from lgpmarl.lake import REFERENCE_CELL_M, Lake, grid_lake
+from lgpmarl.lake import Lake, grid_lake
 from lgpmarl.maps import MapError, resample
 
-BENCHMARKS = ("wqp", "algae")
-SCENARIOS = ("paper", "open")
 GENERATORS = {
     ("wqp", "paper"): paper_shekel_fields,
     ("algae", "paper"): paper_algae_fields,

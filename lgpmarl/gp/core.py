@@ -9,7 +9,6 @@ gradients equal those of the unpadded GP to ~1/PAD_NOISE.
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
 
 import torch
 
@@ -19,56 +18,10 @@ with warnings.catch_warnings():  # gpytorch's import-time torch.jit.script depre
 from gpytorch.constraints import GreaterThan, Interval  # noqa: E402
 from linear_operator.utils.errors import NanError, NotPSDError  # noqa: E402
 
+from lgpmarl.defaults import BACKENDS, FUSIONS, KernelConfig  # noqa: E402, F401  (the GP's names, re-exported)
+
 PAD_NOISE = 1e8
-#: How the local GPs are fitted and predicted: the closed-form batched solver (``gp.exact``, the
-#: fast default) or GPyTorch's exact inference (``BatchExactGP``) on the same padded batches.
-BACKENDS = ("closed_form", "gpytorch")
-#: How the local GPs' means are fused at a cell: ``paper``, exp(-d) weights over every local GP, an
-#: empty one contributing its prior mean 0; ``informed``, the same weights renormalised over the GPs
-#: that hold a sample (0 where none does). The sigma map is the paper's in both.
-FUSIONS = ("paper", "informed")
 FIT_ERRORS = (NotPSDError, NanError, RuntimeError, ValueError)
-
-
-@dataclass(frozen=True)
-class KernelConfig:
-    """RBF kernel with a fitted output scale (the paper's C(1.0) * RBF(l) + fixed noise)."""
-
-    lengthscale: float = 10.0  # initial lengthscale, in cells of the mission grid (the paper's px: 2.9 km)
-    lengthscale_bounds: tuple[float, float] = (0.5, 10.0)  # cells
-    outputscale: float = 1.0  # initial output scale (variance)
-    outputscale_min: float = 1e-5
-    outputscale_max: float | None = None  # None: unbounded above (the local GPs); the global GP's is 1e5
-    noise: float = 1e-5  # fixed observation noise variance
-    lr: float = 0.25  # Adam learning rate of the hyper-parameter fit (raw, unconstrained space)
-    steps: int = 1  # Adam steps per update, after the grid start
-    grid: int = 5  # log-spaced lengthscales tried before the Adam steps (0: gradient steps only)
-    optimizer: str = "adam"  # "adam": a few steps per update; "lbfgs": to convergence (the reference fit)
-    warm_start: bool = True  # start each fit from the last hyper-parameters (else from the initial ones)
-    backend: str = "closed_form"  # "closed_form" (gp.exact) or "gpytorch" (BatchExactGP): see BACKENDS
-    fusion: str = "paper"  # how the local GPs' means are fused: see FUSIONS (the global GP has none)
-    spacing: int = 7  # local GPs: centroid spacing D in cells (the radius is sqrt(2) D / 2); unused by the global GP
-    offset: int = 3  # local GPs: the first centroid's row and col, in cells
-
-    def __post_init__(self) -> None:
-        lo, hi = self.lengthscale_bounds
-        if not 0 < lo < hi:
-            raise ValueError(f"lengthscale_bounds must satisfy 0 < lo < hi, got {self.lengthscale_bounds}")
-        if not lo <= self.lengthscale <= hi:
-            raise ValueError(f"initial lengthscale {self.lengthscale} is outside its bounds {self.lengthscale_bounds}")
-        if self.noise <= 0 or self.outputscale <= 0 or self.steps < 0 or self.grid < 0 or self.lr <= 0:
-            raise ValueError("noise, outputscale and lr must be > 0 and steps >= 0")
-        if self.outputscale_max is not None and not self.outputscale_min < self.outputscale <= self.outputscale_max:
-            raise ValueError(f"initial outputscale {self.outputscale} is outside ({self.outputscale_min}, "
-                             f"{self.outputscale_max}]")
-        if self.backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
-        if self.fusion not in FUSIONS:
-            raise ValueError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
-        if self.spacing < 1 or self.offset < 0:
-            raise ValueError(f"spacing must be >= 1 and offset >= 0 cells, got {self.spacing}, {self.offset}")
-        if self.optimizer not in ("adam", "lbfgs"):
-            raise ValueError(f"optimizer must be 'adam' or 'lbfgs', got {self.optimizer!r}")
 
 
 def outputscale_constraint(kernel: KernelConfig) -> GreaterThan | Interval:

@@ -42,7 +42,8 @@ def lake_kernel(lake: Lake, base: KernelConfig = DEFAULT_KERNEL) -> KernelConfig
     """``base`` (in the paper's px) with its distances in ``lake``'s cells: unchanged on 58x38."""
     from dataclasses import replace
 
-    from lgpmarl.lake import REFERENCE_CELL_M, cells
+    from lgpmarl.defaults import REFERENCE_CELL_M
+    from lgpmarl.lake import cells
 
     lo, hi = base.lengthscale_bounds
     return replace(base, lengthscale=lake.cells(base.lengthscale * REFERENCE_CELL_M),

@@ -18,10 +18,10 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 
-from lgpmarl.consensus import MASK_KEY, POSITION_KEY, VALUE_KEY, SafeConsensus
+from lgpmarl.consensus import SafeConsensus
+from lgpmarl.defaults import BASELINES
+from lgpmarl.keys import MASK_KEY, POSITION_KEY, STEP_KEY, VALUE_KEY
 
-STEP_KEY = "step"
-MEASUREMENT_KEY = ("agents", "measurement")
 N_ACTIONS = 8
 
 
@@ -133,6 +133,6 @@ def make_planner(name: str, env, seed: int = 0, **kwargs) -> TensorDictSequentia
     return TensorDictSequential(planner, SafeConsensus(env.lake.moves))
 
 
-PLANNERS = ("lmpp", "rwpp", "pso")
+PLANNERS = BASELINES
 
 __all__ = ["make_planner", "Planner", "PLANNERS", "angular_distance", "closest_allowed", "angular_preferences"]

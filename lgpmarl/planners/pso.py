@@ -19,12 +19,11 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-from lgpmarl.consensus import POSITION_KEY
-from lgpmarl.planners import MEASUREMENT_KEY, Planner
+from lgpmarl.keys import MEASUREMENT_KEY, MU_KEY, POSITION_KEY, SIGMA_KEY
+from lgpmarl.planners import Planner
 
 #: (w, c1, c2, c3, c4) of the paper's EG-PSO.
 COEFFICIENTS = (1.0, 2.0187, 0.0, 3.2697, 0.0)
-MU_KEY, SIGMA_KEY = "model_mu", "model_sigma"
 
 
 def unit(d: torch.Tensor, eps: float = 1e-9) -> torch.Tensor:

@@ -30,10 +30,10 @@ import torch
 from torchrl.envs.utils import step_mdp
 
 from lgpmarl import build
-from lgpmarl.bench import peak_resident_gb
 from lgpmarl.config import AlgoConfig, BenchmarkConfig, ObservationConfig, TrainConfig
 from lgpmarl.consensus import random_fleet_policy
 from lgpmarl.dqn import make_replay
+from lgpmarl.studies.bench import peak_resident_gb
 
 ROOT = Path(__file__).resolve().parents[2]
 LAKES = {  # name -> benchmark keys

@@ -1,0 +1,179 @@
+"""The paper's figures that need trained policies, from the shipped ones (`make figures`):
+
+    python -m lgpmarl.studies.figures [--grid results/grid] [--out results/figures] [--missions 30] [--seed 0]
+
+- ``uncertainty.md``: the final mean sigma of every planner in every cell of the grid (read from
+  ``results/grid/summary.json``, written by ``make reproduce``).
+- ``local_vs_global/<policy>/``: the online local GPs against a global GP fitted on the same
+  D-DQL samples, on held-out missions flown by each shipped 3-vehicle ``mu`` policy: the global
+  GP once warm-started step after step (EG-PSO's model) and once refitted offline from its
+  initial hyper-parameters with L-BFGS at every step (the paper's fit).
+- ``reward/<benchmark>_<scenario>_n<N>/``: the ``mu`` and ``sigma`` policies of a cell on the same
+  held-out missions (nSoR against the budget), for every cell that has both; ``reward.md`` puts
+  every such cell in one table beside the paper's final mean sigma.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+from lgpmarl.build import saved_env
+from lgpmarl.config import EvalConfig
+from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED, evaluate, run_missions, with_start
+from lgpmarl.metrics import CHECKPOINTS
+from lgpmarl.studies import policies
+from lgpmarl.studies.reproduce import cell_benchmark
+
+#: Planners in table order.
+PLANNERS = ("D-DQL", "EG-PSO", "LMPP", "RWPP")
+
+#: The paper's final mean sigma of its D-DQL policies (its table of final uncertainty), by (benchmark, reward, N).
+PAPER_FINAL_SIGMA = {
+    ("algae", "mu", 1): 0.419, ("algae", "mu", 2): 0.265, ("algae", "mu", 3): 0.235,
+    ("algae", "sigma", 1): 0.338, ("algae", "sigma", 2): 0.147, ("algae", "sigma", 3): 0.104,
+    ("wqp", "mu", 1): 0.252, ("wqp", "mu", 2): 0.152, ("wqp", "mu", 3): 0.024,
+    ("wqp", "sigma", 1): 0.259, ("wqp", "sigma", 2): 0.185, ("wqp", "sigma", 3): 0.050,
+}
+
+
+def uncertainty_table(grid_summary: dict) -> str:
+    """Markdown: the final mean sigma (mean over missions) per cell and planner, lowest in bold."""
+    rows = ["| cell | " + " | ".join(PLANNERS) + " |", "|---|" + "---|" * len(PLANNERS)]
+    for cell, entry in grid_summary.items():
+        planners = entry["planners"]
+        values = {}
+        for name in PLANNERS:
+            labels = [lab for lab in planners if lab == name or lab.startswith(name + " (")]
+            if labels:
+                values[name] = [planners[lab]["100%"]["sigma_mean"]["mean"] for lab in labels]
+        low = min(v for vs in values.values() for v in vs)
+        cells = []
+        for name in PLANNERS:
+            vs = values.get(name)
+            text = "-" if not vs else " / ".join(f"**{v:.3f}**" if v == low else f"{v:.3f}" for v in vs)
+            cells.append(text)
+        rows.append(f"| {cell} | " + " | ".join(cells) + " |")
+    return ("Final mean sigma of the model over the water (mean over the grid's held-out missions; "
+            "several D-DQL values: one per training seed).\n\n" + "\n".join(rows) + "\n")
+
+
+def reward_table(cells: dict[str, tuple[list[str], dict]], index: dict[str, dict]) -> str:
+    """Markdown: each policy of the reward comparison in one row.
+
+    ``cells``: cell -> (the index names of its policies, evaluate's summary of them, labelled in that order).
+    """
+    rows = ["| cell | policy | reward | missions trained | nSoR 33 / 66 / 100 % | Wilcoxon p vs the cell's best "
+            "(100 %) | mean sigma | paper mean sigma |", "|---|---|---|---|---|---|---|---|"]
+    for cell, (names, summary) in cells.items():
+        best = summary["wilcoxon"]["best"]
+        against = summary["wilcoxon"]["against"]
+        for name, (label, result) in zip(names, summary["planners"].items(), strict=True):
+            entry = index[name]
+            nsor = " / ".join(f"{result[point]['nsor']['mean']:.3f}" for point in CHECKPOINTS)
+            p = "best" if label == best else f"{against[label]['p_value']:.1g}"
+            paper = PAPER_FINAL_SIGMA.get((entry["benchmark"], entry["reward"], entry["agents"]))
+            paper_text = f"{paper:.3f}" if paper is not None and entry["scenario"] == "paper" else "-"
+            rows.append(f"| {cell} | {name} | {entry['reward']} | {entry['missions_total']} | {nsor} | {p} | "
+                        f"{result['100%']['sigma_mean']['mean']:.3f} | {paper_text} |")
+    return ("The mu and sigma policies of each cell on the same held-out missions (missions trained: the run's "
+            "length; its best checkpoint is shipped).\n\n" + "\n".join(rows) + "\n")
+
+
+@torch.no_grad()
+def policy_missions(entry: dict, folder: Path, missions: int, seed: int):
+    """(fields (M, H, W), paths (T+1, M, N, 2), lake, online nSoR (M, T+1)) of ``missions`` held-out missions of a policy."""
+    from lgpmarl.checkpoint import load
+    from lgpmarl.dqn import policy_from_state
+
+    state = load(folder / entry["file"])
+    env = saved_env(state["config"], missions)
+    policy, _ = policy_from_state(state, env)
+    m = run_missions(env, policy, TEST_SEED + SEED_STRIDE * seed)
+    paths = with_start(m.td, ("agents", "position"))
+    online = with_start(m.td, "nsor")[..., 0]
+    return m.fields, paths.transpose(0, 1).contiguous(), env.lake, online
+
+
+def local_vs_global(name: str, entry: dict, folder: Path, out: Path, missions: int, seed: int) -> dict:
+    """The model comparison on a policy's own samples; checks the replayed local GPs against the env's online maps."""
+    from lgpmarl.studies import gp_compare as compare
+
+    fields, paths, lake, online = policy_missions(entry, folder, missions, seed)
+    summary = compare.run(missions, entry["benchmark"], entry["agents"], paths.shape[0] - 1, seed, out,
+                          models=("local GP", "global GP", "global GP (paper fit)"), scenario=entry["scenario"],
+                          fields=fields, paths=paths, lake=lake)
+    summary["policy"] = name
+    summary["online_final_nsor"] = float(online[:, -1].mean())
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def reward_comparison(folder: Path, out: Path, episodes: int, seed: int) -> dict[str, tuple[list[str], dict]]:
+    """Evaluate the mu and sigma policies of every cell that has both on the same missions.
+
+    cell -> (the policies' index names, evaluate's summary, whose D-DQL labels follow the names' order).
+    """
+    done = {}
+    index = policies.read_index(folder)
+    cells = {(e["benchmark"], e["scenario"], e["agents"]) for e in index.values()}
+    for bench, scenario, n in sorted(cells):
+        by_reward = {r: policies.find(folder, benchmark=bench, scenario=scenario, agents=n, reward=r)
+                     for r in ("mu", "sigma")}
+        if not all(by_reward.values()):
+            continue
+        names = [name for r in ("mu", "sigma") for name in sorted(by_reward[r])]
+        try:
+            setup = cell_benchmark({name: index[name] for name in names}, bench, scenario)
+        except ValueError:  # trained on different maps or budgets: not comparable on the same missions
+            continue
+        cfg = EvalConfig(benchmark=setup, agents=n, planners=["dqn"],
+                         checkpoint=[str(folder / index[name]["file"]) for name in names], episodes=episodes, seed=seed,
+                         out=str(out / f"{bench}_{scenario}_n{n}"))
+        done[f"{bench}_{scenario}_n{n}"] = names, evaluate(cfg)
+    return done
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--policies", type=Path, default=policies.POLICY_DIR)
+    p.add_argument("--grid", type=Path, default=Path("results/grid"), help="make reproduce's output")
+    p.add_argument("--out", type=Path, default=Path("results/figures"))
+    p.add_argument("--missions", type=int, default=30, help="held-out missions of the model comparison")
+    p.add_argument("--episodes", type=int, default=300, help="held-out missions of the reward comparison")
+    p.add_argument("--seed", type=int, default=0, help="held-out mission stream")
+    a = p.parse_args()
+    a.out.mkdir(parents=True, exist_ok=True)
+    grid = a.grid / "summary.json"
+    if grid.is_file():
+        (a.out / "uncertainty.md").write_text(uncertainty_table(json.loads(grid.read_text())))
+        print((a.out / "uncertainty.md").read_text())
+    else:
+        print(f"no {grid}: run make reproduce first for the uncertainty table")
+    rows = ["| policy | online local GPs (env) | local GPs (replayed) | global GP, warm-started | "
+            "global GP, refitted offline (paper fit) |", "|---|---|---|---|---|"]
+    index = policies.read_index(a.policies)
+    for name, entry in index.items():
+        if entry["agents"] != 3 or entry["reward"] != "mu":
+            continue
+        s = local_vs_global(name, entry, a.policies, a.out / "local_vs_global" / name, a.missions, a.seed)
+        final = s["final_nsor"]
+        rows.append(f"| {name} | {s['online_final_nsor']:.3f} | {final['local GP']:.3f} | {final['global GP']:.3f} | "
+                    f"{final['global GP (paper fit)']:.3f} |")
+    table = (f"Final nSoR on {a.missions} held-out missions (seed {a.seed}) flown by each policy: every model "
+             f"fitted on the same samples.\n\n" + "\n".join(rows) + "\n")
+    (a.out / "local_vs_global.md").write_text(table)
+    print(table)
+    cells = reward_comparison(a.policies, a.out / "reward", a.episodes, a.seed)
+    if cells:
+        (a.out / "reward.md").write_text(reward_table(cells, index))
+        print((a.out / "reward.md").read_text())
+    else:
+        print("reward comparison: no cell has both a mu and a sigma policy yet")
+
+
+if __name__ == "__main__":
+    main()

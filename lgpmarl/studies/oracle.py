@@ -1,0 +1,182 @@
+"""What the model makes of a mission's sample budget when the samples are placed, not driven.
+
+    python -m lgpmarl.studies.oracle --benchmark algae --agents 1 2 3 --episodes 300 --out results/oracle
+
+A mission of N vehicles takes at most N * (max_steps + 1) samples (one at the start, one per step).
+Here that many distinct cells are chosen without any path: by farthest-point sampling (each new
+sample at the cell farthest from the samples so far, so they spread evenly) over
+
+- ``lake``: all the water, knowing nothing of the field: an even, path-free survey;
+- ``truth``: the cells within ``RIM`` px of where the mission's field is above ``SUPPORT`` (the
+  blooms and their rim, or nearly all the water on WQP), knowing the answer; when those run out,
+  the rest of the water. The rim matters: without it no sample says where a bloom ends, and the
+  local GPs carry its values out into clear water (on 20 algae missions with 3 vehicles, 0.25
+  without a rim, 0.14-0.16 with one of 1.5-3 px).
+
+The samples are fed to the model in ``max_steps + 1`` rounds of N, as a mission would feed them,
+and the final nSoR is reported for the local GPs (the method's model) and the global GP (EG-PSO's
+model), on the held-out missions of ``evaluate.py`` / ``lgpmarl.grid`` (same seeds, same fields).
+Beside them, from ``--grid``'s ``summary.json`` when it holds the cell: D-DQL's and the best
+baseline's final nSoR on the same missions. ``truth`` on the local GPs is a reference, not a bound:
+the samples of a planner that knew the field, spread evenly over it (a planner could still do
+better by sampling the bloom's edges more densely than its inside); a real path also revisits
+cells and must first reach the field, so it takes fewer distinct samples than these.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED
+from lgpmarl.fields import make_fields
+from lgpmarl.gp import GlobalGP, LocalGPs
+from lgpmarl.lake import Lake, make_lake
+from lgpmarl.metrics import nsor
+
+SUPPORT = 0.05  # field value above which a cell counts as part of the field's support
+RIM = 2.0  # px around the support also sampled by ``truth`` (a vehicle's step)
+PLACEMENTS = ("lake", "truth")
+MODELS = {"local": LocalGPs, "global": GlobalGP}
+
+
+def held_out_fields(benchmark: str, scenario: str, lake: Lake, episodes: int, seed: int) -> torch.Tensor:
+    """(episodes, H, W) ground truths of the held-out missions of evaluation seed ``seed``."""
+    base = TEST_SEED + SEED_STRIDE * seed
+    return torch.cat([make_fields(benchmark, lake, 1, torch.Generator().manual_seed(base + i), scenario)
+                      for i in range(episodes)])
+
+
+def farthest_point_cells(lake: Lake, candidates: torch.Tensor, count: int) -> torch.Tensor:
+    """(B, count) water-cell indices spread evenly over each mission's ``candidates`` (B, n_water) bool.
+
+    The first sample is the candidate nearest the candidates' centroid; each next one the cell
+    farthest from those chosen, among the candidates while any is left, then among all the water.
+    """
+    if count > lake.n_water:
+        raise ValueError(f"{count} distinct samples do not fit on {lake.n_water} water cells")
+    water = lake.water.float()
+    dist = lake.distances()
+    b = candidates.shape[0]
+    weights = candidates.float() / candidates.float().sum(1, keepdim=True).clamp_min(1)
+    centre = weights @ water  # (B, 2)
+    gap = torch.cdist(centre[:, None], water[None].expand(b, -1, -1))[:, 0]  # (B, n_water)
+    chosen = torch.zeros_like(candidates)
+    picks = []
+    for i in range(count):
+        free = ~chosen
+        pool = free & candidates
+        pool = torch.where(pool.any(1, keepdim=True), pool, free)
+        # First pick: nearest the centroid; then farthest from the chosen samples.
+        score = -gap if i == 0 else gap
+        pick = torch.where(pool, score, -torch.inf).argmax(1)
+        picks.append(pick)
+        chosen[torch.arange(b), pick] = True
+        gap = dist[pick] if i == 0 else torch.minimum(gap, dist[pick])
+    return torch.stack(picks, 1)
+
+
+def placed_nsor(model_cls, lake: Lake, fields: torch.Tensor, cells: torch.Tensor, agents: int,
+                batch: int = 50) -> torch.Tensor:
+    """(B,) final nSoR of ``model_cls`` fed the water cells ``cells`` (B, S) in rounds of ``agents``."""
+    out = []
+    for start in range(0, fields.shape[0], batch):
+        f, c = fields[start:start + batch], cells[start:start + batch]
+        model = model_cls(lake, f.shape[0])
+        rc = lake.water[c]  # (b, S, 2)
+        values = f[torch.arange(f.shape[0])[:, None], rc[..., 0], rc[..., 1]]
+        for k in range(0, c.shape[1], agents):
+            model.observe(rc[:, k:k + agents], values[:, k:k + agents])
+        truth = f[:, lake.nav]
+        out.append(nsor(truth, model.mu))
+    return torch.cat(out)
+
+
+def grid_reference(grid: dict, cell: str) -> dict:
+    """D-DQL's (each policy's) and the best baseline's final nSoR of ``cell`` in a grid's summary, if there."""
+    planners = grid.get(cell, {}).get("planners", {})
+    final = {name: p["100%"]["nsor"]["mean"] for name, p in planners.items()}
+    if not final:
+        return {}
+    ddql = {k: v for k, v in final.items() if k.startswith("D-DQL")}
+    base = {k: v for k, v in final.items() if not k.startswith("D-DQL")}
+    ref = {"D-DQL": list(ddql.values())} if ddql else {}  # one per policy (training seed) of the cell
+    if base:
+        best = min(base, key=base.get)
+        ref.update({"best baseline": base[best], "baseline": best})
+    return ref
+
+
+def run(benchmark: str, scenario: str, agents: list[int], episodes: int, seed: int, max_steps: int,
+        grid: dict) -> dict:
+    lake = make_lake("58x38")
+    fields = held_out_fields(benchmark, scenario, lake, episodes, seed)
+    truth = fields[:, lake.nav]
+    near = lake.distances() <= RIM
+    candidates = {"lake": torch.ones_like(truth, dtype=torch.bool),
+                  "truth": ((truth > SUPPORT).float() @ near.float()) > 0}
+    results = {}
+    for n in agents:
+        count = n * (max_steps + 1)
+        row = {"samples": count}
+        for place in PLACEMENTS:
+            cells = farthest_point_cells(lake, candidates[place], count)
+            for name, cls in MODELS.items():
+                e = placed_nsor(cls, lake, fields, cells, n)
+                row[f"{place}/{name}"] = {"mean": e.mean().item(), "std": e.std().item()}
+                print(f"{benchmark} N={n} {place:5s} {name:6s}: nSoR {e.mean():.3f} +- {e.std():.3f}", flush=True)
+        row.update(grid_reference(grid, f"{benchmark}_n{n}"))
+        results[f"{benchmark}_n{n}"] = row
+    return results
+
+
+def markdown(results: dict, episodes: int, seed: int, scenario: str) -> str:
+    cols = [f"{p}/{m}" for p in PLACEMENTS for m in MODELS]
+    lines = [f"Final nSoR, mean +- std over {episodes} held-out missions (evaluation seed {seed}), {scenario} "
+             "scenario, with the mission's sample budget placed by farthest-point sampling over the lake "
+             "or over the field's support and a 2-px rim (`truth`), fed to the local or the global GP. D-DQL and the best "
+             "baseline: the grid's numbers on the same missions.", "",
+             "| cell | samples | " + " | ".join(cols) + " | D-DQL | best baseline |",
+             "|---|---|" + "---|" * (len(cols) + 2)]
+    for cell, row in results.items():
+        vals = [f"{row[c]['mean']:.3f} +- {row[c]['std']:.3f}" for c in cols]
+        ddql = " / ".join(f"{v:.3f}" for v in row["D-DQL"]) if "D-DQL" in row else "-"
+        base = f"{row['best baseline']:.3f} ({row['baseline']})" if "baseline" in row else "-"
+        lines.append(f"| {cell} | {row['samples']} | " + " | ".join(vals) + f" | {ddql} | {base} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--benchmark", nargs="+", default=["wqp", "algae"], choices=["wqp", "algae"])
+    ap.add_argument("--agents", nargs="+", type=int, default=[1, 2, 3])
+    ap.add_argument("--scenario", default="paper", choices=["paper", "open"])
+    ap.add_argument("--episodes", type=int, default=300)
+    ap.add_argument("--seed", type=int, default=0, help="evaluation seed (the held-out stream)")
+    ap.add_argument("--max-steps", type=int, default=50)
+    ap.add_argument("--grid", type=Path, default=Path("results/grid"), help="a grid folder to read D-DQL's numbers from")
+    ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--out", type=Path, default=Path("results/oracle"))
+    args = ap.parse_args(argv)
+    if args.episodes < 2 or min(args.agents) < 1 or args.max_steps < 1:
+        ap.error("--episodes must be >= 2, --agents and --max-steps >= 1")
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    summary = args.grid / "summary.json"
+    grid = json.loads(summary.read_text()) if summary.is_file() else {}
+    results = {}
+    for b in args.benchmark:
+        results.update(run(b, args.scenario, args.agents, args.episodes, args.seed, args.max_steps, grid))
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "summary.json").write_text(json.dumps(results, indent=1))
+    table = markdown(results, args.episodes, args.seed, args.scenario)
+    (args.out / "table.md").write_text(table)
+    print(table)
+    return results
+
+
+if __name__ == "__main__":
+    main()
