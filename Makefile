@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint train sweep evaluate reproduce oracle figures swap bench bench-lakes compare-gp resolution clean
+.PHONY: install test test-slow lint train sweep evaluate reproduce oracle figures swap bench bench-lakes compare-gp resolution report docs clean
 
 install: $(STAMP)
 
@@ -47,6 +47,12 @@ swap: install  ## path or model? WQP 1 vehicle: D-DQL's and EG-PSO's samples in 
 
 bench: install  ## throughput benchmarks -> bench/results.json
 	$(PY) -m lgpmarl.studies.bench
+
+report: install  ## README's headline table, the results pages and the config reference, from the data files
+	$(PY) -m lgpmarl.studies.report
+
+docs: install  ## the documentation site -> site/ (fails on any warning)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict
 
 bench-lakes: install  ## large lakes: env cost and memory against water cells, training frames/s 150x121 vs 58x38 -> bench/lakes/
 	$(PY) -m lgpmarl.studies.lakes --eval-missions 300

@@ -100,6 +100,8 @@ class BenchmarkConfig:
 
 @dataclass
 class RewardConfig:
+    """What a vehicle is rewarded for: the change it makes to the model around it."""
+
     kind: str = "mu"  # "mu": change of the model mean; "sigma": change of its uncertainty
 
     def __post_init__(self) -> None:
@@ -112,7 +114,7 @@ class GPConfig:
 
     lengthscale_m: float = _KERNEL.lengthscale * REFERENCE_CELL_M  # initial RBF lengthscale (m; the paper's 10 px)
     lengthscale_min_m: float = _KERNEL.lengthscale_bounds[0] * REFERENCE_CELL_M  # lengthscale bounds (m)
-    lengthscale_max_m: float = _KERNEL.lengthscale_bounds[1] * REFERENCE_CELL_M
+    lengthscale_max_m: float = _KERNEL.lengthscale_bounds[1] * REFERENCE_CELL_M  # (the paper's 10 px)
     spacing_m: float = _KERNEL.spacing * REFERENCE_CELL_M  # centroid spacing D (m); a GP's radius is sqrt(2) D / 2
     offset_m: float = _KERNEL.offset * REFERENCE_CELL_M  # row and col of the first centroid (m from cell (0, 0))
     noise: float = _KERNEL.noise  # fixed observation noise variance
@@ -141,7 +143,7 @@ class GPConfig:
 class ObservationConfig:
     """What an agent sees: rendered from the mission state by the policy, stored with the network."""
 
-    view: str = "centred"  # frame: "centred" on the agent or "map" (the paper's)
+    view: str = "centred"  # frame: "centred" on the agent, "map" (the paper's) or "window" (fixed size on any lake)
     trail: int = 10  # past steps of its own path an agent sees (0: its position only, the paper's)
     coverage: bool = True  # a sixth channel: distance to the nearest sample (not in the paper)
     budget: bool = False  # one more channel: the fraction of the mission's budget left (not in the paper)

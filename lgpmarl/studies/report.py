@@ -1,0 +1,235 @@
+"""The documentation's numbers, written from the data files: ``make report`` (``python -m lgpmarl.studies.report``).
+
+Writes ``docs/reference/config.md`` (every config key from the typed schemas: default, range, help)
+and fills every generated block of README.md and docs/**.md. A block is the text between
+
+    <!-- report:KIND ARGS -->
+    ...
+    <!-- /report:KIND -->
+
+and is rendered by ``RENDERERS[KIND](*ARGS)`` from the committed results (``results/**/summary.json``,
+``bench/**/results.json``) with the studies' own table functions, so a page cannot drift from its
+data. ``--check`` writes nothing and fails (exit 1) when a page differs from what it would write.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import json
+import re
+import sys
+import typing
+from collections.abc import Callable
+from pathlib import Path
+
+from lgpmarl import config
+from lgpmarl.checkpoint import POLICY_DIR
+
+ROOT = POLICY_DIR.parent
+CONFIG_PAGE = Path("docs/reference/config.md")
+BLOCK = re.compile(r"(<!-- report:(\w+)((?: [^ >]+)*) -->\n)(.*?)(<!-- /report:\2 -->)", re.S)
+
+
+# ---------------------------------------------------------------------------------------------- renderers
+def _json(path: str) -> dict:
+    return json.loads((ROOT / path / "summary.json").read_text()) if (ROOT / path).is_dir() else \
+        json.loads((ROOT / path).read_text())
+
+
+def grid_table(folder: str) -> str:
+    """A results grid (``make reproduce`` and its other streams) from its summary."""
+    from lgpmarl.studies.reproduce import table
+
+    cells = _json(folder)
+    settings = next(iter(cells.values()))["settings"]
+    head = (f"nSoR, mean over {settings['episodes']} held-out missions (evaluation seed {settings['seed']}), "
+            f"{settings['scenario']} scenario, {settings['reward']} reward. margin = (best baseline - D-DQL) / best "
+            "baseline at 100 %; wins = lower than every baseline with Wilcoxon p < 0.05.\n\n")
+    return head + table(cells)
+
+
+def headline(folder: str = "results/grid") -> str:
+    """README's table: one row per cell, final nSoR of D-DQL (per training seed) and the baselines, the verdict."""
+    from lgpmarl.studies.reproduce import paper_margin
+
+    rows = ["| cell | D-DQL | EG-PSO | LMPP | RWPP | margin (paper) | verdict |", "|---|---|---|---|---|---|---|"]
+    for name, cell in _json(folder).items():
+        bench, n = name.rsplit("_n", 1)
+        verdicts = list(cell["verdict"].values())
+        final = {b: f"{cell['planners'][b]['100%']['nsor']['mean']:.2f}" for b in ("EG-PSO", "LMPP", "RWPP")}
+        ours = " / ".join(f"{v['nsor']['100%']:.2f}" for v in verdicts)
+        margins = [v["margin"]["100%"] for v in verdicts]
+        paper = paper_margin(bench, int(n))
+        won = [p for p in ("33%", "66%", "100%") if all(v["wins"][p] for v in verdicts)]
+        lost = [p for p in ("33%", "66%", "100%") if p not in won]
+        text = f"wins at {'/'.join(p[:-1] for p in won)} %" if won else "no win"
+        if lost:
+            text += f"; not at {'/'.join(p[:-1] for p in lost)} %: a miss"
+        elif all(m >= paper for m in margins):
+            text += ", beyond the paper's margin"
+        else:
+            text += ", short of the paper's margin"
+        noun = "vehicle" if n == "1" else "vehicles"
+        rows.append(f"| {bench}, {n} {noun} | {ours} | {final['EG-PSO']} | {final['LMPP']} | {final['RWPP']} | "
+                    f"{' / '.join(f'{m:.0%}' for m in margins)} ({paper:.0%}) | {text} |")
+    return "\n".join(rows) + "\n"
+
+
+def oracle_table(folder: str, episodes: str, seed: str, scenario: str) -> str:
+    from lgpmarl.studies.oracle import markdown
+
+    return markdown(_json(folder), int(episodes), int(seed), scenario)
+
+
+def resolution_table(folder: str, part: str = "grids") -> str:
+    """``make resolution``'s tables: ``grids`` (one lake at two resolutions) or ``lakes`` (EG-PSO on other lakes)."""
+    from lgpmarl.studies.resolution import table
+
+    grids, _, lakes = table(ROOT / folder).partition("## EG-PSO on other lakes\n\n")
+    return lakes if part == "lakes" else grids.split("\n", 2)[2].rstrip() + "\n"  # without its own title
+
+
+def swap_table(folder: str) -> str:
+    from lgpmarl.studies.swap import markdown
+
+    return markdown(_json(folder))
+
+
+def uncertainty_table(folder: str = "results/grid") -> str:
+    from lgpmarl.studies.figures import uncertainty_table as table
+
+    return table(_json(folder))
+
+
+def lakes_table(path: str = "bench/lakes/results.json") -> str:
+    from lgpmarl.studies.lakes import table
+
+    return table(_json(path))
+
+
+RENDERERS: dict[str, Callable[..., str]] = {
+    "headline": headline, "grid": grid_table, "oracle": oracle_table, "resolution": resolution_table,
+    "swap": swap_table, "uncertainty": uncertainty_table, "lakes": lakes_table,
+}
+
+
+def fill(text: str) -> str:
+    """``text`` with every generated block rendered again."""
+    def render(m: re.Match) -> str:
+        kind, args = m.group(2), m.group(3).split()
+        if kind not in RENDERERS:
+            raise ValueError(f"unknown generated block 'report:{kind}' (known: {sorted(RENDERERS)})")
+        return m.group(1) + RENDERERS[kind](*args).rstrip("\n") + "\n" + m.group(5)
+    return BLOCK.sub(render, text)
+
+
+# ---------------------------------------------------------------------------------------------- config page
+def _field_help(cls: type) -> dict[str, str]:
+    """Each field's trailing comment in the schema's source: its one line of help."""
+    out = {}
+    for line in inspect.getsource(cls).splitlines():
+        m = re.match(r"\s+(\w+):[^#]*?=.*?#\s*(.+)$", line)
+        if m:
+            out[m.group(1)] = m.group(2).strip()
+    return out
+
+
+def _ranges(cls: type) -> dict[str, str]:
+    """What ``__post_init__`` accepts per key, from its ``_check(ok, key, value, expected)`` calls."""
+    post = getattr(cls, "__post_init__", None)
+    if post is None:
+        return {}
+    tree = ast.parse(inspect.cleandoc("\n" + inspect.getsource(post)))
+    default = cls()
+    out = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and getattr(node.func, "id", "") == "_check" and len(node.args) == 4:
+            try:
+                key = eval(compile(ast.Expression(node.args[1]), "<key>", "eval"), vars(config), {"self": default})
+                expected = eval(compile(ast.Expression(node.args[3]), "<expected>", "eval"), vars(config),
+                                {"self": default})
+            except Exception:  # an expression of other locals: shown as written
+                key, expected = ast.unparse(node.args[1]), ast.unparse(node.args[3])
+            out[str(key).split(".")[-1].split("/")[0]] = str(expected)
+    for fn in ("_check_seed", "_check_threads", "_check_device"):  # shared checks, by the key they name
+        if fn in ast.unparse(tree):
+            src = inspect.getsource(getattr(config, fn))
+            m = re.search(r'_check\([^,]+, "(\w+)", [^,]+, (f?"[^"]+")', src)
+            if m:
+                out[m.group(1)] = eval(m.group(2), vars(config))
+    return out
+
+
+def _default(cls: type, f: dataclasses.Field) -> str:
+    value = getattr(cls(), f.name)
+    return "null" if value is None else json.dumps(value) if not isinstance(value, str) else value
+
+
+def _rows(cls: type, prefix: str = "") -> list[str]:
+    rows, helps, ranges = [], _field_help(cls), _ranges(cls)
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        if dataclasses.is_dataclass(hint):
+            continue
+        kind = getattr(hint, "__name__", None) or str(hint).replace("typing.", "")
+        cells = [f"`{prefix}{f.name}`", kind.replace(" | ", " or "), f"`{_default(cls, f)}`", ranges.get(f.name, ""),
+                 helps.get(f.name, "")]
+        rows.append("| " + " | ".join(" ".join(c.replace("|", "/").split()) for c in cells) + " |")
+    return rows
+
+
+def config_page() -> str:
+    head = ["# Configuration reference", "",
+            "Every key of the three entry points, from the typed schemas in `lgpmarl/config.py` (written by",
+            "`make report`; do not edit). Override any on the command line (`python train.py gp.spacing_m=1500`);",
+            "a value outside its range stops the run at start-up with one line naming the key. Distances are",
+            "metres (`_m`) or kilometres (`_km`), converted to the grid's cells from `benchmark.cell_m`. An empty",
+            "`accepted` means any value of its type at start-up (checked where it is used, e.g. on the lake).", ""]
+    table_head = ["| key | type | default | accepted | what it sets |", "|---|---|---|---|---|"]
+    parts = []
+    for title, root in (("train.py", config.TrainConfig), ("evaluate.py", config.EvalConfig), ("plan.py", config.PlanConfig)):
+        parts += [f"## {title}", "", *table_head, *_rows(root)]
+        hints = typing.get_type_hints(root)
+        for f in dataclasses.fields(root):
+            if dataclasses.is_dataclass(hints[f.name]):
+                doc = " ".join((inspect.getdoc(hints[f.name]) or "").split("\n\n")[0].split())
+                doc = "" if doc.startswith(hints[f.name].__name__ + "(") else doc  # a dataclass's own signature
+                parts += ["", f"### {title} `{f.name}`", "", doc, "", *table_head, *_rows(hints[f.name], f.name + ".")]
+        parts.append("")
+    return "\n".join(head + parts)
+
+
+# ---------------------------------------------------------------------------------------------- main
+def pages() -> dict[Path, str]:
+    """Every page this command writes, with what it writes there."""
+    out = {ROOT / CONFIG_PAGE: config_page()}
+    for path in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]:
+        if path in out:
+            continue
+        text = path.read_text()
+        if "<!-- report:" in text:
+            out[path] = fill(text)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--check", action="store_true", help="write nothing; exit 1 if a page is out of date")
+    a = p.parse_args(argv)
+    stale = []
+    for path, text in pages().items():
+        if not path.is_file() or path.read_text() != text:
+            stale.append(path.relative_to(ROOT))
+            if not a.check:
+                path.write_text(text)
+    verb = "out of date" if a.check else "rewritten"
+    print(f"{verb}: {', '.join(map(str, stale))}" if stale else "every generated page is up to date")
+    return 1 if a.check and stale else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
