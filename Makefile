@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 test: install  ## the test suite (< 15 min on 2 cores)
 	$(PY) -m pytest -q
 
-test-slow: install  ## the learning check: trains experiment=quick, then compares with the baselines
+test-slow: install  ## the slow checks: the learning check (trains experiment=quick, compares with the baselines), CLI runs end to end
 	$(PY) -m pytest -q -m slow
 
 lint: install

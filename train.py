@@ -29,7 +29,7 @@ from lgpmarl.evaluation import (
 )
 from lgpmarl.gp import to_map
 from lgpmarl.lake import Lake
-from lgpmarl.logger import RunLogger
+from lgpmarl.logger import RunLogger, library_logs_to_file
 from lgpmarl.plots import mission_figure
 from lgpmarl.progress import Progress
 
@@ -53,6 +53,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
         raw_cfg = runtime.resumed_config(saved["config"], list(HydraConfig.get().overrides.task))
         run_dir = ckpt.parent.parent if ckpt.parent.name == "checkpoints" else ckpt.parent
     cfg: config.TrainConfig = config.validate(raw_cfg)
+    library_logs_to_file(run_dir)  # torchrl's INFO lines to the run's train.log, not the terminal
     if cfg.experiment.name == "grid" and saved is None:
         print("notice: experiment=grid is now experiment=long (the same settings)")
     cfg_dict = OmegaConf.to_container(raw_cfg, resolve=True)
@@ -167,6 +168,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
             if result["nsor"] < counters["best_nsor"]:
                 counters["best_nsor"] = result["nsor"]
                 save("best.pt")
+            progress.evaluation(counters["episodes"], result["nsor"], counters["best_nsor"])
         logger.log(scalars, counters["frames"])
         stopping = bool(cfg.experiment.stop_after and session_episodes >= cfg.experiment.stop_after)
         if not cfg.save_buffer:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import logging
 import os
 from pathlib import Path
 from typing import Any
@@ -11,6 +12,45 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+
+#: Libraries that print INFO lines of their own to the terminal (torchrl: coloured, on stdout, not propagated).
+LIBRARY_LOGGERS = ("torchrl",)
+
+#: The log file's line format (Hydra's), without colour codes.
+PLAIN = logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
+
+
+def library_logs_to_file(run_dir: str | Path) -> Path:
+    """Send the libraries' INFO lines to ``<run_dir>/train.log`` and only their warnings to the terminal.
+
+    torchrl installs its own console handler with an ANSI colour formatter; it is kept for warnings, with
+    colour only where its stream is a terminal. The file is Hydra's job log where Hydra writes it, so a
+    run dir holds one log; a resumed run appends to its own. Calling again replaces what a call installed.
+    """
+    path = (Path(run_dir) / "train.log").resolve()
+    shared = next((h for h in logging.getLogger().handlers
+                   if isinstance(h, logging.FileHandler) and Path(h.baseFilename).resolve() == path), None)
+    for name in LIBRARY_LOGGERS:
+        lib = logging.getLogger(name)
+        for h in list(lib.handlers):
+            if getattr(h, "_lgpmarl_file", False):
+                lib.removeHandler(h)
+                if h not in logging.getLogger().handlers:  # ours, not Hydra's
+                    h.close()
+            elif type(h) is logging.StreamHandler:  # the library's console handler
+                h.setLevel(max(h.level, logging.WARNING))
+                isatty = getattr(h.stream, "isatty", None)
+                if not (isatty and isatty()):
+                    h.setFormatter(PLAIN)
+        if shared is not None:
+            handler = shared
+        else:
+            handler = logging.FileHandler(path, delay=True)  # no file until a line is written
+            handler.setFormatter(PLAIN)
+        handler._lgpmarl_file = True
+        lib.addHandler(handler)
+        lib.propagate = False
+    return path
 
 
 class RunLogger:

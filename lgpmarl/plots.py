@@ -14,21 +14,28 @@ def _masked(x: torch.Tensor, nav: torch.Tensor) -> np.ma.MaskedArray:
     return np.ma.masked_where(~nav.cpu().numpy(), x.detach().cpu().float().numpy())
 
 
+def vehicle_label(vehicle: int) -> str:
+    """A vehicle's name in every output: its id in the fleet's log, which is its agent index (0..N-1) in a mission."""
+    return f"vehicle {vehicle}"
+
+
 def mission_figure(field: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor, paths: torch.Tensor,
                    nav: torch.Tensor, title: str = "") -> plt.Figure:
-    """Ground truth with the paths (T, N, 2), model mean and model sigma of one mission."""
-    fig, axes = plt.subplots(1, 3, figsize=(9, 4.2))
+    """Ground truth with the paths (T, N, 2), model mean and model sigma of one mission, each with its colour bar."""
+    fig, axes = _map_panels(3, (10, 4.4))
     paths = paths.detach().cpu().numpy()
-    for ax, img, name in zip(axes, (field, mu, sigma), ("ground truth + paths", "model mean", "model sigma"),
-                             strict=True):
+    panels = (("ground truth + paths (o: start)", field, "field (normalised)"),
+              ("model mean", mu, "model mean mu (normalised)"),
+              ("model uncertainty", sigma, "model std sigma (normalised)"))
+    for ax, (name, img, unit) in zip(axes, panels, strict=True):
         im = ax.imshow(_masked(img, nav), cmap="viridis", vmin=0, vmax=1)
         ax.set_title(name, fontsize=9)
-        ax.set_xticks([])
-        ax.set_yticks([])
+        _cells_axes(ax, ylabel=ax is axes[0])
+        fig.colorbar(im, ax=ax, shrink=0.8, pad=0.02).set_label(unit, fontsize=8)
     for i in range(paths.shape[1]):
-        axes[0].plot(paths[:, i, 1], paths[:, i, 0], "-", lw=1.5, color=f"C{i + 1}")
+        axes[0].plot(paths[:, i, 1], paths[:, i, 0], "-", lw=1.5, color=f"C{i + 1}", label=vehicle_label(i))
         axes[0].plot(paths[0, i, 1], paths[0, i, 0], "o", ms=4, color=f"C{i + 1}")
-    fig.colorbar(im, ax=axes, shrink=0.7)
+    _vehicle_legend(fig, axes[0])
     if title:
         fig.suptitle(title, fontsize=10)
     return fig
@@ -82,53 +89,78 @@ def final_error_boxes(results, path, metric: str = "nsor", title: str = "") -> N
     plt.close(fig)
 
 
-def _cells_axes(ax) -> None:
-    ax.set_xlabel("col (cells)", fontsize=8)
-    ax.set_ylabel("row (cells)", fontsize=8)
+def _map_panels(n: int, figsize: tuple[float, float]):
+    """A row of ``n`` map panels on one grid (shared axes), laid out so titles, labels and colour bars never overlap."""
+    fig, axes = plt.subplots(1, n, figsize=figsize, squeeze=False, layout="constrained", sharex=True, sharey=True)
+    fig.get_layout_engine().set(h_pad=0.1, w_pad=0.06)  # inches: room between the suptitle and the panel titles
+    return fig, axes[0]
+
+
+def _cells_axes(ax, ylabel: bool = True) -> None:
+    """Label a map panel's axes in cells (rows grow southwards); ``ylabel=False`` for a panel beside another."""
+    ax.set_xlabel("column (cell)", fontsize=8)
+    if ylabel:
+        ax.set_ylabel("row (cell)", fontsize=8)
     ax.tick_params(labelsize=7)
+
+
+def _vehicle_legend(fig: plt.Figure, ax) -> None:
+    """The vehicles' legend below the panels (on a map it would hide water), one entry per vehicle."""
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncols=min(len(labels), 6), fontsize=8, frameon=False)
 
 
 def paths_per_planner(results, lake, path, title: str = "") -> None:
     """The first mission's paths of every planner over the (shared) ground truth."""
-    fig, axes = plt.subplots(1, len(results), figsize=(3 * len(results) + 1, 4.4), squeeze=False)
-    for ax, r in zip(axes[0], results, strict=True):
+    fig, axes = _map_panels(len(results), (3 * len(results) + 1.5, 4.6))
+    for ax, r in zip(axes, results, strict=True):
         ex = r.example
         im = ax.imshow(_masked(ex["field"], lake.nav), cmap="viridis", vmin=0, vmax=1)
         p = ex["paths"].numpy()
         for i in range(p.shape[1]):
-            ax.plot(p[:, i, 1], p[:, i, 0], "-", lw=1.5, color=f"C{i + 1}", label=f"vehicle {i + 1}")
+            ax.plot(p[:, i, 1], p[:, i, 0], "-", lw=1.5, color=f"C{i + 1}", label=vehicle_label(i))
             ax.plot(p[0, i, 1], p[0, i, 0], "o", ms=4, color=f"C{i + 1}")
         ax.set_title(r.label, fontsize=9)
-        _cells_axes(ax)
-    axes[0, 0].legend(fontsize=7, loc="lower left")
-    fig.colorbar(im, ax=axes, shrink=0.7, label="ground truth (normalised)")
+        _cells_axes(ax, ylabel=ax is axes[0])
+    _vehicle_legend(fig, axes[0])
+    fig.colorbar(im, ax=axes, shrink=0.8, pad=0.02, label="field (normalised)")
     fig.suptitle(f"paths of mission 1 (o: start){': ' + title if title else ''}", fontsize=10)
-    fig.savefig(path, dpi=100, bbox_inches="tight")
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
 def local_gp_panels(example: dict, lake, path, title: str = "") -> None:
     """The local GPs' zones over the ground truth, and the fused mean and sigma of one mission."""
+    from matplotlib.lines import Line2D
+
     from lgpmarl.gp import to_map
     from lgpmarl.gp.local import OFFSET_M, SPACING_M, centroid_grid, lake_radius
     from lgpmarl.lake import cells
 
-    fig, axes = plt.subplots(1, 3, figsize=(9, 4.2))
-    axes[0].imshow(_masked(example["field"], lake.nav), cmap="viridis", vmin=0, vmax=1)
+    fig, axes = _map_panels(3, (10, 4.6))
+    mu = to_map(lake, example["mu"][None].to(lake.device))[0]
+    sigma = to_map(lake, example["sigma"][None].to(lake.device))[0]
+    panels = ((f"local GP zones ({example['label']})", example["field"], "field (normalised)"),
+              ("fused mean", mu, "fused mean mu (normalised)"),
+              ("fused uncertainty", sigma, "fused std sigma (normalised)"))
+    for ax, (name, img, unit) in zip(axes, panels, strict=True):
+        im = ax.imshow(_masked(img, lake.nav), cmap="viridis", vmin=0, vmax=1)
+        ax.set_title(name, fontsize=9)
+        _cells_axes(ax, ylabel=ax is axes[0])
+        fig.colorbar(im, ax=ax, shrink=0.8, pad=0.02).set_label(unit, fontsize=8)
     spacing, offset, reach = cells(SPACING_M, lake.cell_m), cells(OFFSET_M, lake.cell_m, 0), lake_radius(lake)
     for c in centroid_grid(lake.to("cpu"), spacing, offset).numpy():
         axes[0].add_patch(plt.Circle((c[1], c[0]), reach, fill=False, color="w", lw=0.8))
         axes[0].plot(c[1], c[0], "+", color="w", ms=4)
-    mu = to_map(lake, example["mu"][None].to(lake.device))[0]
-    sigma = to_map(lake, example["sigma"][None].to(lake.device))[0]
-    for ax, img, name in zip(axes, (None, mu, sigma), ("local GP zones", "fused mean", "fused sigma"), strict=True):
-        if img is not None:
-            im = ax.imshow(_masked(img, lake.nav), cmap="viridis", vmin=0, vmax=1)
-        ax.set_title(f"{name} ({example['label']})" if img is None else name, fontsize=9)
-        _cells_axes(ax)
-    fig.colorbar(im, ax=axes, shrink=0.7, label="field value / std (normalised)")
+    h, w = lake.shape
+    axes[0].set(xlim=(-0.5, w - 0.5), ylim=(h - 0.5, -0.5))  # the map, not the circles, sets the (shared) extent
+    zone = [Line2D([], [], color="k", marker="o", ms=8, mfc="none", ls="none"),
+            Line2D([], [], color="k", marker="+", ls="none")]
+    fig.legend(zone, ["a local GP's reach (on the first map)", "its centroid"], loc="outside lower center",
+               ncols=2, fontsize=8, frameon=False)
     fig.suptitle(f"the model at the end of mission 1{': ' + title if title else ''}", fontsize=10)
-    fig.savefig(path, dpi=100, bbox_inches="tight")
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
@@ -136,13 +168,14 @@ def plan_figure(mu: torch.Tensor, sigma: torch.Tensor, nav: torch.Tensor, cells:
                 vehicles: list, path, title: str = "") -> None:
     """The planner's view: the fused mean and sigma maps, each vehicle's logged path (T, N, 2) and its planned cells (K, N, 2)."""
     fig, axes = plt.subplots(1, 2, figsize=(9.5, 4.6), layout="constrained")
+    fig.get_layout_engine().set(h_pad=0.1, w_pad=0.06)
     cells, planned = cells.cpu().numpy(), planned.cpu().numpy()
     for ax, img, name, unit in zip(axes, (mu, sigma), ("model mean", "model uncertainty"),
                                    ("mean (normalised field value)", "std (normalised field value)"), strict=True):
         im = ax.imshow(_masked(img, nav), cmap="viridis", vmin=0, vmax=1)
         for i, vid in enumerate(vehicles):
             colour = f"C{i + 1}"
-            ax.plot(cells[:, i, 1], cells[:, i, 0], "-", lw=1.2, color=colour, label=f"vehicle {vid}")
+            ax.plot(cells[:, i, 1], cells[:, i, 0], "-", lw=1.2, color=colour, label=vehicle_label(vid))
             ahead = np.concatenate((cells[-1:, i], planned[:, i]))
             ax.plot(ahead[:, 1], ahead[:, 0], "--", lw=2.5, color="w")
             ax.plot(ahead[:, 1], ahead[:, 0], "--", lw=1.5, color=colour)
@@ -173,8 +206,7 @@ def mission_animation(results, lake, path, title: str = "", fps: int = 6) -> Non
             ax = axes[row, col]
             images.append((ax.imshow(_masked(maps[0], lake.nav), cmap="viridis", vmin=0, vmax=1), maps))
             for i in range(p.shape[1]):
-                lines.append((ax.plot([], [], "-", lw=1.5, color=f"C{i + 1}",
-                                      label=f"vehicle {i + 1}")[0], p[:, i]))
+                lines.append((ax.plot([], [], "-", lw=1.5, color=f"C{i + 1}", label=vehicle_label(i))[0], p[:, i]))
                 heads.append((ax.plot([], [], "o", ms=4, color=f"C{i + 1}")[0], p[:, i]))
             ax.set_title(f"{r.label}: {name}", fontsize=9)
             _cells_axes(ax)

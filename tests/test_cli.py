@@ -103,6 +103,7 @@ def test_plan_refuses_a_one_cell_step(tmp_path):
     assert not (tmp_path / "plan").exists()
 
 
+@pytest.mark.slow  # trains a smoke run through the CLI (make test-slow)
 def test_resuming_leaves_no_session_folder(tmp_path):
     """A resumed run writes to its own folder: Hydra's session folder (outputs/<date>/...) goes away,
     also when the run is already complete."""

@@ -237,3 +237,29 @@ def test_a_policy_on_a_georeferenced_fine_mask_plans_from_lat_lon(tmp_path):
     assert log.cells[:, 0].tolist() == cells.tolist()
     plan = planning.plan_moves(policy, log, 1, geo)
     assert len(plan["vehicles"]) == 1 and plan["cell_m"] == 5.0
+
+
+def test_plan_json_plan_png_and_the_printed_line_name_the_vehicles_alike(tmp_path, monkeypatch):
+    """Every output names a vehicle by its id in the log (here not 0..N-1), with the same cell and move."""
+    import re
+
+    from lgpmarl import plots
+
+    td, _ = simulate(SHIPPED, 3)
+    cells, values = planning.mission_log(td[None])
+    log = planning.write_log(tmp_path / "log.csv", cells[:8], values[:8])
+    ids = {"0": "3", "1": "5", "2": "8"}
+    rows = log.read_text().splitlines()
+    log.write_text("\n".join([rows[0]] + [",".join([r.split(",")[0], ids[r.split(",")[1]], *r.split(",")[2:]])
+                                          for r in rows[1:]]) + "\n")
+    figures = []
+    monkeypatch.setattr(plots.plt, "close", figures.append)
+    line = planning.run(config.PlanConfig(policy=str(SHIPPED), samples=str(log), out=str(tmp_path / "plan")))
+    printed = [(int(v), m, [int(r), int(c)]) for v, m, r, c in
+               re.findall(r"vehicle (\d+) ([NSEW]+) to \((\d+), (\d+)\)", line)]
+    plan = json.loads((tmp_path / "plan" / "plan.json").read_text())
+    assert printed == [(v["vehicle"], v["move"][0], v["next"][0]) for v in plan["vehicles"]]
+    assert [v for v, _, _ in printed] == [3, 5, 8]
+    (figure,) = figures
+    legend = [t.get_text() for t in figure.axes[0].get_legend().get_texts()]
+    assert legend == [plots.vehicle_label(v["vehicle"]) for v in plan["vehicles"]] == ["vehicle 3", "vehicle 5", "vehicle 8"]

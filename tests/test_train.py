@@ -33,7 +33,8 @@ def train(*args: str, cwd: Path, check: bool = True) -> subprocess.CompletedProc
 def smoke_run(tmp_path_factory) -> Path:
     """One complete smoke run with the default (wandb offline) logger."""
     out = tmp_path_factory.mktemp("smoke")
-    train("experiment=smoke", f"hydra.run.dir={out / 'run'}", cwd=out)
+    proc = train("experiment=smoke", f"hydra.run.dir={out / 'run'}", cwd=out)
+    (out / "terminal.txt").write_text(proc.stdout + proc.stderr)  # what the run showed (no terminal: a pipe)
     return out / "run"
 
 
@@ -43,6 +44,18 @@ def test_smoke_run_writes_checkpoints_and_figures(smoke_run):
     assert state["counters"]["updates"] > 0
     assert (smoke_run / "checkpoints" / "best.pt").is_file()
     assert list((smoke_run / "figures").glob("eval_mission_*.png"))
+
+
+def test_smoke_run_prints_each_evaluation_and_logs_torchrl_to_its_file(smoke_run):
+    """The bar is off in experiment=smoke: one line per evaluation; torchrl's INFO lines only in train.log."""
+    terminal = (smoke_run.parent / "terminal.txt").read_text()
+    evals = re.findall(r"^(\d+)/8 missions: eval nSoR (\d\.\d{3}) \(best (\d\.\d{3})\)$", terminal, re.M)
+    rows = [line.split(",") for line in (smoke_run / "eval.csv").read_text().splitlines()[1:]]
+    assert [(m, f"{float(nsor):.3f}") for m, _, nsor, *_ in rows] == [(m, nsor) for m, nsor, _ in evals]
+    assert [m for m, *_ in evals] == ["4", "8"]
+    assert "torchrl" not in terminal and "\033[" not in terminal
+    log = (smoke_run / "train.log").read_text()
+    assert "[torchrl][INFO] - Initialized LazyTensorStorage" in log and "\033[" not in log
 
 
 def wandb_scalars(run_file: Path) -> dict[str, list[float]]:
@@ -258,6 +271,7 @@ def test_buffer_smaller_than_a_batch_is_refused(tmp_path):
     assert proc.returncode != 0 and "algo.buffer_size" in proc.stderr
 
 
+@pytest.mark.slow  # ~2 min: trains, evaluates four planners and plans through the CLI (make test-slow)
 def test_a_lake_of_ones_own_trains_evaluates_and_plans(tmp_path, smoke_run):
     """A 5 m obstacle mask (1 = land, semicolons, an island) resampled to 10 m cells with zones chosen on
     water: train, evaluate with all four planners, plan; the 58x38 policy refuses it."""

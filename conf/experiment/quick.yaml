@@ -1,6 +1,7 @@
 # @package _global_
 # A useful run in ~13 minutes of training on a 2-core CPU: 2 000 missions (a fifth of the paper's),
-# so faster learning rates and 3-step targets (README, "Learning").
+# so faster learning rates and 3-step targets (docs/method.md, "Components", describes the learner;
+# docs/changelog.md#learning-history, what this preset gave).
 experiment:
   name: quick
   episodes: 2000

@@ -14,7 +14,9 @@
    alternated ``--repeats`` times): 58x38 with the default ``centred`` view against 150x121 with
    ``observation=window model=window``, and 150x121 with ``centred`` once, with each run's peak
    resident memory;
-4. the peak resident memory of a four-planner evaluation on 150x121 (``--eval-missions``).
+4. the peak resident memory of a four-planner evaluation on 150x121 (``--eval-missions``; D-DQL: the
+   short 150x121 window run of 3., or ``--checkpoint``): missions run in batches of 16 and only
+   their metrics are kept, so the peak does not grow with the missions.
 """
 
 from __future__ import annotations
@@ -80,9 +82,9 @@ def env_row(keys: dict, batch: int = 16, steps: int | None = None) -> dict:
             "collected_bytes_per_mission_step": collected, "replay_bytes_per_transition": replay}
 
 
-def train_run(args: list[str], root: Path = ROOT, episodes: int = 48) -> dict:
-    """Frames/s (learning on) and peak resident memory of one short ``train.py`` run."""
-    out = ROOT / "bench" / "lakes" / "train_run"
+def train_run(args: list[str], name: str, root: Path = ROOT, episodes: int = 48) -> dict:
+    """Frames/s (learning on) and peak resident memory of one short ``train.py`` run (in ``bench/lakes/<name>``)."""
+    out = ROOT / "bench" / "lakes" / name
     subprocess.run(["rm", "-rf", str(out)], check=True)
     cmd = [sys.executable, str(root / "train.py"), "experiment=quick", f"experiment.episodes={episodes}",
            f"experiment.eval_every={episodes}", "experiment.eval_episodes=4", "algo.learning_starts=16",
@@ -96,12 +98,12 @@ def train_run(args: list[str], root: Path = ROOT, episodes: int = 48) -> dict:
 def training(repeats: int) -> dict:
     pairs = {"58x38 centred": [], "150x121 window": []}
     for _ in range(repeats):
-        pairs["58x38 centred"].append(train_run([]))
-        pairs["150x121 window"].append(train_run(["benchmark.map=150x121", *WINDOW]))
+        pairs["58x38 centred"].append(train_run([], "train_58x38_centred"))
+        pairs["150x121 window"].append(train_run(["benchmark.map=150x121", *WINDOW], "train_150x121_window"))
     rows = {name: {"frames_per_s": sum(r["frames_per_s"] for r in runs) / len(runs),
                    "runs_frames_per_s": [r["frames_per_s"] for r in runs],
                    "peak_gb": max(r["peak_gb"] for r in runs)} for name, runs in pairs.items()}
-    rows["150x121 centred"] = train_run(["benchmark.map=150x121"])
+    rows["150x121 centred"] = train_run(["benchmark.map=150x121"], "train_150x121_centred")
     rows["ratio_150x121_window_over_58x38"] = rows["150x121 window"]["frames_per_s"] / rows["58x38 centred"]["frames_per_s"]
     return rows
 
@@ -141,8 +143,8 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=2, help="alternated training runs of each lake")
     p.add_argument("--skip-training", action="store_true")
     p.add_argument("--eval-missions", type=int, default=0, help="missions of the 150x121 evaluation (0: skip)")
-    p.add_argument("--checkpoint", type=Path, default=ROOT / "policies" / "algae_paper_n3_mu_s0_150x121.pt",
-                   help="the D-DQL policy of the 150x121 evaluation")
+    p.add_argument("--checkpoint", type=Path, default=ROOT / "bench" / "lakes" / "train_150x121_window",
+                   help="the D-DQL policy of the 150x121 evaluation (default: the short training run's)")
     p.add_argument("--threads", type=int, default=2, help="torch threads of the env rows (run on a quiet machine)")
     p.add_argument("--out", type=Path, default=ROOT / "bench" / "lakes")
     a = p.parse_args()
