@@ -110,9 +110,56 @@ def lakes_table(path: str = "bench/lakes/results.json") -> str:
     return table(_json(path))
 
 
+def tables(path: str) -> str:
+    """The tables of a study's markdown output (``results/figures/reward.md``...), as the study wrote them."""
+    lines = (ROOT / path).read_text().splitlines()
+    return "\n".join(line for line in lines if line.startswith("|")) + "\n"
+
+
+def bench_table(path: str = "bench/results.json") -> str:
+    """``make bench``'s rows (and its ``--baseline`` checkout's, when it ran one)."""
+    r = _json(path)
+    base = r.get("baseline", {})
+    env = r["env_steps_per_s_cpu"]
+    train, mem, replay = r["training_cpu"], r["memory"], r["replay"]
+    b_train, b_mem = base.get("training_cpu"), base.get("memory")
+    runs = lambda t: " / ".join(f"{v:.1f}" for v in t.get("runs_frames_per_s", []))  # noqa: E731
+    rows = [
+        ("peak resident memory, `train.py experiment=quick` "
+         f"({mem['train_missions']} missions)", f"{mem['train_peak_gb']:.2f} GB",
+         f"{b_mem['train_peak_gb']:.2f} GB" if b_mem else ""),
+        (f"peak resident memory, `evaluate.py agents=3 episodes={mem['evaluate_missions']} "
+         "planners=[dqn,lmpp,rwpp,pso]`", f"{mem['evaluate_peak_gb']:.2f} GB",
+         f"{b_mem['evaluate_peak_gb']:.2f} GB" if b_mem else ""),
+        ("collected bytes per mission-step (state, action, next state; 3 agents)",
+         f"{r['collected_bytes_per_mission_step'] / 1e3:.1f} kB", ""),
+        ("training frames/s, default config, 48 missions (alternated runs)", f"{train['frames_per_s']:.1f} ({runs(train)})",
+         f"{b_train['frames_per_s']:.1f} ({runs(b_train)})" if b_train else ""),
+        ("env steps/s, 3 agents, 58x38, local-GP update included, B = " + " / ".join(env),
+         " / ".join(f"{v:.0f}" for v in env.values()), ""),
+        ("reference mode (one mission at a time, every touched GP refitted to convergence with L-BFGS)",
+         f"{r['reference_steps_per_s']:.1f} steps/s", ""),
+        ("batched vs reference", f"{r['speedup_cpu_vs_reference']:.0f}x", ""),
+        ("local-GP backends on the same samples: closed form vs GPyTorch",
+         f"{r['backends']['closed_form']['ms_per_mission_step']:.2f} vs "
+         f"{r['backends']['gpytorch']['ms_per_mission_step']:.2f} ms per mission-step", ""),
+        ("local vs global GP: accumulated update time at 150 samples",
+         f"global {r['local_vs_global_gp']['time_ratio_global_over_local_at_150']:.1f}x slower", ""),
+        ("replay: bytes per per-agent transition / resident memory at "
+         f"{replay['transitions']:,} transitions".replace(",", " "),
+         f"{replay['bytes_per_transition']:.0f} B / {replay['resident_increase_gb']:.2f} GB", ""),
+    ]
+    head = [f"`make bench` of {r['date']} ({r['machine']['cores']} cores, torch {r['machine']['torch']}, "
+            f"GPU: {r['machine']['cuda'] or 'none'}).", "",
+            "| what | this checkout | " + (f"baseline ({Path(base['root']).name})" if base else "baseline") + " |",
+            "|---|---|---|"]
+    return "\n".join(head + [f"| {a} | {b} | {c} |" for a, b, c in rows]) + "\n"
+
+
 RENDERERS: dict[str, Callable[..., str]] = {
     "headline": headline, "grid": grid_table, "oracle": oracle_table, "resolution": resolution_table,
-    "swap": swap_table, "uncertainty": uncertainty_table, "lakes": lakes_table,
+    "swap": swap_table, "uncertainty": uncertainty_table, "lakes": lakes_table, "tables": tables,
+    "bench": bench_table,
 }
 
 
