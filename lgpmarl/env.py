@@ -228,10 +228,11 @@ class IPPEnv(EnvBase):
         self.collisions += (~valid).long()
         self.track = torch.cat((new_pos[:, :, None], self.track[:, :, :-1]), 2)
         self.steps += 1
-        self.gap = torch.minimum(self.gap, self._gap_to(new_pos))
+        distances = self.lake.distances_to(new_pos)  # (B, N, n_water), for the gap and the reward
+        self.gap = torch.minimum(self.gap, distances.amin(1))
         self.model.observe(new_pos, self._sample(new_pos))
         delta = (self.model.mu - old_mu) if self.reward_kind == "mu" else (self.model.sigma - old_sigma)
-        reward = self.compute_reward(delta.abs(), new_pos, valid)
+        reward = self.compute_reward(delta.abs(), new_pos, valid, distances)
 
         truncated = (self.steps >= self.max_steps)[:, None]
         terminated = torch.zeros_like(truncated)
@@ -244,7 +245,8 @@ class IPPEnv(EnvBase):
         out.update({"done": terminated.clone(), "terminated": terminated, "truncated": truncated})
         return out
 
-    def compute_reward(self, delta: torch.Tensor, positions: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    def compute_reward(self, delta: torch.Tensor, positions: torch.Tensor, valid: torch.Tensor,
+                       distances: torch.Tensor | None = None) -> torch.Tensor:
         """r_j = sum_{x in I_j} |delta(x)| / rho(x) - #(other agents within one move); -1 on a collision.
 
         The sum counts cells in the paper's pixels (times the cell's area in them), so a reward is
@@ -254,8 +256,10 @@ class IPPEnv(EnvBase):
             delta: (B, n_water) absolute change of the model map.
             positions: (B, N, 2) positions after the move.
             valid: (B, N) executed moves.
+            distances: ``lake.distances_to(positions)`` when the caller has it.
         """
-        influence = (self.lake.distances_to(positions) <= self._reach).float()  # (B, N, n_water)
+        distances = self.lake.distances_to(positions) if distances is None else distances
+        influence = (distances <= self._reach).float()  # (B, N, n_water)
         rho = influence.sum(1, keepdim=True).clamp_min(1.0)
         gain = (influence * delta[:, None, :] / rho).sum(-1) * self._cell_area
         dist = torch.cdist(positions.float(), positions.float())

@@ -16,7 +16,7 @@ from lgpmarl.defaults import REFERENCE_CELL_M, VIEWS, WINDOW_M
 from lgpmarl.gp.local import lake_radius
 from lgpmarl.keys import BUDGET_KEY, FRAME_KEY, GAP_KEY, MU_KEY, SIGMA_KEY, TRACK_KEY
 from lgpmarl.lake import Lake
-from lgpmarl.raster import Raster, coarse_index, coarse_water, window_side
+from lgpmarl.raster import Raster, coarse_index, window_side
 
 #: The paper's channels: clip(mu), sigma, the other vehicles, the vehicle itself, the navigation map.
 PAPER_CHANNELS = 5
@@ -164,13 +164,12 @@ def render_window(
     near[:, 4].scatter_(1, water, raster.water_fraction.float().expand(o, -1))
 
     # The whole lake: per-mission means over the merged pixels, then each observer's fleet and path.
-    where = coarse_index(raster.shape, raster.water, side)
-    count = torch.zeros(size, device=dev).index_add_(0, where, torch.ones_like(where, dtype=torch.float))
+    where, count, wet_fraction = raster.whole_lake(side)
     lake = torch.zeros(m, channels, size, device=dev)
     for ch, values in zip((0, 1, 5), maps, strict=False):
         lake[:, ch].index_add_(1, where, values)
     lake /= count.clamp_min(1)
-    lake[:, 4] = coarse_water(raster, side)
+    lake[:, 4] = wet_fraction
     far = lake[mission]
     far[:, 2].scatter_add_(1, coarse_index(raster.shape, positions[mission], side), others)
     far[:, 3].scatter_reduce_(1, coarse_index(raster.shape, track[mission, observer], side), fade, "amax")

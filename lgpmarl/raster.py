@@ -69,6 +69,7 @@ class Raster:
         self._pair_pixel, self._pair_cell = pair_pixel.to(dev), pair_cell.to(dev)
         self._pair_weight = (1.0 / wet_count[is_water])[pair_pixel].to(dev)
         self._pixel_rc = torch.stack((rows[:, None].expand(h, w), cols[None, :].expand(h, w)), -1).reshape(-1, 2).to(dev)
+        self._views: dict[int, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
 
     @property
     def n_pixels(self) -> int:
@@ -82,6 +83,19 @@ class Raster:
         out = torch.zeros(flat.shape[0], self.n_pixels, dtype=flat.dtype, device=flat.device)
         out.index_add_(1, self._pair_pixel, flat[:, self._pair_cell] * self._pair_weight.to(flat.dtype))
         return out.reshape(*lead, self.n_pixels)
+
+    def whole_lake(self, side: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The whole lake in a ``side`` x ``side`` view, built once per side.
+
+        Returns (where, count, water): each water pixel's flat view index (n_pixels,), the water
+        pixels each view pixel merges (side * side,) and its water fraction (``coarse_water``).
+        """
+        if side not in self._views:
+            where = coarse_index(self.shape, self.water, side)
+            count = torch.zeros(side * side, device=where.device).index_add_(
+                0, where, torch.ones_like(where, dtype=torch.float))
+            self._views[side] = (where, count, coarse_water(self, side))
+        return self._views[side]
 
     def pixels(self, cells: torch.Tensor) -> torch.Tensor:
         """(..., 2) long grid cells -> (..., 2) long raster pixels."""

@@ -373,6 +373,21 @@ def test_global_gp_error_falls(lake, device):
     assert (mu_map[:, ~lake.nav] == 0).all() and (sigma_map[:, ~lake.nav] == 0).all()
 
 
+def test_global_gp_predicts_in_chunks_as_in_one(lake, monkeypatch):
+    """The global GP's prediction in chunks of test cells (large lakes) gives the one-piece maps."""
+    from lgpmarl.gp import global_
+
+    truth = water_values(lake, make_fields("wqp", lake, 3, seed=2))
+    maps = []
+    for elements in (1 << 30, 1000):  # one chunk, then chunks of a few cells
+        monkeypatch.setattr(global_, "TEST_ELEMENTS", elements)
+        model = GlobalGP(lake, 3)
+        run_random_cells(model, lake, truth, n_max=30)
+        maps.append((model.mu, model.sigma))
+    torch.testing.assert_close(maps[1][0], maps[0][0])
+    torch.testing.assert_close(maps[1][1], maps[0][1])
+
+
 # --------------------------------------------------------------------------------------------
 # (c) Store semantics: masks, duplicates, empty models and resets (both models).
 # --------------------------------------------------------------------------------------------

@@ -199,7 +199,35 @@ def grid_start(
     return torch.where(keep, new, raw)
 
 
-@torch.no_grad()
+class Posterior:
+    """A batch of fitted GPs conditioned on their samples, to predict at test points in chunks.
+
+    Args:
+        d2: (G, n, n) squared distances between training inputs. A GP whose solve fails predicts
+            its prior.
+    """
+
+    @torch.no_grad()
+    def __init__(self, raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, h: Hypers):
+        self.ls, self.os_ = h.constrained(raw)
+        self.real = real_slots(noise)
+        self.chol, self.ok = safe_cholesky(decoupled(rbf(d2, self.ls, self.os_), self.real) + torch.diag_embed(noise),
+                                           self.os_)
+        self.alpha = torch.cholesky_solve(y[..., None], self.chol)
+
+    @torch.no_grad()
+    def at(self, d2_star: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Posterior mean and std (G, T) from the squared distances (G, n, T) to the tests."""
+        # (G, n, T) is the largest tensor of an env step: two elementwise passes, then matrix products.
+        k_star = torch.exp(d2_star * (-0.5 / self.ls[:, None, None] ** 2)) * (self.os_[:, None] * self.real)[:, :, None]
+        mean = (self.alpha.mT @ k_star)[:, 0]
+        v = torch.linalg.solve_triangular(self.chol, k_star, upper=False)
+        var = (self.os_[:, None] - torch.linalg.vector_norm(v, dim=1).square()).clamp_min(1e-12)
+        mean = torch.where(self.ok[:, None], mean, 0.0)
+        std = torch.where(self.ok[:, None], var.sqrt(), self.os_.sqrt()[:, None])
+        return mean, std
+
+
 def predict(
     raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, d2_star: torch.Tensor, h: Hypers
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -208,18 +236,7 @@ def predict(
     Args:
         d2: (G, n, n) squared distances between training inputs; d2_star: (G, n, T) to the tests.
     """
-    ls, os_ = h.constrained(raw)
-    real = real_slots(noise)
-    chol, ok = safe_cholesky(decoupled(rbf(d2, ls, os_), real) + torch.diag_embed(noise), os_)
-    alpha = torch.cholesky_solve(y[..., None], chol)
-    # (G, n, T) is the largest tensor of an env step: two elementwise passes, then matrix products.
-    k_star = torch.exp(d2_star * (-0.5 / ls[:, None, None] ** 2)) * (os_[:, None] * real)[:, :, None]
-    mean = (alpha.mT @ k_star)[:, 0]
-    v = torch.linalg.solve_triangular(chol, k_star, upper=False)
-    var = (os_[:, None] - torch.linalg.vector_norm(v, dim=1).square()).clamp_min(1e-12)
-    mean = torch.where(ok[:, None], mean, 0.0)
-    std = torch.where(ok[:, None], var.sqrt(), os_.sqrt()[:, None])
-    return mean, std
+    return Posterior(raw, d2, y, noise, h).at(d2_star)
 
 
 def pack(observed: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -20,6 +20,8 @@ GLOBAL_KERNEL = KernelConfig(lengthscale=100.0, lengthscale_bounds=(0.5, 1e4), n
                              outputscale_max=1e5)
 #: The same lengthscales in metres (29 km, bounds 145 m and 2 900 km).
 GLOBAL_LENGTHSCALE_M = (29_000.0, 145.0, 2_900_000.0)
+#: Test points x samples x missions per prediction chunk (float64: 32 MB a tensor).
+TEST_ELEMENTS = 1 << 22
 
 
 def global_kernel(lake: Lake, base: KernelConfig = GLOBAL_KERNEL) -> KernelConfig:
@@ -65,9 +67,15 @@ class GlobalGP(SampleModel):
             raw = self.hypers.initial().expand_as(raw)
         raw = exact.fit(raw, d2, y, noise, valid_slots.sum(1), self.hypers, self.kernel.steps, self.kernel.lr)
         self.hypers.raw[missions] = raw
-        mean, std = exact.predict(raw, d2, y, noise, exact.sq_dist(x, self._water), self.hypers)
-        self.mu = self.mu.index_put((missions,), mean.float())
-        self.sigma = self.sigma.index_put((missions,), std.float())
+        posterior = exact.Posterior(raw, d2, y, noise, self.hypers)
+        # The test cells in chunks: (M, n, n_water) float64 on a 6 636-cell lake would be ~0.13 GB a tensor.
+        chunk = max(1, TEST_ELEMENTS // (x.shape[0] * x.shape[1]))
+        mu, sigma = self.mu.clone(), self.sigma.clone()  # new maps: the last step's may be held elsewhere
+        for start in range(0, self._water.shape[0], chunk):
+            cells = slice(start, start + chunk)
+            mean, std = posterior.at(exact.sq_dist(x, self._water[cells]))
+            mu[missions, cells], sigma[missions, cells] = mean.float(), std.float()
+        self.mu, self.sigma = mu, sigma
         return changed
 
     @property
