@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -81,6 +83,23 @@ def test_policies_are_picked_by_metadata_not_by_name(shipped):
     assert cell_benchmark(found, "wqp", "paper").max_steps == 10  # the smoke budget it trained on
     with pytest.raises(ValueError, match="unknown policy keys"):
         policies.find(shipped, fleet=2)
+
+
+def test_a_policy_of_another_map_is_a_cell_of_its_own(shipped, tmp_path):
+    """A 150x121 policy is named with its map and joins only the 150x121 cell (``reproduce --map``)."""
+    folder = tmp_path / "policies"
+    shutil.copytree(shipped, folder)
+    index = policies.read_index(folder)
+    entry = {**index["wqp_paper_n2_mu_s1"], "map": "150x121", "max_steps": 47}
+    name = policies.default_name(entry)
+    assert name == "wqp_paper_n2_mu_150x121_s1"
+    (folder / policies.INDEX).write_text(json.dumps({**index, name: entry}))
+    assert list(cell_policies(folder, "wqp", "paper", 2, "mu")) == ["wqp_paper_n2_mu_s0", "wqp_paper_n2_mu_s1"]
+    found = cell_policies(folder, "wqp", "paper", 2, "mu", "150x121")
+    assert list(found) == [name]
+    assert cell_benchmark(found, "wqp", "paper", "150x121").map == "150x121"
+    empty = cell_benchmark({}, "algae", "paper", "150x121")  # a cell with no policy: its map's budget
+    assert (empty.map, empty.max_steps) == ("150x121", 47)
 
 
 def test_evaluate_reads_a_shipped_policy(shipped, tmp_path):

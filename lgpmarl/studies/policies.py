@@ -114,7 +114,9 @@ def reindex(folder: Path = POLICY_DIR) -> dict[str, dict]:
 
 
 def default_name(cell: dict) -> str:
-    return f"{cell['benchmark']}_{cell['scenario']}_n{cell['agents']}_{cell['reward']}_s{cell['seed']}"
+    """``wqp_paper_n3_mu_s0``; a policy of another map than the paper's names it: ``wqp_paper_n3_mu_150x121_s0``."""
+    where = "" if cell.get("map", config.BenchmarkConfig.map) == config.BenchmarkConfig.map else f"_{Path(cell['map']).stem}"
+    return f"{cell['benchmark']}_{cell['scenario']}_n{cell['agents']}_{cell['reward']}{where}_s{cell['seed']}"
 
 
 def read_index(folder: Path = POLICY_DIR) -> dict[str, dict]:

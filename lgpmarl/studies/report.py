@@ -41,14 +41,10 @@ def _json(path: str) -> dict:
 
 def grid_table(folder: str) -> str:
     """A results grid (``make reproduce`` and its other streams) from its summary."""
-    from lgpmarl.studies.reproduce import table
+    from lgpmarl.studies.reproduce import header, table
 
     cells = _json(folder)
-    settings = next(iter(cells.values()))["settings"]
-    head = (f"nSoR, mean over {settings['episodes']} held-out missions (evaluation seed {settings['seed']}), "
-            f"{settings['scenario']} scenario, {settings['reward']} reward. margin = (best baseline - D-DQL) / best "
-            "baseline at 100 %; wins = lower than every baseline with Wilcoxon p < 0.05.\n\n")
-    return head + table(cells)
+    return header(next(iter(cells.values()))["settings"]) + table(cells)
 
 
 def headline(folder: str = "results/grid") -> str:

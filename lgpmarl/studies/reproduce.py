@@ -1,6 +1,7 @@
 """The paper's comparison grid from the shipped policies: `make reproduce` or
 
     python -m lgpmarl.studies.reproduce [--scenario paper] [--reward mu] [--episodes 300] [--seed 0] [--out results/grid]
+    python -m lgpmarl.studies.reproduce --map 150x121 --agents 3 --num-envs 10 --out results/grid_150x121
 
 For every (benchmark, fleet size) cell, the policies of ``policies/index.json`` trained on that
 benchmark, scenario, fleet size and reward (every training seed) are evaluated with the three
@@ -14,6 +15,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import resource
+import time
 from pathlib import Path
 
 from lgpmarl.build import mission_steps
@@ -41,19 +44,24 @@ def paper_margin(bench: str, n: int) -> float:
     return (min(base) - dqn[2]) / min(base)
 
 
-def cell_policies(folder: Path, bench: str, scenario: str, n: int, reward: str) -> dict[str, dict]:
-    """name -> index entry of the shipped policies of one cell, ordered by training seed."""
+def cell_policies(folder: Path, bench: str, scenario: str, n: int, reward: str,
+                  map_name: str = BenchmarkConfig.map) -> dict[str, dict]:
+    """name -> index entry of the shipped policies of one cell (on ``map_name``), ordered by training seed."""
     index = policies.read_index(folder)
-    found = policies.find(folder, benchmark=bench, scenario=scenario, agents=n, reward=reward)
+    found = policies.find(folder, benchmark=bench, scenario=scenario, agents=n, reward=reward, map=map_name)
     return {name: index[name] for name in sorted(found, key=lambda name: index[name]["seed"])}
 
 
-def cell_benchmark(entries: dict[str, dict], bench: str, scenario: str) -> BenchmarkConfig:
-    """The map and budget the cell's policies (their index entries) were trained on; they must agree."""
+def cell_benchmark(entries: dict[str, dict], bench: str, scenario: str,
+                   map_name: str = BenchmarkConfig.map) -> BenchmarkConfig:
+    """The map and budget the cell's policies (their index entries) were trained on; they must agree.
+
+    With no policy: ``map_name`` and its budget.
+    """
     setups = {(e["map"], e["max_steps"]) for e in entries.values()}
     if len(setups) > 1:
         raise ValueError(f"the {bench} policies {list(entries)} were trained on different maps or budgets: {setups}")
-    map_name, steps = setups.pop() if setups else (BenchmarkConfig.map, mission_steps(BenchmarkConfig()))
+    map_name, steps = setups.pop() if setups else (map_name, mission_steps(BenchmarkConfig(map=map_name)))
     return BenchmarkConfig(name=bench, scenario=scenario, map=map_name, max_steps=steps)
 
 
@@ -79,6 +87,11 @@ def verdict(summ: dict, labels: list[str]) -> dict:
     return out
 
 
+def peak_gb() -> float:
+    """This process's peak resident memory so far, GB (Linux reports KiB)."""
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / 1e9, 3)
+
+
 def _fmt(x: float) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.2f}"
 
@@ -93,6 +106,7 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0, help="held-out mission stream")
     p.add_argument("--benchmarks", nargs="+", default=["wqp", "algae"])
     p.add_argument("--agents", type=int, nargs="+", default=[1, 2, 3])
+    p.add_argument("--map", default=BenchmarkConfig.map, help="the cells' lake: the policies trained on it")
     p.add_argument("--device", default="auto")
     p.add_argument("--threads", type=int, default=0, help="CPU threads (0: one per core)")
     p.add_argument("--out", type=Path, default=Path("results/grid"))
@@ -105,26 +119,30 @@ def main() -> None:
     a.out.mkdir(parents=True, exist_ok=True)
     settings = {"scenario": a.scenario, "reward": a.reward, "episodes": a.episodes, "seed": a.seed,
                 "num_envs": a.num_envs}
+    if a.map != BenchmarkConfig.map:  # the paper's map is implied (the folders written before said nothing)
+        settings["map"] = a.map
     earlier = earlier_cells(a.out / "summary.json", settings)
     results = {}
     for bench in a.benchmarks:
         for n in a.agents:
-            found = cell_policies(a.policies, bench, a.scenario, n, a.reward)
+            found = cell_policies(a.policies, bench, a.scenario, n, a.reward, a.map)
             names = list(found)
-            cfg = EvalConfig(benchmark=cell_benchmark(found, bench, a.scenario), agents=n,
+            cfg = EvalConfig(benchmark=cell_benchmark(found, bench, a.scenario, a.map), agents=n,
                              planners=(["dqn"] if found else []) + ["lmpp", "rwpp", "pso"],
                              checkpoint=[str(a.policies / e["file"]) for e in found.values()] or None, episodes=a.episodes,
                              num_envs=a.num_envs, seed=a.seed, device=a.device, out=str(a.out / f"{bench}_n{n}"))
+            t0 = time.perf_counter()
             summ = evaluate(cfg)
             labels = [lab for lab in summ["planners"] if lab.startswith("D-DQL")]
             cell = verdict(summ, labels) if labels else {}
             results[f"{bench}_n{n}"] = {"policies": names, "planners": summ["planners"], "verdict": cell,
                                         "settings": settings, "rows": table_rows(bench, n, names, labels, summ, cell,
-                                                                                 a.scenario)}
+                                                                                 a.scenario),
+                                        "seconds": round(time.perf_counter() - t0), "peak_resident_gb": peak_gb()}
             merged = merge_cells(earlier, results)
-            (a.out / "table.md").write_text(_header(a) + table(merged))
+            (a.out / "table.md").write_text(header(settings) + table(merged))
             (a.out / "summary.json").write_text(json.dumps(merged, indent=2))
-    print(_header(a) + table(merge_cells(earlier, results)))
+    print(header(settings) + table(merge_cells(earlier, results)))
 
 
 def table_rows(bench: str, n: int, names: list[str], labels: list[str], summ: dict, cell: dict,
@@ -187,10 +205,12 @@ def merge_cells(earlier: dict, current: dict) -> dict:
     return dict(sorted({**earlier, **current}.items(), key=lambda item: key(item[0])))
 
 
-def _header(a) -> str:
-    return (f"nSoR, mean over {a.episodes} held-out missions (evaluation seed {a.seed}), {a.scenario} scenario, "
-            f"{a.reward} reward. margin = (best baseline - D-DQL) / best baseline at 100 %; wins = lower than "
-            f"every baseline with Wilcoxon p < 0.05.\n\n")
+def header(settings: dict) -> str:
+    """The line above a grid's table, from its cells' settings."""
+    where = f"map {settings['map']}, " if "map" in settings else ""
+    return (f"nSoR, mean over {settings['episodes']} held-out missions (evaluation seed {settings['seed']}), {where}"
+            f"{settings['scenario']} scenario, {settings['reward']} reward. margin = (best baseline - D-DQL) / best "
+            "baseline at 100 %; wins = lower than every baseline with Wilcoxon p < 0.05.\n\n")
 
 
 if __name__ == "__main__":
