@@ -6,7 +6,8 @@ Measures, in one run so the ratios are fair on a shared machine:
   2. the reference mode: one mission at a time, every touched local GP refitted from its initial
      hyper-parameters to convergence with L-BFGS at every step (the public implementation's way);
   3. the accuracy of the default fit: final nSoR on the same samples as converged fits started
-     from lengthscale 5 (the authors') and 10 (the paper's), per benchmark and scenario;
+     from lengthscale 5 and 10 (the paper's) and the authors' fit, per benchmark, scenario and path
+     kind (bouncing, random safe moves);
   3b. the closed-form solver against GPyTorch exact inference (gp.backend) on the same samples;
   4. local vs global GP: accumulated update time against the number of samples;
   5. the training loop (collection + learning) in frames per second at the default config, and
@@ -41,10 +42,10 @@ from lgpmarl.consensus import random_fleet_policy
 from lgpmarl.defaults import BENCHMARKS, SCENARIOS
 from lgpmarl.env import IPPEnv
 from lgpmarl.fields import make_fields
-from lgpmarl.gp import LocalGPs
 from lgpmarl.gp.core import DEFAULT_KERNEL, REFERENCE_KERNEL
-from lgpmarl.metrics import nsor
-from lgpmarl.studies.gp_compare import bounce_paths
+from lgpmarl.studies.gp_compare import PATHS, bounce_paths
+from lgpmarl.studies.gp_fit import AUTHORS_KERNEL
+from lgpmarl.studies.gp_fit import final_nsor as mission_nsor
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -97,23 +98,20 @@ def converged_kernel(lengthscale: float):
     return dataclasses.replace(REFERENCE_KERNEL, lengthscale=lengthscale)
 
 
-#: The fits of the accuracy row: the default schedule, and converged fits started from the
-#: authors' lengthscale (5) and the paper's (10).
-ACCURACY_FITS = {"default": None, "converged from 5": converged_kernel(5.0), "converged from 10": converged_kernel(10.0)}
+#: The fits of the accuracy row: the default schedule, converged fits started from the authors'
+#: lengthscale (5) and the paper's (10), and the authors' fit itself (``studies.gp_fit``).
+ACCURACY_FITS = {"default": DEFAULT_KERNEL, "converged from 5": converged_kernel(5.0),
+                 "converged from 10": converged_kernel(10.0), "authors": AUTHORS_KERNEL}
 
 
-def final_nsor(lake, fields: torch.Tensor, paths: torch.Tensor, kernel=None) -> float:
+def final_nsor(lake, fields: torch.Tensor, paths: torch.Tensor, kernel=DEFAULT_KERNEL) -> float:
     """Mean final nSoR of local GPs fed the samples along ``paths`` (T+1, M, N, 2) of ``fields``."""
-    truth = fields[:, lake.water[:, 0], lake.water[:, 1]]
-    rows = torch.arange(fields.shape[0])[:, None]
-    gp = LocalGPs(lake, fields.shape[0], **({"kernel": kernel} if kernel else {}))
-    for cells in paths:
-        gp.observe(cells, fields[rows, cells[..., 0], cells[..., 1]])
-    return float(nsor(truth, gp.mu).mean())
+    return float(mission_nsor(lake, fields, paths, kernel)[0].mean())
 
 
 def accuracy(missions: int = 32, steps: int = 50) -> dict:
-    """Final nSoR of each fit in ``ACCURACY_FITS`` on the same fields and paths, per benchmark and scenario.
+    """Final nSoR of each fit in ``ACCURACY_FITS`` on the same fields and paths, per benchmark,
+    scenario and path kind (bouncing, random safe moves: ``gp_compare.PATHS``).
 
     ``default_vs_best`` is (default - best) / best: at most 0.02 is the target.
     """
@@ -122,11 +120,12 @@ def accuracy(missions: int = 32, steps: int = 50) -> dict:
     for bench in BENCHMARKS:
         for scenario in SCENARIOS:
             fields = make_fields(bench, lake, missions, 0, scenario)
-            paths = bounce_paths(lake, missions, 3, steps, 1)
-            row = {name: final_nsor(lake, fields, paths, kernel) for name, kernel in ACCURACY_FITS.items()}
-            best = min(v for k, v in row.items() if k != "default")
-            row["default_vs_best"] = (row["default"] - best) / best
-            out[f"{bench}/{scenario}"] = row
+            for kind, make_paths in PATHS.items():
+                paths = make_paths(lake, missions, 3, steps, 1)
+                row = {name: final_nsor(lake, fields, paths, kernel) for name, kernel in ACCURACY_FITS.items()}
+                best = min(v for k, v in row.items() if k != "default")
+                row["default_vs_best"] = (row["default"] - best) / best
+                out[f"{bench}/{scenario}/{kind}"] = row
     return out
 
 

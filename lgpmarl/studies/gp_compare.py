@@ -32,13 +32,18 @@ from lgpmarl.lake import Lake, make_lake  # noqa: E402
 from lgpmarl.navigation import on_water, zone_cells  # noqa: E402
 
 
-def bounce_paths(lake: Lake, missions: int, agents: int, steps: int, seed: int) -> torch.Tensor:
-    """(steps+1, M, N, 2) non-reactive paths: keep heading, pick a random one when blocked."""
-    g = torch.Generator().manual_seed(seed)
+def _starts(lake: Lake, missions: int, agents: int, g: torch.Generator) -> torch.Tensor:
+    """(M, N, 2) distinct start cells in the deployment zones, the fleet spread over them."""
     zones = lake.zones
     zone = torch.arange(agents) % zones.shape[0]
     slot = torch.argsort(torch.rand(missions, zones.shape[0], zone_cells(lake), generator=g), -1)[:, zone, torch.arange(agents) // zones.shape[0]]
-    pos = zones[zone[None].expand(missions, -1), slot]
+    return zones[zone[None].expand(missions, -1), slot]
+
+
+def bounce_paths(lake: Lake, missions: int, agents: int, steps: int, seed: int) -> torch.Tensor:
+    """(steps+1, M, N, 2) non-reactive paths: keep heading, pick a random one when blocked."""
+    g = torch.Generator().manual_seed(seed)
+    pos = _starts(lake, missions, agents, g)
     heading = torch.randint(0, 8, (missions, agents), generator=g)
     moves = lake.moves.cpu()
     out = [pos]
@@ -51,6 +56,24 @@ def bounce_paths(lake: Lake, missions: int, agents: int, steps: int, seed: int) 
         pos = torch.where(ok[..., None], pos + moves[heading], pos)
         out.append(pos)
     return torch.stack(out)
+
+
+def random_paths(lake: Lake, missions: int, agents: int, steps: int, seed: int) -> torch.Tensor:
+    """(steps+1, M, N, 2) random safe paths: every step a move drawn uniformly among those onto water."""
+    g = torch.Generator().manual_seed(seed)
+    pos = _starts(lake, missions, agents, g)
+    moves = lake.moves.cpu()
+    out = [pos]
+    for _ in range(steps):
+        ok = on_water(lake, pos[..., None, :] + moves)  # (M, N, 8)
+        pick = torch.multinomial(ok.reshape(-1, moves.shape[0]).float(), 1, generator=g)  # every water cell has one
+        pos = pos + moves[pick.reshape(missions, agents)]
+        out.append(pos)
+    return torch.stack(out)
+
+
+#: The two kinds of non-reactive paths the fits are compared on.
+PATHS = {"bouncing": bounce_paths, "random": random_paths}
 
 
 class SklearnModel:
