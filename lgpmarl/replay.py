@@ -217,9 +217,14 @@ class FleetReplay:
 
 
 def _store_state(buffer: ReplayBuffer) -> dict:
-    """A torchrl buffer's rows as far as it is filled, with its writer's cursor and its sampler."""
+    """A torchrl buffer's rows as far as it is filled, with its writer's cursor and its sampler.
+
+    The rows are a view of the live storage, not a copy (a copy of a full 150x121 buffer would add
+    ~1 GB at every checkpoint): write the state before the buffer changes, as ``checkpoint.save``
+    does, synchronously.
+    """
     n = len(buffer.storage)
-    rows = buffer.storage[:n].clone() if n else None
+    rows = buffer.storage[:n] if n else None
     return {"rows": rows, "writer": buffer.writer.state_dict(), "sampler": buffer.sampler.state_dict()}
 
 

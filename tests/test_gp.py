@@ -373,6 +373,21 @@ def test_global_gp_error_falls(lake, device):
     assert (mu_map[:, ~lake.nav] == 0).all() and (sigma_map[:, ~lake.nav] == 0).all()
 
 
+def test_local_gps_update_in_chunks_as_in_one(lake, monkeypatch):
+    """The local GPs refitted in chunks of a few GPs (large lakes, many missions) give the one-batch maps."""
+    from lgpmarl.gp import local
+
+    truth = water_values(lake, make_fields("algae", lake, 3, seed=4))
+    maps = []
+    for elements in (1 << 30, 3000):
+        monkeypatch.setattr(local, "GP_ELEMENTS", elements)
+        model = LocalGPs(lake, 3)
+        run_random_cells(model, lake, truth, n_max=45)
+        maps.append((model.mu, model.sigma, model.lengthscales))
+    for chunked, whole in zip(maps[1], maps[0], strict=True):
+        torch.testing.assert_close(chunked, whole)
+
+
 def test_global_gp_predicts_in_chunks_as_in_one(lake, monkeypatch):
     """The global GP's prediction in chunks of test cells (large lakes) gives the one-piece maps."""
     from lgpmarl.gp import global_

@@ -127,6 +127,7 @@ def test_killed_run_resumed_with_its_buffer_repeats_the_uninterrupted_run(tmp_pa
 
 
 def test_buffer_checkpoint_holds_only_the_filled_rows(tmp_path):
+    """The rows written are the filled ones (a view of the live storage, so a save copies nothing)."""
     train("experiment=smoke", "logger=csv", "save_buffer=true", f"hydra.run.dir={tmp_path / 'r'}", cwd=tmp_path)
     state = checkpoint.load(tmp_path / "r")
     rows = state["replay"]["buffer"]["rows"].shape[0]

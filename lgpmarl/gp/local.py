@@ -24,6 +24,9 @@ OFFSET_M = 870.0
 SPACING = 7
 OFFSET = 3
 RADIUS = math.sqrt(2) * SPACING / 2  # 4.95 px: the paper's radius on its own grid (gp_radius(SPACING))
+#: GPs x samples x test cells per update chunk (float64: 64 MB a tensor); a training step on the
+#: paper's lake (B = 16) is one chunk.
+GP_ELEMENTS = 1 << 23
 
 
 def gp_radius(spacing: int) -> float:
@@ -212,12 +215,24 @@ class LocalGPs(SampleModel):
         return changed
 
     def update(self, gps: torch.Tensor) -> None:
-        """Refit and re-predict the local GPs with flat indices ``gps`` (into B*K)."""
+        """Refit and re-predict the local GPs with flat indices ``gps`` (into B*K).
+
+        In chunks of GPs whose (GPs, samples, test cells) tensors hold at most ``GP_ELEMENTS``: on
+        a large lake, or with many missions at once, a single batch would hold gigabytes. A GP's
+        fit does not depend on the GPs beside it (``exact.decoupled``), so the chunks change nothing.
+        """
         if gps.numel() == 0:
             return
         mission, k = gps // self.n_gps, gps % self.n_gps
+        observed = self.sampled[mission[:, None], self.train_cells[k]] & self.train_valid[k]
+        per_gp = max(int(observed.sum(1).max()), 1) * self.test_cells.shape[1]
+        chunk = max(1, GP_ELEMENTS // per_gp)
+        for start in range(0, gps.numel(), chunk):
+            self._update(gps[start:start + chunk], observed[start:start + chunk])
+
+    def _update(self, gps: torch.Tensor, observed: torch.Tensor) -> None:
+        mission, k = gps // self.n_gps, gps % self.n_gps
         cells = self.train_cells[k]  # (G, M)
-        observed = self.sampled[mission[:, None], cells] & self.train_valid[k]
         order, valid = exact.pack(observed)
         cells = torch.gather(cells, 1, order)
         # Distances from the samples' coordinates (exact: integer cells), per update: (G, n, n) and

@@ -44,6 +44,8 @@ AUTHORS_KERNEL = dataclasses.replace(REFERENCE_KERNEL, lengthscale=5.0, outputsc
 FITS: dict[str, KernelConfig] = {
     "default": DEFAULT_KERNEL,
     "authors": AUTHORS_KERNEL,
+    # Candidates: the default schedule with the output scale bounded above (the fields lie in [0, 1]).
+    **{f"output scale <= {cap:g}": dataclasses.replace(DEFAULT_KERNEL, outputscale_max=cap) for cap in (1e5, 10.0, 2.0, 1.0)},
 }
 
 
