@@ -36,7 +36,7 @@ reproduce: install  ## the results tables from the shipped policies (policies/) 
 	$(PY) -m lgpmarl.studies.reproduce --episodes 300 --out results/grid
 
 reproduce-large: install  ## the 150x121 cells (3 vehicles, window policies) beside the baselines -> results/grid_150x121/
-	$(PY) -m lgpmarl.studies.reproduce --map 150x121 --agents 3 --num-envs 10 --episodes 300 --out results/grid_150x121
+	$(PY) -m lgpmarl.studies.reproduce --map 150x121 --agents 3 --num-envs 20 --episodes 300 --out results/grid_150x121
 
 oracle: install  ## each cell's sample budget placed evenly over the lake or the field, beside the grid -> results/oracle/
 	$(PY) -m lgpmarl.studies.oracle --episodes 300 --grid results/grid --out results/oracle

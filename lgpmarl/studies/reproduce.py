@@ -1,7 +1,7 @@
 """The paper's comparison grid from the shipped policies: `make reproduce` or
 
     python -m lgpmarl.studies.reproduce [--scenario paper] [--reward mu] [--episodes 300] [--seed 0] [--out results/grid]
-    python -m lgpmarl.studies.reproduce --map 150x121 --agents 3 --num-envs 10 --out results/grid_150x121
+    python -m lgpmarl.studies.reproduce --map 150x121 --agents 3 --num-envs 20 --out results/grid_150x121
 
 For every (benchmark, fleet size) cell, the policies of ``policies/index.json`` trained on that
 benchmark, scenario, fleet size and reward (every training seed) are evaluated with the three
