@@ -209,6 +209,7 @@ class TrainingState:
         self.config, self.loss, self.net, self.optim = config, loss, net, optim
         self.exploration, self.replay, self.env, self.counters, self.run_id = exploration, replay, env, counters, run_id
         self.train_seconds = 0.0  # collection and learning, evaluations excluded; metadata, not learning state
+        code_commit()  # read now (it is cached): the code this process runs, not the tree at its first save
 
     def state_dict(self, with_buffer: bool = False) -> dict:
         state = {
