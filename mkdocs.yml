@@ -30,6 +30,7 @@ nav:
       - The figures that need policies: results/figures.md
       - Path or model?: results/swap.md
       - The same lake at two resolutions: results/resolution.md
+      - A policy trained on 6 636 water cells: results/large-lakes.md
       - The authors' environment: results/authors.md
       - Model accuracy: results/accuracy.md
       - Model comparisons: results/gp-compare.md
