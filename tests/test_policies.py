@@ -134,8 +134,10 @@ def test_the_index_states_each_policys_changes(folder):
     entries = {name: e for (f, name), e in SHIPPED.items() if f == folder}
     computed = policies.changes([checkpoint.load(folder / e["file"])["config"] for e in entries.values()])
     assert {name: e["changes"] for name, e in entries.items()} == dict(zip(entries, computed, strict=True))
-    if folder == policies.POLICY_DIR:
-        assert not any(computed)
+    if folder == policies.POLICY_DIR:  # the grid's: the preset; a large lake's: its map and the window view
+        for entry, changed in zip(entries.values(), computed, strict=True):
+            allowed = set() if entry["map"] == "58x38" else {"benchmark.map", "observation.view", "model.name", "model.convs"}
+            assert set(changed) <= allowed, (entry["file"], changed)
 
 
 @pytest.mark.parametrize("folder, name", sorted(SHIPPED), ids=lambda x: getattr(x, "name", x))
@@ -148,8 +150,11 @@ def test_every_shipped_policy_loads_and_flies(folder, name):
     assert env.model.kernel == kernel_config(saved["gp"], env.lake)  # its own GP settings (fusion included)
     # Trained when distances were pixels: converted to metres and back, its settings are exactly the pixels.
     kernel = env.model.kernel
-    assert (kernel.lengthscale, kernel.lengthscale_bounds, kernel.spacing, kernel.offset) == (10.0, (0.5, 10.0), 7, 3)
-    assert (env.lake.step, env.lake.cell_m, mission_steps(saved["benchmark"])) == (2, 290.0, 50)
+    if entry["map"] == "58x38":
+        assert (kernel.lengthscale, kernel.lengthscale_bounds, kernel.spacing, kernel.offset) == (10.0, (0.5, 10.0), 7, 3)
+        assert (env.lake.step, env.lake.cell_m, mission_steps(saved["benchmark"])) == (2, 290.0, 50)
+    else:  # trained in metres on its own grid
+        assert mission_steps(saved["benchmark"]) == entry["max_steps"]
     policy, cfg = policy_from_state(state, env, name)
     assert cfg["seed"] == entry["seed"]
     td = run_missions(env, policy, 7).td

@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 
 from lgpmarl.build import saved_env
-from lgpmarl.config import EvalConfig
+from lgpmarl.config import BenchmarkConfig, EvalConfig
 from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED, evaluate, run_missions, with_start
 from lgpmarl.metrics import CHECKPOINTS
 from lgpmarl.studies import policies
@@ -119,9 +119,10 @@ def reward_comparison(folder: Path, out: Path, episodes: int, seed: int) -> dict
     """
     done = {}
     index = policies.read_index(folder)
-    cells = {(e["benchmark"], e["scenario"], e["agents"]) for e in index.values()}
+    paper_map = BenchmarkConfig.map  # the paper's figures: the policies of its map
+    cells = {(e["benchmark"], e["scenario"], e["agents"]) for e in index.values() if e["map"] == paper_map}
     for bench, scenario, n in sorted(cells):
-        by_reward = {r: policies.find(folder, benchmark=bench, scenario=scenario, agents=n, reward=r)
+        by_reward = {r: policies.find(folder, benchmark=bench, scenario=scenario, agents=n, reward=r, map=paper_map)
                      for r in ("mu", "sigma")}
         if not all(by_reward.values()):
             continue
@@ -157,7 +158,7 @@ def main() -> None:
             "global GP, refitted offline (paper fit) |", "|---|---|---|---|---|"]
     index = policies.read_index(a.policies)
     for name, entry in index.items():
-        if entry["agents"] != 3 or entry["reward"] != "mu":
+        if entry["agents"] != 3 or entry["reward"] != "mu" or entry["map"] != BenchmarkConfig.map:
             continue
         s = local_vs_global(name, entry, a.policies, a.out / "local_vs_global" / name, a.missions, a.seed)
         final = s["final_nsor"]
