@@ -18,6 +18,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from lgpmarl import build, checkpoint, cli, config, dqn, runtime
+from lgpmarl.allocator import release_free_heap
 from lgpmarl.env import IPPEnv
 from lgpmarl.evaluation import (
     SEED_STRIDE,
@@ -169,6 +170,8 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
                 counters["best_nsor"] = result["nsor"]
                 save("best.pt")
             progress.evaluation(counters["episodes"], result["nsor"], counters["best_nsor"])
+            del missions, fig
+            release_free_heap()  # the evaluation's GP and map blocks: the training loop does not reuse them
         logger.log(scalars, counters["frames"])
         stopping = bool(cfg.experiment.stop_after and session_episodes >= cfg.experiment.stop_after)
         if not cfg.save_buffer:

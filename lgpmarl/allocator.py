@@ -21,15 +21,30 @@ MMAP_THRESHOLD = 32 << 20  # bytes: glibc's upper limit on 64-bit systems
 TRIM_THRESHOLD = 256 << 20  # bytes of free heap top kept before it is returned to the kernel
 
 
-def keep_large_blocks() -> bool:
-    """Set glibc's mmap and trim thresholds; True when both took effect."""
+def _glibc(name: str):
+    """The C library's function ``name``, or None off Linux and glibc (musl has no mallopt)."""
     if not sys.platform.startswith("linux"):
-        return False
+        return None
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
     except OSError:
-        return False
-    mallopt = getattr(libc, "mallopt", None)  # absent from non-glibc C libraries (musl)
+        return None
+    return getattr(libc, name, None)
+
+
+def keep_large_blocks() -> bool:
+    """Set glibc's mmap and trim thresholds; True when both took effect."""
+    mallopt = _glibc("mallopt")
     if mallopt is None:
         return False
     return bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD))
+
+
+def release_free_heap() -> bool:
+    """Give the heap's free pages back to the kernel (``malloc_trim``); True when some were.
+
+    For after a phase whose working set the next does not reuse: an in-training evaluation on a
+    large lake frees ~0.4 GB of GP and map blocks that the heap would otherwise keep resident.
+    """
+    trim = _glibc("malloc_trim")
+    return bool(trim(0)) if trim is not None else False

@@ -54,7 +54,9 @@ def load(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str
     """
     path = resolve(path)
     try:
-        state = torch.load(path, map_location=map_location, weights_only=False)
+        # Memory-mapped: a buffer checkpoint's rows are paged in as the buffer copies them, so a
+        # resume does not hold the file's ~1 GB beside the buffer it fills.
+        state = torch.load(path, map_location=map_location, weights_only=False, mmap=True)
     except (pickle.UnpicklingError, EOFError, RuntimeError, zipfile.BadZipFile, ValueError, OSError) as err:
         raise CheckpointError(f"checkpoint {path} is corrupt or unreadable: {err}") from None
     if not isinstance(state, dict) or state.get("format") != FORMAT:

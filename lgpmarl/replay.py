@@ -3,10 +3,13 @@
 A collected mission-step holds the state that all its agents share: the model maps and the
 distance to the samples on the water cells, and the fleet's recent track. It is stored once,
 the maps quantised to uint8, in a mission store (a round-robin torchrl buffer); each agent's
-transition in the prioritised buffer keeps only its slot in that store, its agent index,
-action, reward, flags and move masks. The sampling transform ``JoinMissionState`` puts the
-shared state back beside each sampled transition, under the env's keys, and the loss's own
-renderer draws the frames: no frame is ever stored.
+transition in the prioritised buffer keeps only its slot in that store, the slot of the state
+it bootstraps from, its agent index, action, reward, flags and move masks. That next state is
+the store's row of a later step of the same mission, except after a mission's last step (or a
+collected batch's): those states are never a step's own, and go to a second store, ``ends``.
+The sampling transform ``JoinMissionState`` puts the shared states back beside each sampled
+transition, under the env's keys, and the loss's own renderer draws the frames: no frame is
+ever stored.
 
 Bytes per per-agent transition: see ``bytes_per_transition``.
 """
@@ -70,21 +73,29 @@ class JoinMissionState(Transform):
     (N, L+1, 2)) and ``agent`` at the root and under ``next``: what ``Renderer(observer="agent")`` reads.
     """
 
-    def __init__(self, missions: ReplayBuffer, coverage: bool = False, budget: bool = False, gap_scale: float = PAPER_GAP):
-        super().__init__(in_keys=["slot", "agent"], out_keys=[MU_KEY, SIGMA_KEY, "track"])
-        self.missions, self.coverage, self.budget, self.gap_scale = missions, coverage, budget, gap_scale
+    def __init__(self, missions: ReplayBuffer, ends: ReplayBuffer, coverage: bool = False, budget: bool = False,
+                 gap_scale: float = PAPER_GAP):
+        super().__init__(in_keys=["slot", "next_slot", "next_end", "agent"], out_keys=[MU_KEY, SIGMA_KEY, "track"])
+        self.missions, self.ends = missions, ends
+        self.coverage, self.budget, self.gap_scale = coverage, budget, gap_scale
 
     def _call(self, td: TensorDictBase) -> TensorDictBase:
-        shared = self.missions.storage[td.get("slot").cpu()].to(td.device)
+        slot, next_slot, end = (td.get(k).cpu() for k in ("slot", "next_slot", "next_end"))
+        n = slot.shape[0]
+        states = self.missions.storage[torch.cat((slot, torch.where(end, slot, next_slot)))]
+        current, following = states[:n], states[n:]
+        if end.any():
+            following[end] = self.ends.storage[next_slot[end]]
         agent = td.get("agent").long()
-        for prefix in ((), ("next",)):
-            td.set((*prefix, MU_KEY), dequantise(shared.get((*prefix, "mu"))))
-            td.set((*prefix, SIGMA_KEY), dequantise(shared.get((*prefix, "sigma"))))
-            td.set((*prefix, "track"), shared.get((*prefix, "track")).long())
+        for prefix, shared in (((), current), (("next",), following)):
+            shared = shared.to(td.device)
+            td.set((*prefix, MU_KEY), dequantise(shared.get("mu")))
+            td.set((*prefix, SIGMA_KEY), dequantise(shared.get("sigma")))
+            td.set((*prefix, "track"), shared.get("track").long())
             if self.coverage:
-                td.set((*prefix, GAP_KEY), dequantise(shared.get((*prefix, "gap"))) * self.gap_scale)
+                td.set((*prefix, GAP_KEY), dequantise(shared.get("gap")) * self.gap_scale)
             if self.budget:
-                td.set((*prefix, BUDGET_KEY), dequantise(shared.get((*prefix, "budget"))))
+                td.set((*prefix, BUDGET_KEY), dequantise(shared.get("budget")))
             td.set((*prefix, "agent"), agent)
         return td
 
@@ -120,11 +131,15 @@ class FleetReplay:
         self.budget, self.gap_scale, self.pool = budget, gap_scale, pool or (lambda maps: maps)
         # A dedicated generator: its state is checkpointed, so a resumed run samples the same batches.
         self.generator = torch.Generator().manual_seed(seed)
-        self.missions = ReplayBuffer(storage=LazyTensorStorage(math.ceil(capacity / agents), device="cpu"))
+        rows = math.ceil(capacity / agents)  # a mission-step's state outlives its agents' transitions
+        self.missions = ReplayBuffer(storage=LazyTensorStorage(rows, device="cpu"))
+        # The next states that are no step's own state. Fewer than the steps, so this store never wraps
+        # before the transitions that read it are gone; its pages are resident only as far as it is written.
+        self.ends = ReplayBuffer(storage=LazyTensorStorage(rows, device="cpu"))
         self.buffer = TensorDictPrioritizedReplayBuffer(
             alpha=alpha, beta=beta, eps=eps, priority_key="td_error",
             storage=LazyTensorStorage(capacity, device="cpu"), batch_size=batch_size,
-            transform=JoinMissionState(self.missions, coverage, budget, gap_scale), generator=self.generator,
+            transform=JoinMissionState(self.missions, self.ends, coverage, budget, gap_scale), generator=self.generator,
         )
         self.device = torch.device(device)
 
@@ -136,21 +151,31 @@ class FleetReplay:
         data = data.to("cpu")
         if data.ndim == 1:
             data = data[None]
+        b, t_len = data.shape
         reward, nxt = data.get(("next", "agents", "reward")), data.get("next")
+        done_t = nxt.get("done")[..., 0]
         ret, last, steps = n_step_returns(reward, nxt.get("done"), self.n_steps, self.gamma)
-        if self.n_steps > 1:  # each transition bootstraps from the state after its window
-            nxt = nxt[torch.arange(data.shape[0])[:, None], last]
+        rows = torch.arange(b)[:, None]
+        nxt = nxt[rows, last]  # each transition bootstraps from the state after its window
+        state_slot = torch.as_tensor(self.missions.extend(TensorDict(self._shared(data.reshape(-1)), batch_size=[b * t_len])))
+        state_slot = state_slot.reshape(b, t_len)
+        # The state after step t is step t + 1's own unless the mission ended at t or the batch does.
+        ended = done_t.clone()
+        ended[:, -1] = True
+        end_slot = torch.zeros(b, t_len, dtype=torch.long)
+        nxt_ended = data.get("next")[ended]
+        end_slot[ended] = torch.as_tensor(self.ends.extend(TensorDict(self._shared(nxt_ended), batch_size=nxt_ended.shape)))
+        next_end = ended[rows, last]
+        next_slot = torch.where(next_end, end_slot[rows, last], state_slot[rows, (last + 1).clamp_max(t_len - 1)])
         data, nxt = data.reshape(-1), nxt.reshape(-1)
         ret, steps = ret.reshape(-1, *ret.shape[-2:]), steps.reshape(-1)
         m, n = data.shape[0], self.agents
-        shared = TensorDict({**self._shared(data), "next": TensorDict(self._shared(nxt), batch_size=[m])},
-                            batch_size=[m])
-        slot = self.missions.extend(shared)
-        slot = torch.as_tensor(slot).reshape(m, 1).expand(m, n)
+        per_agent = lambda x: x.reshape(m, 1).expand(m, n)  # noqa: E731
         done = nxt.get("done").reshape(m, 1, 1).expand(m, n, 1)
         terminated = nxt.get("terminated").reshape(m, 1, 1).expand(m, n, 1)
         agent_td = TensorDict(
-            slot=slot, agent=torch.arange(n, dtype=torch.int16).expand(m, n),
+            slot=per_agent(state_slot), next_slot=per_agent(next_slot), next_end=per_agent(next_end),
+            agent=torch.arange(n, dtype=torch.int16).expand(m, n),
             action=data.get(("agents", "action")),
             action_mask=data.get(MASK_KEY),
             steps_to_next_obs=steps.to(torch.uint8).reshape(m, 1, 1).expand(m, n, 1),
@@ -199,32 +224,39 @@ class FleetReplay:
         return len(self.buffer)
 
     def bytes_per_transition(self) -> float:
-        """Storage bytes per per-agent transition (its own row plus its share of the mission row)."""
-        def row_bytes(storage) -> int:
-            td = storage._storage
-            return sum(v[0].numel() * v.element_size() for v in td.values(True, True))
+        """Storage bytes per per-agent transition: its own row plus its share of the mission store's rows."""
+        def stored_bytes(store: ReplayBuffer) -> int:
+            td = store.storage._storage
+            return len(store) * sum(v[0].numel() * v.element_size() for v in td.values(True, True))
         if len(self.buffer) == 0:
             raise RuntimeError("the buffer is empty")
-        return row_bytes(self.buffer.storage) + row_bytes(self.missions.storage) / self.agents
+        return sum(stored_bytes(store) for store in (self.buffer, self.missions, self.ends)) / len(self.buffer)
 
     def state_dict(self) -> dict:
         """Both stores as far as they are filled (not their allocated capacity), priorities and cursors."""
-        return {"missions": _store_state(self.missions), "buffer": _store_state(self.buffer)}
+        return {"missions": _store_state(self.missions), "ends": _store_state(self.ends),
+                "buffer": _store_state(self.buffer)}
 
     def load_state_dict(self, state: dict) -> None:
+        if "ends" not in state:
+            state = _with_ends(state)
         _load_store(self.missions, state["missions"])
+        _load_store(self.ends, state["ends"])
         _load_store(self.buffer, state["buffer"])
 
 
 def _store_state(buffer: ReplayBuffer) -> dict:
     """A torchrl buffer's rows as far as it is filled, with its writer's cursor and its sampler.
 
-    The rows are a view of the live storage, not a copy (a copy of a full 150x121 buffer would add
-    ~1 GB at every checkpoint): write the state before the buffer changes, as ``checkpoint.save``
-    does, synchronously.
+    A store at least half full gives a view of its live storage, not a copy (a copy of a full
+    150x121 buffer would add ~0.5 GB at every checkpoint): write the state before the buffer
+    changes, as ``checkpoint.save`` does, synchronously. ``torch.save`` writes a view's whole
+    storage, so a store less full gives a copy of its rows: the file holds at most twice the rows.
     """
     n = len(buffer.storage)
     rows = buffer.storage[:n] if n else None
+    if rows is not None and 2 * n < buffer.storage.max_size:
+        rows = rows.clone()
     return {"rows": rows, "writer": buffer.writer.state_dict(), "sampler": buffer.sampler.state_dict()}
 
 
@@ -233,3 +265,21 @@ def _load_store(buffer: ReplayBuffer, state: dict) -> None:
         buffer.storage.set(torch.arange(state["rows"].shape[0]), state["rows"])
     buffer.writer.load_state_dict(state["writer"])
     buffer.sampler.load_state_dict(state["sampler"])
+
+
+def _with_ends(state: dict) -> dict:
+    """A buffer state of the layout before ``ends`` (each mission row held its next state too) in this one.
+
+    Every old row's next state becomes the ``ends`` row of the same index, which each transition then
+    reads: the same samples, at the old layout's memory.
+    """
+    missions, buffer = dict(state["missions"]), dict(state["buffer"])
+    rows, transitions = missions["rows"], buffer["rows"]
+    ends = {"rows": None, "writer": missions["writer"], "sampler": missions["sampler"]}
+    if rows is not None:
+        ends["rows"], missions["rows"] = rows.get("next"), rows.exclude("next")
+    if transitions is not None:
+        slot = transitions.get("slot")
+        buffer["rows"] = transitions.clone(False).update(
+            {"next_slot": slot, "next_end": torch.ones_like(slot, dtype=torch.bool)})
+    return {"missions": missions, "ends": ends, "buffer": buffer}

@@ -2,6 +2,7 @@
 
 import pytest
 import torch
+from tensordict import TensorDict
 
 from lgpmarl.build import make_env
 from lgpmarl.config import AlgoConfig, ModelConfig, ObservationConfig
@@ -13,7 +14,9 @@ from lgpmarl.dqn import (
     make_replay,
     make_target_updater,
 )
+from lgpmarl.keys import MU_KEY, SIGMA_KEY, TRACK_KEY
 from lgpmarl.nets import DuelingQNet
+from lgpmarl.replay import JoinMissionState, dequantise, quantise
 
 PAPER_MODEL = ModelConfig(name="paper", convs=[[64, 3, 1], [32, 3, 1], [16, 3, 1]], hidden=[512, 256, 256, 256])
 MAP_FRAME = ObservationConfig(view="map", trail=0, coverage=False)
@@ -222,5 +225,58 @@ def test_replay_stores_n_step_transitions():
     assert torch.allclose(batch["next", "reward"][0], rewards[0, 0, 0] + 0.9 * rewards[0, 1, 0] + 0.81 * rewards[0, 2, 0])
     assert batch["steps_to_next_obs"].reshape(2, 6, 2)[0, :, 0].tolist() == [3, 3, 3, 3, 2, 1]
     # The bootstrap state of step 0 is the state after step 2.
-    shared = replay.missions.storage[batch["slot"][0:1]]
-    assert torch.equal(shared["next", "track"][0, :, 0].long(), data["next", "agents", "position"][0, 2])
+    assert torch.equal(joined(replay)["next", "track"][0, :, 0], data["next", "agents", "position"][0, 2])
+
+
+def quantised(x: torch.Tensor) -> torch.Tensor:
+    return dequantise(quantise(x))
+
+
+def joined(replay) -> TensorDict:
+    """Every stored transition with its mission-step's state and next state, in buffer order."""
+    rows = replay.buffer.storage[: len(replay)].clone()
+    return JoinMissionState(replay.missions, replay.ends)(rows)
+
+
+def test_each_transition_bootstraps_from_the_state_after_its_window():
+    """3-step targets read the collected state after the window: a later step's own, or an end state."""
+    steps = 6
+    env = make_env("algae", agents=2, num_envs=2, max_steps=steps, seed=0)
+    replay = make_replay(env, AlgoConfig(buffer_size=100, n_steps=3), ObservationConfig())
+    _, policy = policy_for(env)
+    data = env.rollout(steps, policy, break_when_any_done=False)
+    # Mission 0 ends early after step 2 (and its next state there is no step's own, so mark it).
+    data["next", "done"][0, 2] = True
+    data["next", MU_KEY][0, 2] = 0.0
+    replay.extend(data)
+    assert len(replay.missions) == 2 * steps and len(replay.ends) == 3  # the two batch ends and the early end
+    rows = joined(replay)
+    step = torch.arange(len(replay)) // 2  # two agents per mission-step, mission-major
+    b, t = step // steps, step % steps
+    ends = torch.tensor([[2, 2, 2, 5, 5, 5], [2, 3, 4, 5, 5, 5]])
+    last = ends[b, t]
+    assert torch.equal(rows["steps_to_next_obs"][:, 0].long(), last - t + 1)
+    assert torch.equal(rows[MU_KEY], quantised(data[MU_KEY][b, t]))
+    assert torch.equal(rows["next", MU_KEY], quantised(data["next", MU_KEY][b, last]))
+    assert torch.equal(rows["next", "track"], data["next", TRACK_KEY][b, last].long())
+
+
+def test_a_buffer_saved_before_end_states_loads_with_the_same_transitions():
+    """Old buffer checkpoints stored every mission row with its next state: they resume unchanged."""
+    env, algo, _, replay = filled()
+    new = replay.state_dict()
+    rows = joined(replay)
+    keep = ("mu", "sigma", "track")
+    missions = new["missions"]["rows"].clone()
+    following = TensorDict({k: torch.zeros_like(missions[k]) for k in keep}, batch_size=missions.shape)
+    for i in range(len(replay)):  # every transition of a mission-step shares its next state
+        j = rows["next_slot"][i]
+        source = replay.ends.storage[j] if rows["next_end"][i] else replay.missions.storage[j]
+        following[rows["slot"][i]] = source.select(*keep)
+    old = {"missions": {**new["missions"], "rows": missions.update({"next": following})},
+           "buffer": {**new["buffer"], "rows": new["buffer"]["rows"].exclude("next_slot", "next_end")}}
+    loaded = make_replay(env, algo, ObservationConfig())
+    loaded.load_state_dict(old)
+    again = joined(loaded)
+    for key in (MU_KEY, SIGMA_KEY, "track", ("next", MU_KEY), ("next", SIGMA_KEY), ("next", "track"), "action"):
+        assert torch.equal(again[key], rows[key]), key

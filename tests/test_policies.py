@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -12,6 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 import torchrl
+from runs import ROOT, smoke
 
 from lgpmarl import checkpoint
 from lgpmarl.build import kernel_config, mission_steps, saved_env
@@ -19,16 +19,6 @@ from lgpmarl.dqn import policy_from_state
 from lgpmarl.evaluation import run_missions
 from lgpmarl.studies import policies
 from lgpmarl.studies.reproduce import cell_benchmark, cell_policies, paper_margin
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def smoke(tmp_path: Path, name: str, *args: str) -> Path:
-    run = tmp_path / name
-    env = dict(os.environ, WANDB_MODE="offline", HYDRA_FULL_ERROR="1")
-    subprocess.run([sys.executable, str(ROOT / "train.py"), "experiment=smoke", "logger=csv", *args,
-                    f"hydra.run.dir={run}"], cwd=tmp_path, env=env, check=True, capture_output=True, timeout=600)
-    return run
 
 
 @pytest.fixture(scope="module")

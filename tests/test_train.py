@@ -11,22 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from runs import ROOT, train
 
 from lgpmarl import checkpoint, runtime
 from lgpmarl.build import make_env
 from lgpmarl.dqn import load_policy
 from lgpmarl.evaluation import rollout, summarise
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def train(*args: str, cwd: Path, check: bool = True) -> subprocess.CompletedProcess:
-    env = dict(os.environ, WANDB_MODE="offline", HYDRA_FULL_ERROR="1")
-    proc = subprocess.run([sys.executable, str(ROOT / "train.py"), *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=600)
-    if check and proc.returncode != 0:
-        raise AssertionError(f"train.py {' '.join(args)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}")
-    return proc
 
 
 @pytest.fixture(scope="module")

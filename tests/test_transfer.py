@@ -3,32 +3,20 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
+from runs import ROOT, smoke
 
 from lgpmarl.studies import transfer
 
-ROOT = Path(__file__).resolve().parents[1]
 ELLIPSE = ["benchmark.map=" + str(ROOT / "examples" / "lakes" / "ellipse40x30.csv"), "benchmark.cell_m=290",
            "benchmark.scenario=open"]
-
-
-def smoke(tmp_path: Path, name: str, *args: str) -> Path:
-    run = tmp_path / name
-    env = dict(os.environ, WANDB_MODE="offline", HYDRA_FULL_ERROR="1")
-    subprocess.run([sys.executable, str(ROOT / "train.py"), "experiment=smoke", "logger=csv", "agents=2",
-                    "benchmark=wqp", *args, f"hydra.run.dir={run}"], cwd=tmp_path, env=env, check=True,
-                   capture_output=True, timeout=600)
-    return run / "checkpoints" / "best.pt"
+SMALL = ["agents=2", "benchmark=wqp"]
 
 
 def test_a_window_policy_flies_on_another_lake_beside_one_trained_there(tmp_path):
-    source = smoke(tmp_path, "window", "observation=window", "model=window")
-    there = smoke(tmp_path, "ellipse", *ELLIPSE)
+    source = smoke(tmp_path, "window", *SMALL, "observation=window", "model=window") / "checkpoints" / "best.pt"
+    there = smoke(tmp_path, "ellipse", *SMALL, *ELLIPSE) / "checkpoints" / "best.pt"
     out = tmp_path / "transfer"
     rows = transfer.main(["--policy", str(source), "--lake", str(there), "--episodes", "3", "--num-envs", "3",
                           "--threads", "1", "--out", str(out)])
