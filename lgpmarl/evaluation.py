@@ -230,7 +230,8 @@ def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake,
     out.mkdir(parents=True, exist_ok=True)
     write_step_csv(results, out / "metrics.csv", max_steps)
     paired = paired_tests(results)
-    summ = {"planners": summary(results), "wilcoxon": best_against_others(results, paired), "paired": paired}
+    summ = {"planners": summary(results), "wilcoxon": best_against_others(results, paired), "paired": paired,
+            "lake": {"water_cells": int(lake.n_water), "cell_m": cell_m}}
     (out / "summary.json").write_text(json.dumps(summ, indent=2))
     table = table_markdown(results, title)
     tests = summ["wilcoxon"]

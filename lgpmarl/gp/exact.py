@@ -123,55 +123,38 @@ def fit(
     hypers: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, n_obs: torch.Tensor,
     h: Hypers, steps: int, lr: float,
 ) -> torch.Tensor:
-    """Fit the raw hyper-parameters (G, 2) of G GPs; returns the new raw values.
+    """Adam on the raw hyper-parameters (G, 2) of G GPs; returns the new raw values.
 
-    ``h.kernel.optimizer``: "adam", ``steps`` Adam steps on all GPs at once; "lbfgs", each GP to
-    convergence on its own (at most ``steps`` iterations). The loss of each GP is its NLL divided by its number of real samples, as GPyTorch's
+    The loss of each GP is its NLL divided by its number of real samples, as GPyTorch's
     ExactMarginalLogLikelihood does, so both take the same Adam steps.
     """
     raw = hypers.detach().clone()
     if h.kernel.grid > 0:
         raw = grid_start(raw, d2, y, noise, n_obs, h)
+    raw.requires_grad_(True)
     eye_noise = torch.diag_embed(noise)
     real = real_slots(noise)
 
-    def loss_of(raw: torch.Tensor, rows: slice) -> torch.Tensor:
+    def closure() -> torch.Tensor:
+        opt.zero_grad(set_to_none=False)
         ls, os_ = h.constrained(raw)
-        k = decoupled(rbf(d2[rows], ls, os_), real[rows]) + eye_noise[rows]
-        return (_ExactNLL.apply(k, y[rows], os_.detach()) / n_obs[rows].clamp_min(1)).sum()
+        k = decoupled(rbf(d2, ls, os_), real) + eye_noise
+        loss = (_ExactNLL.apply(k, y, os_.detach()) / n_obs.clamp_min(1)).sum()
+        loss.backward()
+        return loss
 
-    if h.kernel.optimizer == "lbfgs":
-        # The reference fit: each GP alone to convergence, as scikit-learn fits them. One L-BFGS over
-        # the summed losses would share a line search (and a stopping test) across the GPs, which
-        # leaves ill-conditioned GPs in other optima.
-        raw = torch.cat([_lbfgs(raw[g:g + 1], lambda r, g=g: loss_of(r, slice(g, g + 1)), steps)
-                         for g in range(raw.shape[0])]) if raw.shape[0] else raw
+    if h.kernel.optimizer == "lbfgs":  # the reference fit: to convergence, like scikit-learn's
+        opt = torch.optim.LBFGS([raw], lr=1.0, max_iter=max(steps, 1), tolerance_grad=1e-6,
+                                tolerance_change=1e-9, line_search_fn="strong_wolfe")
+        opt.step(closure)
     else:
-        raw.requires_grad_(True)
         opt = torch.optim.Adam([raw], lr=lr)
         for _ in range(steps):
-            opt.zero_grad(set_to_none=False)
-            loss_of(raw, slice(None)).backward()
+            closure()
             opt.step()
     out = raw.detach()
     finite = torch.isfinite(out).all(-1, keepdim=True)
     return torch.where(finite, out, hypers)
-
-
-def _lbfgs(raw: torch.Tensor, loss_of, steps: int) -> torch.Tensor:
-    """L-BFGS with a strong-Wolfe line search from ``raw`` to convergence (at most ``steps`` iterations)."""
-    raw = raw.detach().clone().requires_grad_(True)
-    opt = torch.optim.LBFGS([raw], lr=1.0, max_iter=max(steps, 1), tolerance_grad=1e-6,
-                            tolerance_change=1e-9, line_search_fn="strong_wolfe")
-
-    def closure() -> torch.Tensor:
-        opt.zero_grad(set_to_none=False)
-        loss = loss_of(raw)
-        loss.backward()
-        return loss
-
-    opt.step(closure)
-    return raw.detach()
 
 
 @torch.no_grad()

@@ -106,7 +106,7 @@ ACCURACY_FITS = {"default": DEFAULT_KERNEL, "converged from 5": converged_kernel
 
 def final_nsor(lake, fields: torch.Tensor, paths: torch.Tensor, kernel=DEFAULT_KERNEL) -> float:
     """Mean final nSoR of local GPs fed the samples along ``paths`` (T+1, M, N, 2) of ``fields``."""
-    return float(mission_nsor(lake, fields, paths, kernel)[0].mean())
+    return float(mission_nsor(lake, fields, paths, kernel).mean())
 
 
 def accuracy(missions: int = 32, steps: int = 50) -> dict:

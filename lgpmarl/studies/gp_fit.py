@@ -49,17 +49,20 @@ FITS: dict[str, KernelConfig] = {
 }
 
 
-def final_nsor(lake: Lake, fields: torch.Tensor, paths: torch.Tensor, kernel: KernelConfig,
-               model_cls=LocalGPs) -> tuple[np.ndarray, list[torch.Tensor]]:
-    """Per-mission final nSoR of local GPs fed the samples along ``paths`` (T+1, M, N, 2), and the mean maps."""
-    truth = fields[:, lake.water[:, 0], lake.water[:, 1]]
+def fed(lake: Lake, fields: torch.Tensor, paths: torch.Tensor, kernel: KernelConfig, model_cls=LocalGPs):
+    """Local GPs fed the samples along ``paths`` (T+1, M, N, 2) of ``fields``: yields the model after each step."""
     rows = torch.arange(fields.shape[0])[:, None]
     gp = model_cls(lake, fields.shape[0], kernel)
-    maps = []
     for cells in paths:
         gp.observe(cells, fields[rows, cells[..., 0], cells[..., 1]])
-        maps.append(gp.mu.clone())
-    return nsor(truth, gp.mu).double().numpy(), maps
+        yield gp
+
+
+def final_nsor(lake: Lake, fields: torch.Tensor, paths: torch.Tensor, kernel: KernelConfig,
+               model_cls=LocalGPs) -> np.ndarray:
+    """Per-mission final nSoR of local GPs fed the samples along ``paths`` (T+1, M, N, 2)."""
+    *_, gp = fed(lake, fields, paths, kernel, model_cls)  # the same model, after the last step
+    return nsor(fields[:, lake.water[:, 0], lake.water[:, 1]], gp.mu).double().numpy()
 
 
 class SklearnLocalGPs(LocalGPs):
@@ -106,7 +109,7 @@ def compare(missions: int, steps: int, seeds: list[int], fits: dict[str, KernelC
                 finals = {}
                 for name, kernel in fits.items():
                     t0 = time.perf_counter()
-                    finals[name] = final_nsor(lake, fields, paths, kernel)[0]
+                    finals[name] = final_nsor(lake, fields, paths, kernel)
                     print(f"{bench} {kind} seed {seed}: {name:32s} {finals[name].mean():.4f} "
                           f"({time.perf_counter() - t0:.0f} s)", flush=True)
                 cell = {}
@@ -126,9 +129,9 @@ def sklearn_check(missions: int, steps: int, seed: int) -> dict:
     for bench in BENCHMARKS:
         fields = make_fields(bench, lake, missions, seed, "paper")
         paths = PATHS["random"](lake, missions, 3, steps, seed + 1)
-        _, ours = final_nsor(lake, fields, paths, AUTHORS_KERNEL)
-        _, theirs = final_nsor(lake, fields, paths, AUTHORS_KERNEL, SklearnLocalGPs)
-        gaps = torch.stack([(a - b).abs().mean() for a, b in zip(ours, theirs, strict=True)])
+        ours = fed(lake, fields, paths, AUTHORS_KERNEL)
+        theirs = fed(lake, fields, paths, AUTHORS_KERNEL, SklearnLocalGPs)
+        gaps = torch.stack([(a.mu - b.mu).abs().mean() for a, b in zip(ours, theirs, strict=True)])
         out[bench] = {"missions": missions, "mean_abs_dmu": float(gaps.mean()), "max_step_mean_abs_dmu": float(gaps.max())}
         print(f"authors' fit vs scikit-learn, {bench}: {out[bench]}", flush=True)
     return out

@@ -19,7 +19,6 @@ import argparse
 import json
 from pathlib import Path
 
-from lgpmarl.build import mission_grid
 from lgpmarl.checkpoint import load
 from lgpmarl.config import BenchmarkConfig, EvalConfig
 from lgpmarl.evaluation import checkpoint_labels, evaluate
@@ -91,8 +90,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         summ = evaluate(cfg)
         names = checkpoint_labels([str(there), str(a.policy)])
         here, moved = (f"D-DQL ({names[str(path)]})" for path in (there, a.policy))
-        lake = mission_grid(cfg.benchmark)
-        rows.append(row(lake_name(bench), lake.n_water, lake.cell_m, summ, here, moved))
+        rows.append(row(lake_name(bench), summ["lake"]["water_cells"], summ["lake"]["cell_m"], summ, here, moved))
         a.out.mkdir(parents=True, exist_ok=True)
         (a.out / "summary.json").write_text(json.dumps({"policy": str(a.policy), "episodes": a.episodes,
                                                         "seed": a.seed, "lakes": rows}, indent=2))
