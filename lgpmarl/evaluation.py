@@ -129,6 +129,18 @@ def write_step_csv(results: list[PlannerResult], path: Path, max_steps: int) -> 
                                 *(f"{r.metrics[k][i, t]:.6g}" for k in METRIC_KEYS)])
 
 
+def read_final(path: Path, metric: str = "nsor") -> dict[str, np.ndarray]:
+    """Per planner, each mission's ``metric`` at the last step of a ``write_step_csv`` file, by mission."""
+    last: dict[str, dict[int, tuple[int, float]]] = {}
+    with open(path, newline="") as fh:
+        for row in csv.DictReader(fh):
+            missions = last.setdefault(row["planner"], {})
+            step, mission = int(row["step"]), int(row["mission"])
+            if step >= missions.get(mission, (-1, 0.0))[0]:
+                missions[mission] = (step, float(row[metric]))
+    return {label: np.array([v for _, (_, v) in sorted(m.items())]) for label, m in last.items()}
+
+
 def summary(results: list[PlannerResult]) -> dict:
     """planner -> budget point -> metric -> {mean, std}; plus rejected moves."""
     out = {}

@@ -16,7 +16,9 @@ from lgpmarl.evaluation import (
     PlannerResult,
     checkpoint_labels,
     paired_tests,
+    read_final,
     run_missions,
+    write_step_csv,
 )
 from lgpmarl.metrics import METRIC_KEYS
 from lgpmarl.planners import make_planner
@@ -195,3 +197,13 @@ def test_a_paired_test_of_300_missions_all_one_way_keeps_its_tiny_p_value() -> N
     results = [PlannerResult(label, {"nsor": x}, np.zeros(300), {}) for label, x in (("a", low), ("b", low + 0.5))]
     p = paired_tests(results)["a"]["b"]["100%"]["p_value"]
     assert 0 < p < 1e-45
+
+
+def test_read_final_gives_each_missions_last_step_of_the_metrics_csv(tmp_path):
+    rng = np.random.default_rng(0)
+    results = [PlannerResult(label, {k: rng.random((4, 6)) for k in METRIC_KEYS}, np.zeros(4), {})
+               for label in ("D-DQL", "LMPP")]
+    write_step_csv(results, tmp_path / "metrics.csv", max_steps=5)
+    final = read_final(tmp_path / "metrics.csv")
+    for r in results:
+        np.testing.assert_allclose(final[r.label], r.metrics["nsor"][:, -1], rtol=1e-5)

@@ -47,6 +47,25 @@ def grid_table(folder: str) -> str:
     return header(next(iter(cells.values()))["settings"]) + table(cells)
 
 
+def spread_table(folder: str, planner: str = "D-DQL") -> str:
+    """Mission by mission, how ``planner``'s final nSoR differs from each other planner's (an evaluation folder)."""
+    import numpy as np
+
+    from lgpmarl.evaluation import read_final
+
+    final = read_final(ROOT / folder / "metrics.csv")
+    paired = _json(folder)["paired"]
+    rows = [f"| {planner} minus | mean | median | missions where {planner} is lower | 5 % / 95 % quantiles | "
+            "Wilcoxon p |", "|---|---:|---:|---:|---:|---:|"]
+    for other in (label for label in final if label != planner):
+        d = final[planner] - final[other]
+        test = paired.get(planner, {}).get(other) or paired[other][planner]
+        lo, hi = np.quantile(d, [0.05, 0.95])
+        rows.append(f"| {other} | {d.mean():+.4f} | {np.median(d):+.4f} | {(d < 0).sum()} of {d.size} | "
+                    f"{lo:+.3f} / {hi:+.3f} | {test['100%']['p_value']:.2g} |")
+    return "\n".join(rows) + "\n"
+
+
 def headline(folder: str = "results/grid") -> str:
     """README's table: one row per cell, final nSoR of D-DQL (per training seed) and the baselines, the verdict."""
     from lgpmarl.studies.reproduce import paper_margin
@@ -155,7 +174,7 @@ def bench_table(path: str = "bench/results.json") -> str:
 RENDERERS: dict[str, Callable[..., str]] = {
     "headline": headline, "grid": grid_table, "oracle": oracle_table, "resolution": resolution_table,
     "swap": swap_table, "uncertainty": uncertainty_table, "lakes": lakes_table, "tables": tables,
-    "bench": bench_table,
+    "bench": bench_table, "spread": spread_table,
 }
 
 
