@@ -156,7 +156,8 @@ class FleetReplay:
         done_t = nxt.get("done")[..., 0]
         ret, last, steps = n_step_returns(reward, nxt.get("done"), self.n_steps, self.gamma)
         rows = torch.arange(b)[:, None]
-        nxt = nxt[rows, last]  # each transition bootstraps from the state after its window
+        # Each transition bootstraps from the state after its window: its flags and masks here, its maps by slot.
+        nxt = nxt.select("done", "terminated", MASK_KEY)[rows, last]
         state_slot = torch.as_tensor(self.missions.extend(TensorDict(self._shared(data.reshape(-1)), batch_size=[b * t_len])))
         state_slot = state_slot.reshape(b, t_len)
         # The state after step t is step t + 1's own unless the mission ended at t or the batch does.
