@@ -96,6 +96,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
         print(" with its replay buffer" if "replay" in saved else
               f": the replay buffer was not saved (save_buffer=false), so learning waits for "
               f"{cfg.algo.learning_starts} new missions and the run will not repeat an uninterrupted one")
+        del saved  # loaded memory-mapped: holding it would keep the old file mapped (and on disk) all run
 
     group = cfg.logger.group or (Path(HydraConfig.get().sweep.dir).name if HydraConfig.get().mode.name == "MULTIRUN" else "single")
     logger = RunLogger(run_dir, cfg.logger.backend, cfg.logger.mode, cfg.logger.project, group=group,
@@ -170,7 +171,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
                 counters["best_nsor"] = result["nsor"]
                 save("best.pt")
             progress.evaluation(counters["episodes"], result["nsor"], counters["best_nsor"])
-            del missions, fig
+            del missions
             release_free_heap()  # the evaluation's GP and map blocks: the training loop does not reuse them
         logger.log(scalars, counters["frames"])
         stopping = bool(cfg.experiment.stop_after and session_episodes >= cfg.experiment.stop_after)

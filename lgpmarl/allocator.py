@@ -47,4 +47,7 @@ def release_free_heap() -> bool:
     large lake frees ~0.4 GB of GP and map blocks that the heap would otherwise keep resident.
     """
     trim = _glibc("malloc_trim")
-    return bool(trim(0)) if trim is not None else False
+    if trim is None:
+        return False
+    trim.argtypes = [ctypes.c_size_t]
+    return bool(trim(0))

@@ -148,10 +148,14 @@ def check_compatible(saved_cfg: dict, cfg: dict, keys: tuple[str, ...] = MUST_MA
 
 
 def to_device(state: dict[str, Any], device: torch.device) -> dict[str, Any]:
-    """Move the network and optimiser tensors of a loaded checkpoint to ``device`` (RNG states stay)."""
+    """Copy the network and optimiser tensors of a loaded checkpoint to ``device`` (RNG states stay).
+
+    Copies even on the same device: a checkpoint loads memory-mapped, and the optimiser keeps the
+    tensors it is given, which would keep the file mapped for the whole run.
+    """
     def move(x):
         if isinstance(x, torch.Tensor):
-            return x.to(device)
+            return x.to(device, copy=True)
         if isinstance(x, dict):
             return {k: move(v) for k, v in x.items()}
         if isinstance(x, list):

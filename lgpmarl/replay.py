@@ -225,7 +225,9 @@ class FleetReplay:
         return len(self.buffer)
 
     def bytes_per_transition(self) -> float:
-        """Storage bytes per per-agent transition: its own row plus its share of the mission store's rows."""
+        """Resident storage bytes per transition kept: every row written to the three stores, over ``len(self)``.
+
+        Rows of the end store stay resident once written, so the figure counts them all."""
         def stored_bytes(store: ReplayBuffer) -> int:
             td = store.storage._storage
             return len(store) * sum(v[0].numel() * v.element_size() for v in td.values(True, True))
@@ -241,6 +243,9 @@ class FleetReplay:
     def load_state_dict(self, state: dict) -> None:
         if "ends" not in state:
             state = _with_ends(state)
+        stored = [state[k]["rows"] for k in ("missions", "ends") if state[k]["rows"] is not None]
+        if len(stored) == 2 and set(stored[0].keys(True, True)) != set(stored[1].keys(True, True)):
+            raise ValueError("a replay checkpoint whose end states hold other keys than its mission states")
         _load_store(self.missions, state["missions"])
         _load_store(self.ends, state["ends"])
         _load_store(self.buffer, state["buffer"])

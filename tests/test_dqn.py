@@ -14,7 +14,7 @@ from lgpmarl.dqn import (
     make_replay,
     make_target_updater,
 )
-from lgpmarl.keys import MU_KEY, SIGMA_KEY, TRACK_KEY
+from lgpmarl.keys import GAP_KEY, MU_KEY, SIGMA_KEY, TRACK_KEY
 from lgpmarl.nets import DuelingQNet
 from lgpmarl.replay import JoinMissionState, dequantise, quantise
 
@@ -235,7 +235,7 @@ def quantised(x: torch.Tensor) -> torch.Tensor:
 def joined(replay) -> TensorDict:
     """Every stored transition with its mission-step's state and next state, in buffer order."""
     rows = replay.buffer.storage[: len(replay)].clone()
-    return JoinMissionState(replay.missions, replay.ends)(rows)
+    return JoinMissionState(replay.missions, replay.ends, replay.coverage, replay.budget, replay.gap_scale)(rows)
 
 
 def test_each_transition_bootstraps_from_the_state_after_its_window():
@@ -266,17 +266,17 @@ def test_a_buffer_saved_before_end_states_loads_with_the_same_transitions():
     env, algo, _, replay = filled()
     new = replay.state_dict()
     rows = joined(replay)
-    keep = ("mu", "sigma", "track")
     missions = new["missions"]["rows"].clone()
-    following = TensorDict({k: torch.zeros_like(missions[k]) for k in keep}, batch_size=missions.shape)
+    assert "gap" in missions.keys()  # the coverage channel: every stored key must come back
+    following = missions.clone().zero_()
     for i in range(len(replay)):  # every transition of a mission-step shares its next state
         j = rows["next_slot"][i]
-        source = replay.ends.storage[j] if rows["next_end"][i] else replay.missions.storage[j]
-        following[rows["slot"][i]] = source.select(*keep)
+        following[rows["slot"][i]] = replay.ends.storage[j] if rows["next_end"][i] else replay.missions.storage[j]
     old = {"missions": {**new["missions"], "rows": missions.update({"next": following})},
            "buffer": {**new["buffer"], "rows": new["buffer"]["rows"].exclude("next_slot", "next_end")}}
     loaded = make_replay(env, algo, ObservationConfig())
     loaded.load_state_dict(old)
     again = joined(loaded)
-    for key in (MU_KEY, SIGMA_KEY, "track", ("next", MU_KEY), ("next", SIGMA_KEY), ("next", "track"), "action"):
+    for key in (MU_KEY, SIGMA_KEY, GAP_KEY, "track", ("next", MU_KEY), ("next", SIGMA_KEY), ("next", GAP_KEY),
+                ("next", "track"), "action"):
         assert torch.equal(again[key], rows[key]), key
