@@ -25,8 +25,7 @@ from lgpmarl.evaluation import (
     TRAIN_EVAL_SEED,
     final_maps,
     paths,
-    run_missions,
-    summarise,
+    summarise_missions,
 )
 from lgpmarl.gp import to_map
 from lgpmarl.lake import Lake
@@ -36,11 +35,14 @@ from lgpmarl.progress import Progress
 
 config.register()
 cli.report_hydra_errors()
+#: Missions an in-training evaluation rolls out at once (the same missions in any batch): its memory
+#: is one batch's rollout, ~0.2 GB on the 150x121 map.
+EVAL_BATCH = 25
 
 
 def make_envs(cfg: config.TrainConfig, lake: Lake, device: torch.device) -> tuple[IPPEnv, IPPEnv]:
     train_env = build.config_env(cfg, lake, num_envs=cfg.algo.num_envs, seed=cfg.seed, device=device)
-    eval_env = build.config_env(cfg, lake, num_envs=cfg.experiment.eval_episodes,
+    eval_env = build.config_env(cfg, lake, num_envs=min(cfg.experiment.eval_episodes, EVAL_BATCH),
                               seed=TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed, device=device)
     return train_env, eval_env
 
@@ -158,12 +160,12 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
             scalars["train/loss"] = torch.stack(losses).mean().item()
         finished = counters["frames"] >= total_frames
         if crossed(counters["episodes"], b, cfg.experiment.eval_every) or finished:
-            missions = run_missions(eval_env, greedy, TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed)
-            result = summarise(missions.td)
+            result, first = summarise_missions(eval_env, greedy, TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed,
+                                               cfg.experiment.eval_episodes)
             scalars.update({f"eval/{k}": v for k, v in result.items()})
             eval_csv.write(counters["episodes"], counters["frames"], result)
-            mu, sigma = (to_map(eval_env.lake, m[:1])[0] for m in final_maps(missions.td))
-            fig = mission_figure(missions.fields[0], mu, sigma, paths(missions.td), eval_env.lake.nav,
+            mu, sigma = (to_map(eval_env.lake, m)[0] for m in final_maps(first.td))
+            fig = mission_figure(first.fields[0], mu, sigma, paths(first.td), eval_env.lake.nav,
                                  f"{counters['episodes']} missions: nSoR {result['nsor']:.3f}")
             logger.log_figure("eval/mission", fig, counters["frames"], name=f"{counters['episodes']:06d}_missions")
             counters["final_nsor"] = result["nsor"]
@@ -171,7 +173,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
                 counters["best_nsor"] = result["nsor"]
                 save("best.pt")
             progress.evaluation(counters["episodes"], result["nsor"], counters["best_nsor"])
-            del missions
+            del first
             release_free_heap()  # the evaluation's GP and map blocks: the training loop does not reuse them
         logger.log(scalars, counters["frames"])
         stopping = bool(cfg.experiment.stop_after and session_episodes >= cfg.experiment.stop_after)

@@ -60,6 +60,23 @@ def run_missions(env: IPPEnv, policy, seed: int) -> Missions:
     return Missions(td, fields, truth)
 
 
+def summarise_missions(env: IPPEnv, policy, seed: int, episodes: int) -> tuple[dict[str, float], Missions]:
+    """``summarise`` of the ``episodes`` missions of mission seeds ``seed, seed + 1, ...``, run ``env``'s
+    batch at a time, and the first mission. Only one batch's rollout is held at once: on a large lake
+    a rollout of 50 missions is ~0.4 GB."""
+    b = env.batch_size[0]
+    totals, first = {"nsor": 0.0, "return": 0.0, "collisions": 0.0}, None
+    for i in range(math.ceil(episodes / b)):
+        missions = run_missions(env, policy, seed + i * b)
+        take = min(b, episodes - i * b)
+        part = summarise(missions.td[:take])
+        totals = {k: v + part[k] * (1 if k == "collisions" else take) for k, v in totals.items()}
+        if first is None:
+            first = Missions(missions.td[:1].clone(), missions.fields[:1].clone(), missions.truth[:1].clone())
+        del missions
+    return {k: v if k == "collisions" else v / episodes for k, v in totals.items()}, first
+
+
 def rollout(env: IPPEnv, policy, seed: int) -> TensorDictBase:
     return run_missions(env, policy, seed).td
 

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 import torch
 
+from lgpmarl.config import ModelConfig, ObservationConfig
+from lgpmarl.dqn import make_fleet_policy, make_qnet, make_renderer
 from lgpmarl.env import IPPEnv
 from lgpmarl.evaluation import (
     TEST_SEED,
@@ -18,6 +20,8 @@ from lgpmarl.evaluation import (
     paired_tests,
     read_final,
     run_missions,
+    summarise,
+    summarise_missions,
     write_step_csv,
 )
 from lgpmarl.metrics import METRIC_KEYS
@@ -55,6 +59,23 @@ def test_held_out_missions_do_not_depend_on_the_batch_size(benchmark):
     for i, (fields, starts) in enumerate(pairs):
         assert torch.equal(fields, five[0][2 * i:2 * i + 2]) and torch.equal(starts, five[1][2 * i:2 * i + 2])
     assert not torch.equal(five[0][0], five[0][1])
+
+
+def test_an_evaluation_in_batches_summarises_the_same_missions():
+    """The in-training evaluation: 5 missions, 2 at a time, as one batch of 5 (fields, nSoR, returns)."""
+    def env(num_envs: int) -> IPPEnv:
+        return IPPEnv("algae", agents=2, num_envs=num_envs, max_steps=4, seed=0)
+
+    whole, small = env(5), env(2)
+    renderer = make_renderer(whole.lake, ObservationConfig())
+    greedy = make_fleet_policy(renderer, make_qnet(renderer, ModelConfig()))  # an untrained net: deterministic
+    one = run_missions(whole, greedy, TEST_SEED)
+    result, first = summarise_missions(small, greedy, TEST_SEED, 5)
+    expected = summarise(one.td)
+    assert result.keys() == expected.keys()
+    for k, v in expected.items():
+        assert result[k] == pytest.approx(v, rel=1e-5, abs=1e-6), k
+    assert first.td.shape[0] == 1 and torch.equal(first.fields[0], one.fields[0])
 
 
 def test_checkpoint_labels_are_distinct_and_short():

@@ -63,7 +63,7 @@ def env_row(keys: dict, batch: int = 16, steps: int | None = None) -> dict:
     env = lake_env(keys, batch)
     steps = steps or env.max_steps
     policy = random_fleet_policy(moves=env.lake.moves)
-    data = env.rollout(3, policy, break_when_any_done=False)
+    data = env.rollout(env.max_steps, policy, break_when_any_done=False)  # a whole mission, as collected
     collected = sum(v.element_size() * v[0, 0].numel() for v in data.values(True, True))
     replay = {}
     for view in ("centred", "window"):
