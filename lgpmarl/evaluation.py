@@ -60,15 +60,22 @@ def run_missions(env: IPPEnv, policy, seed: int) -> Missions:
     return Missions(td, fields, truth)
 
 
-def summarise_missions(env: IPPEnv, policy, seed: int, episodes: int) -> tuple[dict[str, float], Missions]:
-    """``summarise`` of the ``episodes`` missions of mission seeds ``seed, seed + 1, ...``, run ``env``'s
-    batch at a time, and the first mission. Only one batch's rollout is held at once: on a large lake
-    a rollout of 50 missions is ~0.4 GB."""
+def in_batches(env: IPPEnv, policy, seed: int, episodes: int):
+    """The ``episodes`` missions of mission seeds ``seed, seed + 1, ...``, ``env``'s batch at a time.
+
+    Yields each batch's ``Missions`` and how many of its missions count (the last batch is trimmed).
+    """
     b = env.batch_size[0]
-    totals, first = {"nsor": 0.0, "return": 0.0, "collisions": 0.0}, None
     for i in range(math.ceil(episodes / b)):
-        missions = run_missions(env, policy, seed + i * b)
-        take = min(b, episodes - i * b)
+        yield run_missions(env, policy, seed + i * b), min(b, episodes - i * b)
+
+
+def summarise_missions(env: IPPEnv, policy, seed: int, episodes: int) -> tuple[dict[str, float], Missions]:
+    """``summarise`` of the ``episodes`` missions of mission seeds ``seed, seed + 1, ...`` (``in_batches``),
+    and the first mission. Only one batch's rollout is held at once: on a large lake a rollout of 50
+    missions is ~0.4 GB."""
+    totals, first = {"nsor": 0.0, "return": 0.0, "collisions": 0.0}, None
+    for missions, take in in_batches(env, policy, seed, episodes):
         part = summarise(missions.td[:take])
         totals = {k: v + part[k] * (1 if k == "collisions" else take) for k, v in totals.items()}
         if first is None:
@@ -284,12 +291,9 @@ def evaluate_policy(env: IPPEnv, policy, label: str, episodes: int, seed: int) -
 
     Callers space their base seeds by ``SEED_STRIDE`` so different evaluation seeds never share a mission.
     """
-    b = env.batch_size[0]
     metrics: dict[str, list[torch.Tensor]] = {}
     collisions, example, bands = [], None, {}
-    for i in range(math.ceil(episodes / b)):
-        missions = run_missions(env, policy, seed + i * b)
-        take = min(b, episodes - i * b)
+    for missions, take in in_batches(env, policy, seed, episodes):
         for k, v in step_metrics(env, missions).items():
             metrics.setdefault(k, []).append(v[:take])
         collisions.append(missions.td.get(("next", "agents", "collisions"))[:take, -1].sum((-1, -2)).cpu())

@@ -152,19 +152,19 @@ class FleetReplay:
         if data.ndim == 1:
             data = data[None]
         b, t_len = data.shape
-        reward, nxt = data.get(("next", "agents", "reward")), data.get("next")
-        done_t = nxt.get("done")[..., 0]
-        ret, last, steps = n_step_returns(reward, nxt.get("done"), self.n_steps, self.gamma)
+        following = data.get("next")
+        done_at = following.get("done")  # (B, T, 1)
+        ret, last, steps = n_step_returns(following.get(("agents", "reward")), done_at, self.n_steps, self.gamma)
         rows = torch.arange(b)[:, None]
         # Each transition bootstraps from the state after its window: its flags and masks here, its maps by slot.
-        nxt = nxt.select("done", "terminated", MASK_KEY)[rows, last]
+        nxt = following.select("done", "terminated", MASK_KEY)[rows, last]
         state_slot = torch.as_tensor(self.missions.extend(TensorDict(self._shared(data.reshape(-1)), batch_size=[b * t_len])))
         state_slot = state_slot.reshape(b, t_len)
         # The state after step t is step t + 1's own unless the mission ended at t or the batch does.
-        ended = done_t.clone()
+        ended = done_at[..., 0].clone()
         ended[:, -1] = True
         end_slot = torch.zeros(b, t_len, dtype=torch.long)
-        nxt_ended = data.get("next")[ended]
+        nxt_ended = following[ended]
         end_slot[ended] = torch.as_tensor(self.ends.extend(TensorDict(self._shared(nxt_ended), batch_size=nxt_ended.shape)))
         next_end = ended[rows, last]
         next_slot = torch.where(next_end, end_slot[rows, last], state_slot[rows, (last + 1).clamp_max(t_len - 1)])
