@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle figures swap bench bench-lakes compare-gp resolution report docs clean
+.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large figures swap bench bench-lakes compare-gp resolution report docs clean
 
 install: $(STAMP)
 
@@ -40,6 +40,9 @@ reproduce-large: install  ## the 150x121 cells (3 vehicles, window policies) bes
 
 oracle: install  ## each cell's sample budget placed evenly over the lake or the field, beside the grid -> results/oracle/
 	$(PY) -m lgpmarl.studies.oracle --episodes 300 --grid results/grid --out results/oracle
+
+oracle-large: install  ## the same for the 150x121 cells (3 vehicles), beside make reproduce-large -> results/oracle_150x121/
+	$(PY) -m lgpmarl.studies.oracle --map 150x121 --agents 3 --episodes 300 --grid results/grid_150x121 --out results/oracle_150x121
 
 figures: install  ## the uncertainty table, local vs global GP on D-DQL samples, mu vs sigma -> results/figures/
 	$(PY) -m lgpmarl.studies.figures --grid results/grid --out results/figures

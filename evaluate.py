@@ -3,7 +3,7 @@
     python evaluate.py benchmark=algae agents=3 planners=[dqn,lmpp,rwpp,pso] \\
         checkpoint=<run dir> episodes=300 out=results/algae_n3
 
-Writes to ``out``: metrics.csv (per mission, per step), summary.json, table.md (with Wilcoxon
+Writes to ``out``: metrics.csv (per mission, per step), final.csv (each mission's end), summary.json, table.md (with Wilcoxon
 p-values) and the figures. Every planner sees the identical missions (fields and start cells).
 The full comparison grid of the paper: ``python -m lgpmarl.studies.reproduce --checkpoints <folder>``.
 """

@@ -13,6 +13,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from lgpmarl.allocator import release_free_heap
 from lgpmarl.env import IPPEnv
 from lgpmarl.keys import MU_KEY, POSITION_KEY, SIGMA_KEY
 from lgpmarl.metrics import (
@@ -117,11 +118,8 @@ def final_maps(td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
 def step_metrics(env: IPPEnv, missions: Missions) -> dict[str, torch.Tensor]:
     """Every metric at every step, start included: name -> (B, T+1)."""
     td = missions.td
-    mu, sigma = with_start(td, MU_KEY), with_start(td, SIGMA_KEY)
-    b, t1 = mu.shape[:2]
-    truth = missions.truth[:, None].expand(b, t1, -1).reshape(b * t1, -1)
-    out = mission_metrics(env.lake, truth, mu.reshape(b * t1, -1), sigma.reshape(b * t1, -1))
-    return {k: v.reshape(b, t1).cpu() for k, v in out.items()}
+    out = mission_metrics(env.lake, missions.truth, with_start(td, MU_KEY), with_start(td, SIGMA_KEY))
+    return {k: v.cpu() for k, v in out.items()}
 
 
 # ---------------------------------------------------------------------------------------- results
@@ -153,16 +151,24 @@ def write_step_csv(results: list[PlannerResult], path: Path, max_steps: int) -> 
                                 *(f"{r.metrics[k][i, t]:.6g}" for k in METRIC_KEYS)])
 
 
+def write_final_csv(results: list[PlannerResult], path: Path) -> None:
+    """Each mission's metrics at the end of its budget, per planner: the small file that ships with a result
+    (``metrics.csv``, every step, stays out of the repository)."""
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["planner", "mission", *METRIC_KEYS])
+        for r in results:
+            for i in range(r.metrics["nsor"].shape[0]):
+                w.writerow([r.label, i, *(f"{r.metrics[k][i, -1]:.6g}" for k in METRIC_KEYS)])
+
+
 def read_final(path: Path, metric: str = "nsor") -> dict[str, np.ndarray]:
-    """Per planner, each mission's ``metric`` at the last step of a ``write_step_csv`` file, by mission."""
-    last: dict[str, dict[int, tuple[int, float]]] = {}
+    """Per planner, each mission's final ``metric`` from a ``write_final_csv`` file, in mission order."""
+    final: dict[str, dict[int, float]] = {}
     with open(path, newline="") as fh:
         for row in csv.DictReader(fh):
-            missions = last.setdefault(row["planner"], {})
-            step, mission = int(row["step"]), int(row["mission"])
-            if step >= missions.get(mission, (-1, 0.0))[0]:
-                missions[mission] = (step, float(row[metric]))
-    return {label: np.array([v for _, (_, v) in sorted(m.items())]) for label, m in last.items()}
+            final.setdefault(row["planner"], {})[int(row["mission"])] = float(row[metric])
+    return {label: np.array([v for _, v in sorted(m.items())]) for label, m in final.items()}
 
 
 def summary(results: list[PlannerResult]) -> dict:
@@ -260,11 +266,12 @@ def table_markdown(results: list[PlannerResult], title: str = "") -> str:
 
 def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake, title: str = "",
                   cell_m: float | None = None, step: int | None = None) -> dict:
-    """Write the CSV, summary.json, table.md, the Wilcoxon tests, the figures and mission.gif to ``out``."""
+    """Write the CSVs (every step; the end), summary.json, table.md, the Wilcoxon tests, the figures and mission.gif to ``out``."""
     from lgpmarl import plots
 
     out.mkdir(parents=True, exist_ok=True)
     write_step_csv(results, out / "metrics.csv", max_steps)
+    write_final_csv(results, out / "final.csv")
     paired = paired_tests(results)
     summ = {"planners": summary(results), "wilcoxon": best_against_others(results, paired), "paired": paired,
             "lake": {"water_cells": int(lake.n_water), "cell_m": cell_m}}
@@ -307,6 +314,8 @@ def evaluate_policy(env: IPPEnv, policy, label: str, episodes: int, seed: int) -
                        "mu_steps": with_start(first, MU_KEY)[0].cpu(),
                        "sigma_steps": with_start(first, SIGMA_KEY)[0].cpu(),
                        "start": missions.td.get(POSITION_KEY)[:, 0].cpu()}
+        del missions  # before the next batch's rollout: one rollout held at a time
+        release_free_heap()
     return PlannerResult(label, {k: torch.cat(v).numpy() for k, v in metrics.items()},
                          torch.cat(collisions).numpy(), example, bands)
 

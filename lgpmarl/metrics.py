@@ -60,8 +60,11 @@ def find_peaks(
 
 
 def peak_errors(lake: Lake, truth: torch.Tensor, mu: torch.Tensor, **kwargs) -> tuple[torch.Tensor, torch.Tensor]:
-    """(B,) mean and (B,) max of |mu - f| over the peaks of f (see ``find_peaks``)."""
+    """Mean and max of |mu - f| over the peaks of f (see ``find_peaks``): (B,) each for ``truth`` and
+    ``mu`` (B, n_water); (B, T) for ``mu`` (B, T, n_water), T maps of each mission's one field."""
     peaks = find_peaks(lake, truth, **kwargs)
+    if mu.dim() == 3:  # the peaks of each field once, not once per map
+        truth, peaks = truth[:, None], peaks[:, None]
     err = (mu - truth).abs()
     mean = (err * peaks).sum(-1) / peaks.sum(-1).clamp_min(1)
     top = torch.where(peaks, err, -torch.inf).amax(-1)
@@ -69,12 +72,14 @@ def peak_errors(lake: Lake, truth: torch.Tensor, mu: torch.Tensor, **kwargs) -> 
 
 
 def mission_metrics(lake: Lake, truth: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor) -> dict[str, torch.Tensor]:
-    """Metrics of B missions: sor, nsor, peak_error_mean, peak_error_max, sigma_mean, each (B,)."""
+    """Metrics of B missions: sor, nsor, peak_error_mean, peak_error_max, sigma_mean, each (B,); each (B, T)
+    when ``mu`` and ``sigma`` are (B, T, n_water), T maps of each mission against its ``truth`` (B, n_water)."""
     truth, mu, sigma = truth.float(), mu.float(), sigma.float()
     mean, top = peak_errors(lake, truth, mu)
+    field = truth[:, None] if mu.dim() == 3 else truth
     return {
-        "sor": sor(truth, mu),
-        "nsor": nsor(truth, mu),
+        "sor": sor(field, mu),
+        "nsor": nsor(field, mu),
         "peak_error_mean": mean,
         "peak_error_max": top,
         "sigma_mean": sigma.mean(-1),

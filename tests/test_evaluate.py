@@ -22,7 +22,7 @@ from lgpmarl.evaluation import (
     run_missions,
     summarise,
     summarise_missions,
-    write_step_csv,
+    write_final_csv,
 )
 from lgpmarl.metrics import METRIC_KEYS
 from lgpmarl.planners import make_planner
@@ -90,7 +90,7 @@ def test_evaluate_end_to_end_writes_every_file(tmp_path):
     proc = evaluate("benchmark=wqp", "agents=2", "planners=[lmpp,rwpp,pso]", "episodes=6", "num_envs=3",
                     "benchmark.max_steps=6", f"out={out}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    for name in ("metrics.csv", "summary.json", "table.md", "error_vs_distance.png", "final_error_box.png",
+    for name in ("metrics.csv", "final.csv", "summary.json", "table.md", "error_vs_distance.png", "final_error_box.png",
                  "paths.png", "local_gp.png", "mission.gif"):
         assert (out / name).is_file(), name
     from PIL import Image
@@ -108,6 +108,7 @@ def test_evaluate_end_to_end_writes_every_file(tmp_path):
     # where the final error lies: the bands add up to the pooled final nSoR of the missions in metrics.csv
     final = [r.split(",") for r in rows[1:] if r.split(",")[0] == "LMPP" and r.split(",")[2] == "6"]
     sor, nsor = (np.array([float(r[4 + METRIC_KEYS.index(k)]) for r in final]) for k in ("sor", "nsor"))
+    np.testing.assert_allclose(read_final(out / "final.csv")["LMPP"], nsor)  # final.csv: the last step's rows
     shares = summary["planners"]["LMPP"]["error_by_sigma"]
     assert shares["pooled_nsor"] == pytest.approx(sor.sum() / (sor / nsor).sum(), rel=1e-4)
     bands = [v for k, v in shares.items() if k != "pooled_nsor"]
@@ -220,11 +221,12 @@ def test_a_paired_test_of_300_missions_all_one_way_keeps_its_tiny_p_value() -> N
     assert 0 < p < 1e-45
 
 
-def test_read_final_gives_each_missions_last_step_of_the_metrics_csv(tmp_path):
+def test_final_csv_gives_each_missions_last_step(tmp_path):
     rng = np.random.default_rng(0)
     results = [PlannerResult(label, {k: rng.random((4, 6)) for k in METRIC_KEYS}, np.zeros(4), {})
                for label in ("D-DQL", "LMPP")]
-    write_step_csv(results, tmp_path / "metrics.csv", max_steps=5)
-    final = read_final(tmp_path / "metrics.csv")
-    for r in results:
-        np.testing.assert_allclose(final[r.label], r.metrics["nsor"][:, -1], rtol=1e-5)
+    write_final_csv(results, tmp_path / "final.csv")
+    for key in METRIC_KEYS:
+        final = read_final(tmp_path / "final.csv", key)
+        for r in results:
+            np.testing.assert_allclose(final[r.label], r.metrics[key][:, -1], rtol=1e-5)

@@ -117,6 +117,19 @@ def test_batched_equals_single(lake) -> None:
             torch.testing.assert_close(batch[key][b : b + 1], one[key])
 
 
+def test_maps_over_steps_equal_each_step_alone(lake) -> None:
+    # (B, T, n_water) maps against each mission's one field: the metrics of each map on its own
+    fields = torch.stack((bump(lake, (30, 15)), bump(lake, (12, 15))))
+    mu = fields[:, None] + 0.1 * torch.randn(2, 4, lake.n_water)
+    sigma = torch.rand(2, 4, lake.n_water)
+    steps = mission_metrics(lake, fields, mu, sigma)
+    for t in range(4):
+        one = mission_metrics(lake, fields, mu[:, t], sigma[:, t])
+        for key in METRIC_KEYS:
+            assert steps[key].shape == (2, 4)
+            torch.testing.assert_close(steps[key][:, t], one[key])
+
+
 def test_peaks_match_the_grid_definition(lake) -> None:
     """Brute force over the (H, W) grid for a random smooth field."""
     g = torch.Generator().manual_seed(0)

@@ -7,6 +7,7 @@ import json
 import pytest
 import torch
 
+from lgpmarl.config import BenchmarkConfig
 from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED
 from lgpmarl.fields import make_fields
 from lgpmarl.gp import LocalGPs
@@ -44,7 +45,7 @@ def test_every_cell_sampled_gives_a_near_exact_map(lake) -> None:
 
 
 def test_held_out_fields_are_the_evaluation_missions(lake) -> None:
-    fields = oracle.held_out_fields("algae", "paper", lake, 3, seed=1)
+    fields = oracle.held_out_fields(BenchmarkConfig(name="algae"), lake, 3, seed=1)
     g = torch.Generator().manual_seed(TEST_SEED + SEED_STRIDE + 2)
     assert torch.equal(fields[2], make_fields("algae", lake, 1, g, "paper")[0])
 
@@ -64,3 +65,12 @@ def test_main_writes_a_table_beside_the_grid_numbers(tmp_path) -> None:
     table = (out / "table.md").read_text()
     assert "| algae_n1 | 5 |" in table and "0.500 (EG-PSO)" in table
     assert json.loads((out / "summary.json").read_text()) == res
+
+
+def test_a_large_map_takes_its_own_budget_and_grid(tmp_path) -> None:
+    # 150x121: 47 steps of 6 cells (614 m; cells of 102.4 m), so 48 samples per vehicle on 6 636 water cells.
+    res = oracle.main(["--map", "150x121", "--benchmark", "wqp", "--agents", "1", "--episodes", "2",
+                       "--grid", str(tmp_path / "none"), "--out", str(tmp_path / "oracle")])
+    row = res["wqp_n1"]
+    assert row["samples"] == 48 and row["map"] == "150x121" and row["water_cells"] == 6636
+    assert "on the 150x121 map" in (tmp_path / "oracle" / "table.md").read_text()

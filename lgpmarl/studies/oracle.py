@@ -1,13 +1,14 @@
 """What the model makes of a mission's sample budget when the samples are placed, not driven.
 
     python -m lgpmarl.studies.oracle --benchmark algae --agents 1 2 3 --episodes 300 --out results/oracle
+    python -m lgpmarl.studies.oracle --map 150x121 --agents 3 --grid results/grid_150x121 --out results/oracle_150x121
 
 A mission of N vehicles takes at most N * (max_steps + 1) samples (one at the start, one per step).
 Here that many distinct cells are chosen without any path: by farthest-point sampling (each new
 sample at the cell farthest from the samples so far, so they spread evenly) over
 
 - ``lake``: all the water, knowing nothing of the field: an even, path-free survey;
-- ``truth``: the cells within ``RIM`` px of where the mission's field is above ``SUPPORT`` (the
+- ``truth``: the cells within ``RIM_M`` metres (the paper's 2 px) of where the mission's field is above ``SUPPORT`` (the
   blooms and their rim, or nearly all the water on WQP), knowing the answer; when those run out,
   the rest of the water. The rim matters: without it no sample says where a bloom ends, and the
   local GPs carry its values out into clear water (on 20 algae missions with 3 vehicles, 0.25
@@ -15,7 +16,7 @@ sample at the cell farthest from the samples so far, so they spread evenly) over
 
 The samples are fed to the model in ``max_steps + 1`` rounds of N, as a mission would feed them,
 and the final nSoR is reported for the local GPs (the method's model) and the global GP (EG-PSO's
-model), on the held-out missions of ``evaluate.py`` / ``lgpmarl.grid`` (same seeds, same fields).
+model), with their default settings on the map's grid, on the held-out missions of ``evaluate.py`` / ``lgpmarl.grid`` (same seeds, same fields).
 Beside them, from ``--grid``'s ``summary.json`` when it holds the cell: D-DQL's and the best
 baseline's final nSoR on the same missions. ``truth`` on the local GPs is a reference, not a bound:
 the samples of a planner that knew the field, spread evenly over it (a planner could still do
@@ -31,23 +32,26 @@ from pathlib import Path
 
 import torch
 
+from lgpmarl import build
+from lgpmarl.config import BenchmarkConfig
+from lgpmarl.defaults import REFERENCE_CELL_M
 from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED
 from lgpmarl.fields import make_fields
 from lgpmarl.gp import GlobalGP, LocalGPs
-from lgpmarl.lake import Lake, make_lake
+from lgpmarl.lake import Lake
 from lgpmarl.metrics import nsor
 
 SUPPORT = 0.05  # field value above which a cell counts as part of the field's support
-RIM = 2.0  # px around the support also sampled by ``truth`` (a vehicle's step)
+RIM_M = 2 * REFERENCE_CELL_M  # metres around the support also sampled by ``truth`` (a vehicle's step)
 PLACEMENTS = ("lake", "truth")
 MODELS = {"local": LocalGPs, "global": GlobalGP}
 
 
-def held_out_fields(benchmark: str, scenario: str, lake: Lake, episodes: int, seed: int) -> torch.Tensor:
+def held_out_fields(bench: BenchmarkConfig, lake: Lake, episodes: int, seed: int) -> torch.Tensor:
     """(episodes, H, W) ground truths of the held-out missions of evaluation seed ``seed``."""
     base = TEST_SEED + SEED_STRIDE * seed
-    return torch.cat([make_fields(benchmark, lake, 1, torch.Generator().manual_seed(base + i), scenario)
-                      for i in range(episodes)])
+    return torch.cat([make_fields(bench.name, lake, 1, torch.Generator().manual_seed(base + i), bench.scenario,
+                                  bench.field_cell_m) for i in range(episodes)])
 
 
 def farthest_point_cells(lake: Lake, candidates: torch.Tensor, count: int) -> torch.Tensor:
@@ -110,18 +114,20 @@ def grid_reference(grid: dict, cell: str) -> dict:
     return ref
 
 
-def run(benchmark: str, scenario: str, agents: list[int], episodes: int, seed: int, max_steps: int,
-        grid: dict) -> dict:
-    lake = make_lake("58x38")
-    fields = held_out_fields(benchmark, scenario, lake, episodes, seed)
+def run(benchmark: str, scenario: str, agents: list[int], episodes: int, seed: int, max_steps: int | None,
+        grid: dict, map_name: str = "58x38") -> dict:
+    bench = BenchmarkConfig(name=benchmark, scenario=scenario, map=map_name, max_steps=max_steps)
+    lake = build.mission_grid(bench)
+    max_steps = build.mission_steps(bench)
+    fields = held_out_fields(bench, lake, episodes, seed)
     truth = fields[:, lake.nav]
-    near = lake.distances() <= RIM
+    near = lake.distances() <= lake.cells(RIM_M)
     candidates = {"lake": torch.ones_like(truth, dtype=torch.bool),
                   "truth": ((truth > SUPPORT).float() @ near.float()) > 0}
     results = {}
     for n in agents:
         count = n * (max_steps + 1)
-        row = {"samples": count}
+        row = {"samples": count, "map": map_name, "water_cells": lake.n_water}
         for place in PLACEMENTS:
             cells = farthest_point_cells(lake, candidates[place], count)
             for name, cls in MODELS.items():
@@ -135,10 +141,12 @@ def run(benchmark: str, scenario: str, agents: list[int], episodes: int, seed: i
 
 def markdown(results: dict, episodes: int, seed: int, scenario: str) -> str:
     cols = [f"{p}/{m}" for p in PLACEMENTS for m in MODELS]
+    maps = {row.get("map", "58x38") for row in results.values()}
+    where = "" if maps == {"58x38"} else f" on the {', '.join(sorted(maps))} map"
     lines = [f"Final nSoR, mean +- std over {episodes} held-out missions (evaluation seed {seed}), {scenario} "
-             "scenario, with the mission's sample budget placed by farthest-point sampling over the lake "
-             "or over the field's support and a 2-px rim (`truth`), fed to the local or the global GP. D-DQL and the best "
-             "baseline: the grid's numbers on the same missions.", "",
+             f"scenario{where}, with the mission's sample budget placed by farthest-point sampling over the lake "
+             "or over the field's support and a 580 m rim (the paper's 2 px; `truth`), fed to the local or the "
+             "global GP. D-DQL and the best baseline: the grid's numbers on the same missions.", "",
              "| cell | samples | " + " | ".join(cols) + " | D-DQL | best baseline |",
              "|---|---|" + "---|" * (len(cols) + 2)]
     for cell, row in results.items():
@@ -156,12 +164,13 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--scenario", default="paper", choices=["paper", "open"])
     ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0, help="evaluation seed (the held-out stream)")
-    ap.add_argument("--max-steps", type=int, default=50)
+    ap.add_argument("--max-steps", type=int, default=None, help="steps per mission (default: the map's budget)")
+    ap.add_argument("--map", default="58x38", help="a shipped map: its grid, budget and held-out missions")
     ap.add_argument("--grid", type=Path, default=Path("results/grid"), help="a grid folder to read D-DQL's numbers from")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--out", type=Path, default=Path("results/oracle"))
     args = ap.parse_args(argv)
-    if args.episodes < 2 or min(args.agents) < 1 or args.max_steps < 1:
+    if args.episodes < 2 or min(args.agents) < 1 or (args.max_steps or 1) < 1:
         ap.error("--episodes must be >= 2, --agents and --max-steps >= 1")
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -169,7 +178,7 @@ def main(argv: list[str] | None = None) -> dict:
     grid = json.loads(summary.read_text()) if summary.is_file() else {}
     results = {}
     for b in args.benchmark:
-        results.update(run(b, args.scenario, args.agents, args.episodes, args.seed, args.max_steps, grid))
+        results.update(run(b, args.scenario, args.agents, args.episodes, args.seed, args.max_steps, grid, args.map))
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "summary.json").write_text(json.dumps(results, indent=1))
     table = markdown(results, args.episodes, args.seed, args.scenario)

@@ -53,7 +53,7 @@ def spread_table(folder: str, planner: str = "D-DQL") -> str:
 
     from lgpmarl.evaluation import read_final
 
-    final = read_final(ROOT / folder / "metrics.csv")
+    final = read_final(ROOT / folder / "final.csv")
     paired = _json(folder)["paired"]
     rows = [f"| {planner} minus | mean | median | missions where {planner} is lower | 5 % / 95 % quantiles | "
             "Wilcoxon p |", "|---|---:|---:|---:|---:|---:|"]
