@@ -119,6 +119,14 @@ def uncertainty_table(folder: str = "results/grid") -> str:
     return table(_json(folder))
 
 
+def transfer_table(folder: str) -> str:
+    """``lgpmarl.studies.transfer``'s table: a window policy on other lakes beside the policies trained there."""
+    from lgpmarl.studies.transfer import table
+
+    summ = _json(folder)
+    return table(summ["lakes"], Path(summ["policy"]).stem, summ["episodes"], summ["seed"])
+
+
 def lakes_table(path: str = "bench/lakes/results.json") -> str:
     from lgpmarl.studies.lakes import table
 
@@ -127,8 +135,11 @@ def lakes_table(path: str = "bench/lakes/results.json") -> str:
 
 def tables(path: str) -> str:
     """The tables of a study's markdown output (``results/figures/reward.md``...), as the study wrote them."""
+    import itertools
+
     lines = (ROOT / path).read_text().splitlines()
-    return "\n".join(line for line in lines if line.startswith("|")) + "\n"
+    groups = [list(rows) for is_table, rows in itertools.groupby(lines, lambda line: line.startswith("|")) if is_table]
+    return "\n\n".join("\n".join(rows) for rows in groups) + "\n"
 
 
 def bench_table(path: str = "bench/results.json") -> str:
@@ -174,7 +185,7 @@ def bench_table(path: str = "bench/results.json") -> str:
 RENDERERS: dict[str, Callable[..., str]] = {
     "headline": headline, "grid": grid_table, "oracle": oracle_table, "resolution": resolution_table,
     "swap": swap_table, "uncertainty": uncertainty_table, "lakes": lakes_table, "tables": tables,
-    "bench": bench_table, "spread": spread_table,
+    "bench": bench_table, "spread": spread_table, "transfer": transfer_table,
 }
 
 

@@ -1,6 +1,6 @@
 """Transfer: a window policy flown on lakes it was not trained on, beside a policy trained there.
 
-    python -m lgpmarl.studies.transfer --policy policies/wqp_paper_n3_mu_window_s0.pt \
+    python -m lgpmarl.studies.transfer --policy policies/ablations/wqp_paper_n3_mu_window_s0.pt \
         --lake policies/wqp_paper_n3_mu_150x121_s0.pt --lake <policy trained on another lake> ... \
         [--episodes 300] [--seed 0] [--num-envs 10] [--out results/transfer]
 
