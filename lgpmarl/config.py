@@ -313,7 +313,7 @@ class EvalConfig:
     planners: list[str] = field(default_factory=lambda: ["lmpp", "rwpp", "pso"])  # any of dqn, lmpp, rwpp, pso
     checkpoint: Any = None  # dqn: a run dir or checkpoint file, or a list of them
     episodes: int = 300  # held-out missions per planner (the same missions for every planner)
-    num_envs: int = 50  # missions stepped at once
+    num_envs: int = 50  # missions stepped at once (at most 132 720 water cells' worth: 20 on 150x121)
     seed: int = 0  # selects the held-out mission stream (never a training stream)
     device: str = "auto"  # auto | cpu | cuda | cuda:i
     threads: int = 0  # CPU threads of this process (0: torch's default, one per core)

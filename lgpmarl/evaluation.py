@@ -336,6 +336,20 @@ def checkpoint_labels(paths: list[str]) -> dict[str, str]:
     return {p: p for p in paths}
 
 
+#: Water cells of one evaluation batch (missions x cells): 20 missions of the 150x121 map. A four-planner
+#: evaluation holds ~0.1 MB per mission-cell-step of maps and GP buffers: 50 missions of 150x121 at once
+#: peaked at 3.24 GB, 20 at 2.55 GB.
+EVAL_BATCH_CELLS = 20 * 6636
+
+
+def eval_batch(num_envs: int, episodes: int, water_cells: int) -> int:
+    """Missions stepped at once: ``num_envs``, at most ``episodes``, and at most ``EVAL_BATCH_CELLS`` water cells.
+
+    A mission's result does not depend on its batch (``run_missions``), so the cap changes memory only.
+    """
+    return max(1, min(num_envs, episodes, EVAL_BATCH_CELLS // water_cells))
+
+
 def trained_differences(trained: dict, cfg) -> list[str]:
     """The settings (benchmark, scenario, map, budget) on which a checkpoint's config differs from the evaluation's."""
     from lgpmarl.build import grid_cell_m, mission_steps, move_cells
@@ -384,8 +398,13 @@ def evaluate(cfg) -> dict:
         kernel = dataclasses.replace(kernel or build.kernel_config(GPConfig(), lake), fusion=cfg.fusion)
     trail = max([s["config"]["observation"]["trail"] for s in states.values()], default=0)
 
+    batch = eval_batch(cfg.num_envs, cfg.episodes, lake.n_water)
+    if batch < min(cfg.num_envs, cfg.episodes):
+        print(f"{lake.n_water} water cells: {batch} missions at a time (num_envs={cfg.num_envs}), to stay under "
+              f"~{EVAL_BATCH_CELLS // 1000}k cells per batch; the missions and the results are the same")
+
     def env_for(model: str) -> IPPEnv:
-        return build.config_env(cfg, lake, num_envs=min(cfg.num_envs, cfg.episodes), seed=base_seed, model=model,
+        return build.config_env(cfg, lake, num_envs=batch, seed=base_seed, model=model,
                               kernel=kernel, trail=trail, device=device)
 
     local_env = env_for("local")

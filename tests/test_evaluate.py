@@ -17,6 +17,7 @@ from lgpmarl.evaluation import (
     TEST_SEED,
     PlannerResult,
     checkpoint_labels,
+    eval_batch,
     paired_tests,
     read_final,
     run_missions,
@@ -230,3 +231,9 @@ def test_final_csv_gives_each_missions_last_step(tmp_path):
         final = read_final(tmp_path / "final.csv", key)
         for r in results:
             np.testing.assert_allclose(final[r.label], r.metrics[key][:, -1], rtol=1e-5)
+
+
+def test_a_large_lake_evaluates_fewer_missions_at_once():
+    assert eval_batch(50, 300, 827) == 50  # the paper's map: num_envs
+    assert eval_batch(50, 300, 6636) == 20  # 150x121: capped by the water cells
+    assert eval_batch(50, 7, 827) == 7 and eval_batch(50, 300, 10**7) == 1
