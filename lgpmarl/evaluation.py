@@ -336,9 +336,9 @@ def checkpoint_labels(paths: list[str]) -> dict[str, str]:
     return {p: p for p in paths}
 
 
-#: Water cells of one evaluation batch (missions x cells): 20 missions of the 150x121 map. A four-planner
-#: evaluation holds ~0.1 MB per mission-cell-step of maps and GP buffers: 50 missions of 150x121 at once
-#: peaked at 3.24 GB, 20 at 2.55 GB.
+#: Water cells of one evaluation batch (missions x cells): 20 missions of the 150x121 map. A batch's
+#: rollout holds every step's maps (20 missions x 47 steps x 6 636 cells: ~150 MB) beside its GPs' working
+#: set: a 300-mission four-planner evaluation of 150x121 peaked at 3.24 GB with 50 at once, 2.15 GB with 20.
 EVAL_BATCH_CELLS = 20 * 6636
 
 
