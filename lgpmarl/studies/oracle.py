@@ -145,7 +145,7 @@ def markdown(results: dict, episodes: int, seed: int, scenario: str) -> str:
     where = "" if maps == {"58x38"} else f" on the {', '.join(sorted(maps))} map"
     lines = [f"Final nSoR, mean +- std over {episodes} held-out missions (evaluation seed {seed}), {scenario} "
              f"scenario{where}, with the mission's sample budget placed by farthest-point sampling over the lake "
-             "or over the field's support and a 580 m rim (the paper's 2 px; `truth`), fed to the local or the "
+             f"or over the field's support and a {RIM_M:g} m rim (the paper's 2 px; `truth`), fed to the local or the "
              "global GP. D-DQL and the best baseline: the grid's numbers on the same missions.", "",
              "| cell | samples | " + " | ".join(cols) + " | D-DQL | best baseline |",
              "|---|---|" + "---|" * (len(cols) + 2)]
@@ -170,7 +170,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--out", type=Path, default=Path("results/oracle"))
     args = ap.parse_args(argv)
-    if args.episodes < 2 or min(args.agents) < 1 or (args.max_steps or 1) < 1:
+    if args.episodes < 2 or min(args.agents) < 1 or (args.max_steps is not None and args.max_steps < 1):
         ap.error("--episodes must be >= 2, --agents and --max-steps >= 1")
     if args.threads:
         torch.set_num_threads(args.threads)
