@@ -69,10 +69,10 @@ compare-gp: install  ## local vs global GP (and kNN, tree) on the same samples, 
 resolution: install  ## the baselines on the same lake at 290 m and 102.4 m cells, EG-PSO on other lakes -> results/metres/
 	for b in algae wqp; do for m in 58x38 150x121; do \
 		$(PY) evaluate.py benchmark=$$b benchmark.map=$$m agents=3 "planners=[lmpp,rwpp,pso]" episodes=300 \
-			num_envs=$$([ $$m = 58x38 ] && echo 50 || echo 10) seed=0 out=results/metres/$${b}_$${m}_n3 || exit 1; done; done
+			num_envs=$$([ $$m = 58x38 ] && echo 50 || echo 10) seed=0 fit=adam out=results/metres/$${b}_$${m}_n3 || exit 1; done; done
 	for lake in ellipse40x30 L50x60; do for b in algae wqp; do for s in paper open; do \
 		$(PY) evaluate.py benchmark=$$b benchmark.scenario=$$s benchmark.map=examples/lakes/$$lake.csv benchmark.cell_m=290 \
-			agents=3 "planners=[lmpp,pso]" episodes=100 num_envs=50 seed=0 out=results/metres/lakes/$${lake}_$${b}_$$s || exit 1; \
+			agents=3 "planners=[lmpp,pso]" episodes=100 num_envs=50 seed=0 fit=adam out=results/metres/lakes/$${lake}_$${b}_$$s || exit 1; \
 		done; done; done
 	$(PY) -m lgpmarl.studies.resolution --results results/metres
 

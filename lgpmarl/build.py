@@ -134,7 +134,8 @@ def kernel_config(gp: GPConfig | dict, lake: Lake) -> KernelConfig:
                           "gp.spacing_m and gp.offset_m to a fraction of the lake (the paper: 2030 and 870 m)")
     return KernelConfig(lengthscale=lake.cells(g.lengthscale_m),
                         lengthscale_bounds=(lake.cells(g.lengthscale_min_m), lake.cells(g.lengthscale_max_m)),
-                        noise=g.noise, grid=g.grid, steps=g.steps, lr=g.lr, backend=g.backend, fusion=g.fusion,
+                        noise=g.noise, grid=g.grid, optimizer=g.optimizer, steps=g.steps, lr=g.lr, backend=g.backend,
+                        fusion=g.fusion,
                         spacing=spacing, offset=offset)
 
 

@@ -94,6 +94,8 @@ def migrate(cfg: dict) -> dict:
         cfg["gp"] = {**cfg["gp"], "backend": "closed_form"}
     if isinstance(cfg.get("gp"), dict) and "fusion" not in cfg["gp"]:
         cfg["gp"] = {**cfg["gp"], "fusion": "paper"}
+    if isinstance(cfg.get("gp"), dict) and "optimizer" not in cfg["gp"]:
+        cfg["gp"] = {**cfg["gp"], "optimizer": "adam"}  # the only fit before "scoring" became the default
     if isinstance(cfg.get("benchmark"), dict) and "move_m" not in cfg["benchmark"]:
         cfg = in_metres(cfg)
     if isinstance(cfg.get("benchmark"), dict) and "field_cell_m" not in cfg["benchmark"]:

@@ -19,6 +19,7 @@ from lgpmarl.defaults import (
     BASELINES,
     BENCHMARKS,
     FUSIONS,
+    OPTIMIZERS,
     REFERENCE_CELL_M,
     REWARDS,
     SCENARIOS,
@@ -119,7 +120,8 @@ class GPConfig:
     offset_m: float = _KERNEL.offset * REFERENCE_CELL_M  # row and col of the first centroid (m from cell (0, 0))
     noise: float = _KERNEL.noise  # fixed observation noise variance
     grid: int = _KERNEL.grid  # log-spaced lengthscales tried at each fit (profile likelihood start)
-    steps: int = _KERNEL.steps  # Adam steps per fit after the grid start
+    optimizer: str = _KERNEL.optimizer  # scoring (default) | adam (the fit of the policies shipped before 2026-12-20) | lbfgs (the reference)
+    steps: int = _KERNEL.steps  # optimiser steps per fit after the grid start (lbfgs: at most, per GP)
     lr: float = _KERNEL.lr  # Adam learning rate (unconstrained parameters)
     backend: str = _KERNEL.backend  # "closed_form" (fast batched solver) or "gpytorch" (GPyTorch exact inference)
     fusion: str = _KERNEL.fusion  # "paper" (exp(-d) over every local GP) or "informed" (over those with a sample)
@@ -127,6 +129,9 @@ class GPConfig:
     def __post_init__(self) -> None:
         _check(self.backend in BACKENDS, "gp.backend", self.backend, _one_of(BACKENDS))
         _check(self.fusion in FUSIONS, "gp.fusion", self.fusion, _one_of(FUSIONS))
+        _check(self.optimizer in OPTIMIZERS, "gp.optimizer", self.optimizer, _one_of(OPTIMIZERS))
+        _check(self.backend != "gpytorch" or self.optimizer == "adam", "gp.optimizer", self.optimizer,
+               "adam with gp.backend=gpytorch (gp=gpytorch sets both)")
         _check(0 < self.lengthscale_min_m < self.lengthscale_max_m, "gp.lengthscale_min_m/max_m",
                (self.lengthscale_min_m, self.lengthscale_max_m), "0 < min < max")
         _check(self.lengthscale_min_m <= self.lengthscale_m <= self.lengthscale_max_m, "gp.lengthscale_m",
@@ -319,6 +324,7 @@ class EvalConfig:
     threads: int = 0  # CPU threads of this process (0: torch's default, one per core)
     out: str = "results/${benchmark.name}_n${agents}"  # output folder
     fusion: str | None = None  # the local GPs' fusion of the means for every planner (null: the first checkpoint's)
+    fit: str | None = None  # the local GPs' fit (gp.optimizer) for every planner (null: the first checkpoint's, else scoring)
     benchmark: BenchmarkConfig = field(default_factory=BenchmarkConfig)  # the same group as training's
     reward: RewardConfig = field(default_factory=RewardConfig)  # reward in the rollouts (not in the metrics)
 
@@ -333,6 +339,7 @@ class EvalConfig:
         _check_threads(self.threads)
         _check_device(self.device)
         _check(self.fusion is None or self.fusion in FUSIONS, "fusion", self.fusion, "null or " + _one_of(FUSIONS))
+        _check(self.fit is None or self.fit in OPTIMIZERS, "fit", self.fit, "null or " + _one_of(OPTIMIZERS))
         _check("dqn" not in self.planners or bool(self.checkpoint), "checkpoint", self.checkpoint,
                "a run directory or checkpoint file when planners include dqn")
 

@@ -31,6 +31,12 @@ BACKENDS = ("closed_form", "gpytorch")
 #: empty one contributing its prior mean 0; ``informed``, the same weights renormalised over the GPs
 #: that hold a sample (0 where none does). The sigma map is the paper's in both.
 FUSIONS = ("paper", "informed")
+#: How the hyper-parameters are fitted (``gp.exact.fit``): ``scoring`` (the default), a grid start
+#: judged by the exact likelihood, then ``steps`` Fisher-scoring steps with a line search per GP;
+#: ``adam``, a grid start by profile likelihood, then ``steps`` Adam steps (the fit of the policies
+#: shipped before 2026-12-20, which their checkpoints record); ``lbfgs``, each GP to convergence with
+#: SciPy's L-BFGS-B, as scikit-learn does (the reference fit).
+OPTIMIZERS = ("scoring", "adam", "lbfgs")
 
 
 @dataclass(frozen=True)
@@ -46,7 +52,7 @@ class KernelConfig:
     lr: float = 0.25  # Adam learning rate of the hyper-parameter fit (raw, unconstrained space)
     steps: int = 1  # Adam steps per update, after the grid start
     grid: int = 5  # log-spaced lengthscales tried before the Adam steps (0: gradient steps only)
-    optimizer: str = "adam"  # "adam": a few steps per update; "lbfgs": to convergence (the reference fit)
+    optimizer: str = "scoring"  # see OPTIMIZERS
     warm_start: bool = True  # start each fit from the last hyper-parameters (else from the initial ones)
     backend: str = "closed_form"  # "closed_form" (gp.exact) or "gpytorch" (BatchExactGP): see BACKENDS
     fusion: str = "paper"  # how the local GPs' means are fused: see FUSIONS (the global GP has none)
@@ -70,5 +76,7 @@ class KernelConfig:
             raise ValueError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
         if self.spacing < 1 or self.offset < 0:
             raise ValueError(f"spacing must be >= 1 and offset >= 0 cells, got {self.spacing}, {self.offset}")
-        if self.optimizer not in ("adam", "lbfgs"):
-            raise ValueError(f"optimizer must be 'adam' or 'lbfgs', got {self.optimizer!r}")
+        if self.optimizer not in OPTIMIZERS:
+            raise ValueError(f"optimizer must be one of {OPTIMIZERS}, got {self.optimizer!r}")
+        if self.backend == "gpytorch" and self.optimizer != "adam":
+            raise ValueError(f"the gpytorch backend fits with Adam only: optimizer 'adam', got {self.optimizer!r}")

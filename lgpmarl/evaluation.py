@@ -396,6 +396,8 @@ def evaluate(cfg) -> dict:
     kernel = kernels[0] if kernels else None
     if cfg.fusion is not None:
         kernel = dataclasses.replace(kernel or build.kernel_config(GPConfig(), lake), fusion=cfg.fusion)
+    if cfg.fit is not None:
+        kernel = dataclasses.replace(kernel or build.kernel_config(GPConfig(), lake), optimizer=cfg.fit)
     trail = max([s["config"]["observation"]["trail"] for s in states.values()], default=0)
 
     batch = eval_batch(cfg.num_envs, cfg.episodes, lake.n_water)

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from runs import ROOT
 
 from lgpmarl import build, checkpoint
 from lgpmarl.config import BenchmarkConfig, ConfigError, GPConfig, TrainConfig
@@ -62,19 +63,24 @@ def test_range_errors_name_the_key():
             BenchmarkConfig(**{key: value})
     with pytest.raises(ConfigError, match="gp.lengthscale_m"):
         GPConfig(lengthscale_m=5000.0)
+    with pytest.raises(ConfigError, match="gp.optimizer"):
+        GPConfig(optimizer="newton")
+    with pytest.raises(ConfigError, match="gp.optimizer"):  # GPyTorch's backend fits with Adam only
+        GPConfig(backend="gpytorch")
     with pytest.raises(ConfigError, match="'seed' = -5"):
         TrainConfig(seed=-5)
 
 
 def test_checkpoints_from_before_metres_read_as_todays_defaults():
-    """A 58x38 config in pixels (max_steps 50, lengthscales 10 / 0.5 / 10) migrates to today's defaults exactly."""
+    """A 58x38 config in pixels (max_steps 50, lengthscales 10 / 0.5 / 10) migrates to today's defaults exactly,
+    but for its fit: a config without gp.optimizer was fitted with Adam, and keeps it."""
     old = {"benchmark": {"name": "algae", "scenario": "paper", "map": "58x38", "zones": None, "max_steps": 50,
                          "cell_m": None, "origin": None},
            "gp": {"lengthscale": 10.0, "lengthscale_min": 0.5, "lengthscale_max": 10.0, "noise": 1e-5, "grid": 5,
                   "steps": 1, "lr": 0.25, "backend": "closed_form", "fusion": "paper"}}
     new = checkpoint.migrate(old)
     assert build.benchmark_config(new["benchmark"]) == BenchmarkConfig()
-    assert GPConfig(**new["gp"]) == GPConfig()
+    assert GPConfig(**new["gp"]) == GPConfig(optimizer="adam")
     short = checkpoint.migrate({**old, "benchmark": {**old["benchmark"], "max_steps": 10}})
     assert build.mission_steps(short["benchmark"]) == 10
     # A map of its own without a cell size had the paper's pixels.
@@ -130,3 +136,11 @@ def test_a_small_lake_draws_its_blooms_on_a_smaller_pixel(tmp_path):
         make_fields("algae", pond, 2, 0)
     f = make_fields("algae", pond, 2, 0, pixel_m=20.0)
     assert f.shape == (2, 30, 30) and f.max() > 0
+
+
+def test_shipped_policies_keep_the_fit_they_were_trained_with():
+    """A checkpoint from before gp.optimizer flies with its Adam fit, not today's default."""
+    state = checkpoint.load(ROOT / "policies" / "wqp_paper_n1_mu_s0.pt", map_location="cpu")
+    lake = build.mission_grid(build.benchmark_config(state["config"]["benchmark"]))
+    assert build.kernel_config(state["config"]["gp"], lake).optimizer == "adam"
+    assert GPConfig().optimizer == "scoring"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import gpytorch
 import pytest
 import torch
@@ -135,7 +137,7 @@ def test_fit_matches_gpytorch_adam():
     """Adam on the closed-form NLL takes the same steps as Adam on GPyTorch's -mll per GP."""
     steps, lr = 8, 0.1
     p = Ragged(COUNTS, seed=1)
-    kernel = KernelConfig(lengthscale=3.0, grid=0, steps=steps, lr=lr, noise=p.noise_value)
+    kernel = KernelConfig(lengthscale=3.0, grid=0, steps=steps, lr=lr, noise=p.noise_value, optimizer="adam")
     h = Hypers(len(COUNTS), kernel, torch.device("cpu"), F64)
     g = torch.Generator().manual_seed(3)
     start = h.raw + 0.3 * torch.randn(h.raw.shape, generator=g, dtype=F64)
@@ -162,7 +164,7 @@ def test_batch_exact_gp_matches_closed_form():
     """The GPyTorch reference model (BatchExactGP) fits and predicts like exact.fit/predict."""
     steps, lr = 5, 0.1
     p = Ragged(COUNTS, seed=2)
-    kernel = KernelConfig(lengthscale=3.0, grid=0, steps=steps, lr=lr, noise=p.noise_value)
+    kernel = KernelConfig(lengthscale=3.0, grid=0, steps=steps, lr=lr, noise=p.noise_value, optimizer="adam")
     h = Hypers(len(COUNTS), kernel, torch.device("cpu"), F64)
     model = BatchExactGP(p.x, p.y, p.noise, kernel).double()
     model.set_data(p.y, p.valid)
@@ -659,7 +661,7 @@ def test_informed_fusion_is_more_accurate_on_smooth_fields(lake):
 def test_gpytorch_backend_gives_the_closed_form_maps(lake):
     """gp.backend=gpytorch fits and predicts with GPyTorch's exact inference: the same maps."""
     fields = make_fields("algae", lake, 3, seed=0)
-    models = bounce_models(lake, fields, {b: KernelConfig(backend=b) for b in ("closed_form", "gpytorch")}, 3, 15, 1)
+    models = bounce_models(lake, fields, {b: KernelConfig(backend=b, optimizer="adam") for b in ("closed_form", "gpytorch")}, 3, 15, 1)
     fast, ref = models["closed_form"], models["gpytorch"]
     torch.testing.assert_close(ref.mu, fast.mu, atol=1e-3, rtol=0)
     torch.testing.assert_close(ref.sigma, fast.sigma, atol=1e-3, rtol=0)
@@ -667,3 +669,88 @@ def test_gpytorch_backend_gives_the_closed_form_maps(lake):
     assert fast.mu.abs().max() > 0.1  # not trivial: the model learned something
     with pytest.raises(ValueError, match="backend must be one of"):
         KernelConfig(backend="sklearn")
+
+
+# --------------------------------------------------------------------------------------------
+# (e) The fits to convergence: Fisher scoring per GP, and the per-GP L-BFGS reference.
+# --------------------------------------------------------------------------------------------
+
+#: 14 samples of an algae bloom around one local GP (cells, values): the case where the profile
+#: likelihood of the grid start chose lengthscale 9.9 and output scale 31 (exact NLL 553) over
+#: the optimum near lengthscale 1.4 and output scale 0.14 (exact NLL ~ -10).
+BLOOM_X = [[16, 17], [16, 16], [18, 18], [16, 15], [18, 19], [14, 17], [20, 17], [18, 14], [20, 16], [20, 18],
+           [14, 15], [20, 19], [16, 13], [20, 20]]
+BLOOM_Y = [0.5626, 0.4483, 0.6926, 0.2599, 0.6857, 0.7483, 0.2877, 0.1148, 0.1454, 0.5188, 0.3682, 0.4057,
+           0.0107, 0.4002]
+
+
+def bloom(kernel: KernelConfig):
+    x = torch.tensor([BLOOM_X], dtype=F64)
+    y = torch.tensor([BLOOM_Y], dtype=F64)
+    valid = torch.ones_like(y, dtype=torch.bool)
+    h = hypers_at(kernel, torch.tensor([1.68], dtype=F64), torch.tensor([0.126], dtype=F64))
+    return h, exact.sq_dist(x, x), y, exact.padded_noise(valid, kernel.noise, F64), valid.sum(1)
+
+
+def exact_nll(h, raw, d2, y, noise):
+    return exact._nll(raw, d2, y, noise, exact.real_slots(noise), h)
+
+
+def test_the_scoring_grid_start_judges_candidates_by_their_exact_likelihood():
+    """The profile NLL sends the bloom GP to the long-lengthscale basin; the exact NLL does not."""
+    scoring = KernelConfig(optimizer="scoring")
+    h, d2, y, noise, n = bloom(scoring)
+    start = exact_nll(h, h.raw, d2, y, noise)
+    picked = exact.grid_start(h.raw, d2, y, noise, n, h)
+    assert exact_nll(h, picked, d2, y, noise) <= start
+    assert h.constrained(picked)[0].item() < 3
+    adam = KernelConfig(optimizer="adam")  # the shipped policies' fit keeps its profile criterion
+    h_adam, *_ = bloom(adam)
+    assert h_adam.constrained(exact.grid_start(h_adam.raw, d2, y, noise, n, h_adam))[0].item() > 9
+
+
+def test_scoring_gradient_and_fisher():
+    """_nll_terms: the NLL equals the unpadded one, its raw-space gradient autograd's; the Fisher
+    information is PSD."""
+    p = Ragged(COUNTS, noise=1e-3, seed=4)
+    kernel = KernelConfig(noise=1e-3, optimizer="scoring")
+    ls, os_ = torch.linspace(1.0, 2.5, len(COUNTS), dtype=F64), torch.linspace(0.5, 1.5, len(COUNTS), dtype=F64)
+    h = hypers_at(kernel, ls, os_)
+    nll, grad, fisher, ok = exact._nll_terms(h.raw, p.d2, p.y, p.noise, exact.real_slots(p.noise), h)
+    raw = h.raw.clone().requires_grad_(True)
+    (grad_ref,) = torch.autograd.grad(exact_nll(h, raw, p.d2, p.y, p.noise).sum(), raw)
+    alone = []
+    for g, (x, y) in enumerate(p.real):  # each GP on its real samples only, in SciPy's per-GP form
+        value, _ = exact._nll_and_grad(torch.stack((ls[g], os_[g])).log().numpy(), exact.sq_dist(x, x).numpy(),
+                                       y.numpy(), torch.full_like(y, 1e-3).numpy())
+        alone.append(value - 0.5 * len(y) * math.log(2 * math.pi))
+    assert ok.all()
+    torch.testing.assert_close(nll, torch.tensor(alone, dtype=F64), rtol=1e-7, atol=1e-9)  # raw round trip
+    torch.testing.assert_close(grad, grad_ref, rtol=1e-6, atol=1e-9)
+    assert (torch.linalg.eigvalsh(fisher) > -1e-10).all()
+
+
+def test_scoring_descends_every_gp_to_the_reference_optimum():
+    """Each GP's NLL never rises along the scoring steps, and ends at the per-GP L-BFGS optimum."""
+    p = Ragged(COUNTS, noise=1e-3, seed=8)
+    kernel = KernelConfig(noise=1e-3, optimizer="scoring", grid=0)
+    h = hypers_at(kernel, torch.full((len(COUNTS),), 3.0, dtype=F64), torch.full((len(COUNTS),), 1.0, dtype=F64))
+    raw, last = h.raw.clone(), exact_nll(h, h.raw, p.d2, p.y, p.noise)
+    for _ in range(30):
+        raw = exact.scoring(raw, p.d2, p.y, p.noise, h, 1)
+        now = exact_nll(h, raw, p.d2, p.y, p.noise)
+        assert (now <= last + 1e-9).all()
+        last = now
+    ref = exact.lbfgs_each(h.raw, p.d2, p.y, p.noise, h, 200)
+    assert (last <= exact_nll(h, ref, p.d2, p.y, p.noise) + 1e-3).all()
+
+
+def test_lbfgs_each_fits_each_gp_as_if_alone():
+    """The reference fit of a GP does not depend on the GPs beside it (its own line search and stop)."""
+    p = Ragged(COUNTS, noise=1e-3, seed=9)
+    kernel = KernelConfig(noise=1e-3, optimizer="lbfgs", grid=0)
+    h = hypers_at(kernel, torch.full((len(COUNTS),), 5.0, dtype=F64), torch.full((len(COUNTS),), 1.0, dtype=F64))
+    together = exact.lbfgs_each(h.raw, p.d2, p.y, p.noise, h, 100)
+    for g in range(len(COUNTS)):
+        alone = exact.lbfgs_each(h.raw[g:g + 1], p.d2[g:g + 1], p.y[g:g + 1], p.noise[g:g + 1], h, 100)
+        torch.testing.assert_close(together[g:g + 1], alone)

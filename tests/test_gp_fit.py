@@ -26,7 +26,7 @@ def test_the_authors_fit_gives_scikit_learns_maps():
     """Every touched GP refitted from lengthscale 5 with L-BFGS: scikit-learn's maps at every step."""
     out = gp_fit.sklearn_check(missions=1, steps=8, seed=3)
     for bench in ("wqp", "algae"):
-        assert out[bench]["max_step_mean_abs_dmu"] < 4e-4
+        assert out[bench]["max_step_mean_abs_dmu"] < 1e-8  # the same optimiser, start and parametrisation
 
 
 def test_the_study_writes_every_cell_with_its_test_against_the_authors(tmp_path, monkeypatch):

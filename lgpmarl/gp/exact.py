@@ -10,6 +10,9 @@ checks both agree.
 
 from __future__ import annotations
 
+import numpy as np
+import scipy.linalg
+import scipy.optimize
 import torch
 from gpytorch.constraints import Interval
 
@@ -123,14 +126,19 @@ def fit(
     hypers: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, n_obs: torch.Tensor,
     h: Hypers, steps: int, lr: float,
 ) -> torch.Tensor:
-    """Adam on the raw hyper-parameters (G, 2) of G GPs; returns the new raw values.
+    """Fit the raw hyper-parameters (G, 2) of G GPs; returns the new raw values.
 
-    The loss of each GP is its NLL divided by its number of real samples, as GPyTorch's
-    ExactMarginalLogLikelihood does, so both take the same Adam steps.
+    ``h.kernel.optimizer``: "adam", ``steps`` Adam steps on all GPs at once, the loss of each GP its
+    NLL divided by its number of real samples, as GPyTorch's ExactMarginalLogLikelihood does (so
+    both take the same steps); "lbfgs", each GP to convergence on its own (``lbfgs_each``).
     """
     raw = hypers.detach().clone()
     if h.kernel.grid > 0:
         raw = grid_start(raw, d2, y, noise, n_obs, h)
+    if h.kernel.optimizer == "lbfgs":  # the reference fit: each GP alone to convergence, as scikit-learn fits them
+        return lbfgs_each(raw, d2, y, noise, h, steps)
+    if h.kernel.optimizer == "scoring":
+        return scoring(raw, d2, y, noise, h, steps)
     raw.requires_grad_(True)
     eye_noise = torch.diag_embed(noise)
     real = real_slots(noise)
@@ -143,18 +151,145 @@ def fit(
         loss.backward()
         return loss
 
-    if h.kernel.optimizer == "lbfgs":  # the reference fit: to convergence, like scikit-learn's
-        opt = torch.optim.LBFGS([raw], lr=1.0, max_iter=max(steps, 1), tolerance_grad=1e-6,
-                                tolerance_change=1e-9, line_search_fn="strong_wolfe")
-        opt.step(closure)
-    else:
-        opt = torch.optim.Adam([raw], lr=lr)
-        for _ in range(steps):
-            closure()
-            opt.step()
+    opt = torch.optim.Adam([raw], lr=lr)
+    for _ in range(steps):
+        closure()
+        opt.step()
     out = raw.detach()
     finite = torch.isfinite(out).all(-1, keepdim=True)
     return torch.where(finite, out, hypers)
+
+
+ARMIJO = 1e-4  # sufficient decrease of a scoring step, as a fraction of the predicted one
+HALVINGS = 6  # step halvings a GP may take before it keeps its current value
+
+
+def _nll_terms(raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, real: torch.Tensor,
+               h: Hypers) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """NLL (G,), its gradient (G, 2) and Fisher information (G, 2, 2), w.r.t. the raw hyper-parameters.
+
+    With log-parameters t = (log l, log s): dK/dt_l = K_f d2 / l^2, dK/dt_s = K_f (K_f the noise-free
+    kernel); dNLL/dt_i = tr((K^-1 - alpha alpha^T) dK_i) / 2, F_ij = tr(K^-1 dK_i K^-1 dK_j) / 2 (the
+    expected Hessian: positive semi-definite at any point). Chained to the raw values through the
+    constraints' derivatives. A GP whose Cholesky fails has an infinite NLL.
+    """
+    ls, os_ = h.constrained(raw)
+    k_f = decoupled(rbf(d2, ls, os_), real)
+    chol, ok = safe_cholesky(k_f + torch.diag_embed(noise), os_)
+    alpha = torch.cholesky_solve(y[..., None], chol)[..., 0]
+    nll = 0.5 * (y * alpha).sum(-1) + torch.where(real, chol.diagonal(dim1=-2, dim2=-1).log(), 0.0).sum(-1)
+    kinv = torch.cholesky_inverse(chol)
+    dk = torch.stack((k_f * d2 / ls[:, None, None] ** 2, k_f), 1)  # (G, 2, n, n)
+    inner = kinv - alpha[:, :, None] * alpha[:, None, :]
+    grad = 0.5 * (inner[:, None] * dk).sum((-2, -1))
+    a = kinv[:, None] @ dk  # (G, 2, n, n)
+    fisher = 0.5 * (a[:, :, None] * a[:, None].mT).sum((-2, -1))
+    with torch.enable_grad():  # d log(theta) / d raw, elementwise
+        r = raw.detach().requires_grad_(True)
+        log_theta = torch.stack(h.constrained(r), -1).log()
+        (jac,) = torch.autograd.grad(log_theta.sum(), r)
+    grad = grad * jac
+    fisher = fisher * jac[:, :, None] * jac[:, None, :]
+    return torch.where(ok, nll, torch.inf), grad, fisher, ok
+
+
+def _exact_nll(k: torch.Tensor, y: torch.Tensor, real: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    """NLL (G,) without the constant from the kernel matrices with noise; infinite where K does not factorise."""
+    chol, ok = safe_cholesky(k, scale)
+    alpha = torch.cholesky_solve(y[..., None], chol)[..., 0]
+    nll = 0.5 * (y * alpha).sum(-1) + torch.where(real, chol.diagonal(dim1=-2, dim2=-1).log(), 0.0).sum(-1)
+    return torch.where(ok, nll, torch.inf)
+
+
+def _nll(raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, real: torch.Tensor,
+         h: Hypers) -> torch.Tensor:
+    ls, os_ = h.constrained(raw)
+    return _exact_nll(decoupled(rbf(d2, ls, os_), real) + torch.diag_embed(noise), y, real, os_)
+
+
+@torch.no_grad()
+def scoring(raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, h: Hypers,
+            steps: int) -> torch.Tensor:
+    """``steps`` Fisher-scoring steps on every GP at once, each GP with its own line search.
+
+    A step solves (F + damping) delta = -grad per GP, then halves it until that GP's NLL falls by
+    at least ``ARMIJO`` of the predicted decrease (at most ``HALVINGS`` times; a GP that finds no
+    such step keeps its value). So every GP descends its own likelihood, as a per-GP L-BFGS would,
+    in batched algebra: a step costs about two batched Choleskys.
+    """
+    real = real_slots(noise)
+    eye = torch.eye(2, dtype=raw.dtype, device=raw.device)
+    for _ in range(steps):
+        nll, grad, fisher, ok = _nll_terms(raw, d2, y, noise, real, h)
+        damping = 1e-6 * fisher.diagonal(dim1=-2, dim2=-1).sum(-1).clamp_min(1e-12)
+        delta = -torch.linalg.solve(fisher + damping[:, None, None] * eye, grad[..., None])[..., 0]
+        delta = torch.where(torch.isfinite(delta) & ok[:, None], delta, 0.0).clamp(-5.0, 5.0)
+        slope = (grad * delta).sum(-1)  # < 0: F is positive definite
+        t = torch.ones_like(nll)
+        todo = slope < 0
+        for _ in range(HALVINGS):
+            if not todo.any():
+                break
+            idx = todo.nonzero()[:, 0]
+            trial = raw[idx] + t[idx, None] * delta[idx]
+            better = _nll(trial, d2[idx], y[idx], noise[idx], real[idx], h) <= nll[idx] + ARMIJO * t[idx] * slope[idx]
+            raw[idx[better]] = trial[better]
+            todo[idx[better]] = False
+            t[idx[~better]] *= 0.5
+    return raw
+
+
+def _nll_and_grad(log_theta: np.ndarray, d2: np.ndarray, y: np.ndarray, noise: np.ndarray):
+    """One GP's NLL and its gradient w.r.t. (log lengthscale, log output scale), as scikit-learn's."""
+    ls, os_ = np.exp(log_theta)
+    k_f = os_ * np.exp(d2 * (-0.5 / ls**2))
+    try:
+        chol = scipy.linalg.cholesky(k_f + np.diag(noise), lower=True)
+    except np.linalg.LinAlgError:  # scikit-learn's answer to a failed factorisation: -inf likelihood
+        return np.inf, np.zeros(2)
+    alpha = scipy.linalg.cho_solve((chol, True), y)
+    nll = 0.5 * y @ alpha + np.log(np.diag(chol)).sum() + 0.5 * len(y) * np.log(2 * np.pi)
+    inner = scipy.linalg.cho_solve((chol, True), np.eye(len(y))) - np.outer(alpha, alpha)
+    grad = 0.5 * np.array([(inner * k_f * d2 / ls**2).sum(), (inner * k_f).sum()])
+    return nll, grad
+
+
+def lbfgs_each(
+    raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, h: Hypers, steps: int
+) -> torch.Tensor:
+    """The reference fit: each GP's hyper-parameters to convergence alone, as scikit-learn fits them.
+
+    SciPy's L-BFGS-B on (log lengthscale, log output scale) within the kernel's bounds, from ``raw``,
+    on the GP's real samples only (the padding dropped), at most ``steps`` iterations. This is the
+    optimiser and parametrisation of scikit-learn's GaussianProcessRegressor, so with the authors'
+    kernel it reproduces their maps (``studies.gp_fit``). One L-BFGS over the summed losses of a
+    batch would share one line search and one stopping test among the GPs and leave the
+    ill-conditioned ones in other optima. It runs on the CPU, a GP at a time (~ms each): a benchmark
+    reference, not the training path. A GP whose fit fails keeps its start.
+    """
+    ls0, os0 = h.constrained(raw)
+    lo, hi = h.kernel.lengthscale_bounds
+    bounds = [(np.log(lo), np.log(hi)),
+              (np.log(h.kernel.outputscale_min), np.log(h.kernel.outputscale_max) if h.kernel.outputscale_max else None)]
+    real = real_slots(noise).cpu().numpy()
+    d2_, y_, noise_ = (t.detach().cpu().double().numpy() for t in (d2, y, noise))
+    start = torch.stack((ls0, os0), -1).detach().cpu().double().log().numpy()
+    fitted = start.copy()
+    for g in range(raw.shape[0]):
+        keep = real[g]
+        if not keep.any():
+            continue
+        args = (d2_[g][np.ix_(keep, keep)], y_[g][keep], noise_[g][keep])
+        res = scipy.optimize.minimize(_nll_and_grad, start[g], args=args, jac=True, method="L-BFGS-B",
+                                      bounds=bounds, options={"maxiter": max(steps, 1)})
+        if np.isfinite(res.fun):
+            fitted[g] = res.x
+    ls, os_ = torch.from_numpy(np.exp(fitted)).to(raw).unbind(-1)
+    # Strictly inside the bounds: GPyTorch's Interval maps a bound itself to an infinite raw value.
+    ls = ls.clamp(lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
+    os_ = os_.clamp(h.kernel.outputscale_min * (1 + 1e-9), (h.kernel.outputscale_max or torch.inf) * (1 - 1e-9))
+    out = torch.stack((h.ls_c.inverse_transform(ls), h.os_c.inverse_transform(os_)), -1)
+    return torch.where(torch.isfinite(out).all(-1, keepdim=True), out, raw)
 
 
 @torch.no_grad()
@@ -165,9 +300,11 @@ def grid_start(
 
     For a lengthscale l, the output scale that maximises the likelihood is close to
     s = y^T (R_l + N/s_prev)^-1 y / n (R the unit-scale RBF, N the fixed noise); a grid point
-    replaces the current lengthscale only when its profile NLL n/2 log s + 1/2 log|R_l + N/s_prev|
-    is lower by more than ``TIE_NLL``. One batched Cholesky of (grid+1) x G matrices: it moves a GP
-    across the whole bounded range in one update, where a few gradient steps from l=10 would not.
+    replaces the current lengthscale only when its NLL is lower by more than ``TIE_NLL``: the
+    exact NLL at (l, s) (two batched Choleskys of (grid+1) x G matrices), or with the ``adam``
+    optimiser the profile NLL n/2 log s + 1/2 log|R_l + N/s_prev| (one; the fit the shipped policies
+    were trained with). It moves a GP across the whole bounded range in one update, where a few
+    gradient steps from l=10 would not.
     A GP whose likelihood cannot tell lengthscales apart (one sample, or samples too far apart to
     correlate) keeps its current lengthscale instead of the grid's lower edge, and the padded
     slots do not enter the comparison, so the choice does not depend on how many GPs share the batch.
@@ -188,8 +325,16 @@ def grid_start(
     nobs = rep(n_obs).clamp_min(1).to(raw.dtype)
     scale = ((rep(y) * alpha).sum(-1) / nobs).clamp(h.kernel.outputscale_min * 1.01,
                                                     (h.kernel.outputscale_max or torch.inf) * 0.99)
-    logdet = torch.where(real, chol.diagonal(dim1=-2, dim2=-1).log(), 0.0).sum(-1)
-    nll = torch.where(ok, 0.5 * nobs * scale.log() + logdet, torch.inf).reshape(g, c)
+    if h.kernel.optimizer == "adam":  # the profile NLL, as the fits before "scoring" chose
+        logdet = torch.where(real, chol.diagonal(dim1=-2, dim2=-1).log(), 0.0).sum(-1)
+        nll = torch.where(ok, 0.5 * nobs * scale.log() + logdet, torch.inf).reshape(g, c)
+    else:
+        # The exact NLL at (l, s): the profile holds the noise at N/s_prev relative to the scale,
+        # which on the near-singular matrices of long lengthscales is far kinder than the fixed
+        # noise, and drew GPs into a long-lengthscale, high-scale basin (NLL hundreds of nats high).
+        unit = r - torch.diag_embed(rep(noise) / rep(os0)[:, None])
+        k = scale[:, None, None] * unit + torch.diag_embed(rep(noise))
+        nll = torch.where(ok, _exact_nll(k, rep(y), real, scale), torch.inf).reshape(g, c)
     best = nll.argmin(1)
     best = torch.where(nll[:, 0] - nll.min(1).values > TIE_NLL, best, 0)
     ls = torch.gather(cand, 1, best[:, None])[:, 0]

@@ -17,7 +17,7 @@ from lgpmarl.lake import Lake
 #: profile-likelihood grid (a grid over the bounds jumps to the degenerate maximum at the lengthscale
 #: bound: a huge output scale and a flat mean; the docs' performance page has the measurements).
 GLOBAL_KERNEL = KernelConfig(lengthscale=100.0, lengthscale_bounds=(0.5, 1e4), noise=1e-3, grid=0, steps=3,
-                             outputscale_max=1e5)
+                             outputscale_max=1e5, optimizer="adam")
 #: The same lengthscales in metres (29 km, bounds 145 m and 2 900 km).
 GLOBAL_LENGTHSCALE_M = (29_000.0, 145.0, 2_900_000.0)
 #: Test points x samples x missions per prediction chunk (float64: 32 MB a tensor).

@@ -137,7 +137,8 @@ def backends(missions: int = 16, steps: int = 50) -> dict:
     out = {}
     for backend in ("closed_form", "gpytorch"):
         t0 = time.perf_counter()
-        value = final_nsor(lake, fields, paths, dataclasses.replace(DEFAULT_KERNEL, backend=backend))
+        # Adam: the only optimiser of the gpytorch backend (the closed form's, for the same fit)
+        value = final_nsor(lake, fields, paths, dataclasses.replace(DEFAULT_KERNEL, backend=backend, optimizer="adam"))
         out[backend] = {"final_nsor": value, "ms_per_mission_step": 1e3 * (time.perf_counter() - t0) / (missions * steps)}
     out["speedup"] = out["gpytorch"]["ms_per_mission_step"] / out["closed_form"]["ms_per_mission_step"]
     return out
@@ -251,9 +252,18 @@ def main() -> None:
     p.add_argument("--gp-steps", type=int, default=100)
     p.add_argument("--skip-training", action="store_true")
     p.add_argument("--baseline", type=Path, help="another checkout: its training and memory rows too")
+    p.add_argument("--accuracy-only", action="store_true",
+                   help="rerun the accuracy rows alone into the existing --out (the timing rows kept as they are)")
     p.add_argument("--out", type=Path, default=ROOT / "bench" / "results.json")
     a = p.parse_args()
     torch.manual_seed(0)
+    if a.accuracy_only:
+        results = json.loads(a.out.read_text())
+        results["accuracy"] = accuracy()
+        results["accuracy_date"] = str(date.today())
+        a.out.write_text(json.dumps(results, indent=2, default=str))
+        print("accuracy (final nSoR on the same samples):", json.dumps(results["accuracy"], indent=1))
+        return
     results: dict = {"date": str(date.today()), "machine": {
         "cpu": platform.processor() or platform.machine(), "cores": psutil.cpu_count(),
         "torch_threads": torch.get_num_threads(), "torch": torch.__version__,

@@ -7,15 +7,16 @@ Every fit of ``--fits`` (``FITS``) models the same samples: 3 vehicles on non-re
 kinds (bouncing: straight lines, a new random heading when blocked; random: a uniformly drawn safe
 move every step), on the paper's map and fields, ``--missions`` missions per benchmark, path kind
 and seed. ``authors`` is the public implementation's fit in this code (every touched GP refitted
-from lengthscale 5 with L-BFGS, output scale in [1e-5, 1e5], noise 2e-5); ``--sklearn-missions``
-checks it against scikit-learn's GaussianProcessRegressor with the authors' exact kernel on the
-first missions of the tuning seed (mean |mu difference| over the water at every step).
+alone from lengthscale 5 with SciPy's L-BFGS-B, output scale in [1e-5, 1e5], noise 2e-5: the
+optimiser and parametrisation of scikit-learn); ``--sklearn-missions`` checks it against
+scikit-learn's GaussianProcessRegressor with the authors' exact kernel on the first missions of
+the tuning seed (mean |mu difference| over the water at every step).
 
 Per cell: each fit's mean final nSoR, its paired Wilcoxon test against ``authors`` (by mission),
 and the verdict "not worse" (mean lower, or p >= 0.05). The tuning seed is the one candidates were
 chosen on; the test seeds are not. The cost is env steps per second at B = 16 missions (local-GP
-update included), each fit beside the default in the same run. Writes ``results.json`` and
-``table.md``.
+update included), each fit beside the default in the same run (``cost``). Writes ``results.json``
+and ``table.md``.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import argparse
 import dataclasses
 import json
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -44,8 +46,11 @@ AUTHORS_KERNEL = dataclasses.replace(REFERENCE_KERNEL, lengthscale=5.0, outputsc
 FITS: dict[str, KernelConfig] = {
     "default": DEFAULT_KERNEL,
     "authors": AUTHORS_KERNEL,
-    # Candidates: the default schedule with the output scale bounded above (the fields lie in [0, 1]).
-    **{f"output scale <= {cap:g}": dataclasses.replace(DEFAULT_KERNEL, outputscale_max=cap) for cap in (1e5, 10.0, 2.0, 1.0)},
+    # The fit the shipped policies were trained with: the grid start by profile likelihood, one Adam step.
+    "adam (shipped policies)": dataclasses.replace(DEFAULT_KERNEL, optimizer="adam"),
+    # Candidates: more scoring steps; the output scale bounded above like the authors' (the fields lie in [0, 1]).
+    "scoring, 3 steps": dataclasses.replace(DEFAULT_KERNEL, steps=3),
+    "output scale <= 1e5": dataclasses.replace(DEFAULT_KERNEL, outputscale_max=1e5),
 }
 
 
@@ -69,6 +74,7 @@ class SklearnLocalGPs(LocalGPs):
     """The local GPs with each GP fitted and predicted by scikit-learn, one at a time (the authors' way)."""
 
     def update(self, gps: torch.Tensor) -> None:
+        from sklearn.exceptions import ConvergenceWarning
         from sklearn.gaussian_process import GaussianProcessRegressor
         from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
@@ -83,7 +89,9 @@ class SklearnLocalGPs(LocalGPs):
             kernel = ConstantKernel(k.outputscale, (k.outputscale_min, k.outputscale_max)) * RBF(
                 k.lengthscale, k.lengthscale_bounds) + WhiteKernel(k.noise / 2, "fixed")
             model = GaussianProcessRegressor(kernel, alpha=k.noise / 2, normalize_y=False)
-            model.fit(water[cells.numpy()], self.values[mission, cells].numpy())
+            with warnings.catch_warnings():  # a hyper-parameter at its bound is the authors' fit too
+                warnings.simplefilter("ignore", ConvergenceWarning)
+                model.fit(water[cells.numpy()], self.values[mission, cells].numpy())
             mean, std = model.predict(water[self.test_cells[gp].numpy()], return_std=True)
             # scikit-learn's std includes the WhiteKernel's noise: the local GPs' is of the field.
             var = np.maximum(std ** 2 - k.noise / 2, 1e-12)
@@ -95,6 +103,16 @@ def env_steps_per_second(kernel: KernelConfig, batch: int = 16, steps: int = 50)
     from lgpmarl.studies.bench import env_steps_per_second as rate
 
     return rate(batch, torch.device("cpu"), steps, kernel)
+
+
+def cost(fits: dict[str, KernelConfig], rounds: int) -> dict[str, float]:
+    """Median env steps/s of each fit over ``rounds`` rounds, the fits alternated within each round
+    (so a slow spell of a shared machine falls on all of them alike)."""
+    rates: dict[str, list[float]] = {name: [] for name in fits}
+    for _ in range(rounds):
+        for name, kernel in fits.items():
+            rates[name].append(env_steps_per_second(kernel))
+    return {name: float(np.median(r)) for name, r in rates.items()}
 
 
 def compare(missions: int, steps: int, seeds: list[int], fits: dict[str, KernelConfig]) -> dict:
@@ -152,7 +170,7 @@ def table(results: dict, tune: int) -> str:
             row.append(f"{c['nsor']:.4f}{mark}")
         lines.append(f"| {label} | " + " | ".join(row) + " |")
     cost = results["env_steps_per_s"]
-    lines += ["", "| fit | env steps/s (B = 16) | cost vs default |", "|---|---:|---:|"]
+    lines += ["", "| fit | env steps/s (B = 16, median) | cost vs default |", "|---|---:|---:|"]
     for name, rate in cost.items():
         lines.append(f"| {name} | {rate:.0f} | {cost['default'] / rate:.2f}x |")
     if results.get("sklearn"):
@@ -170,6 +188,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--test-seeds", type=int, nargs="*", default=[1], help="missions no candidate was chosen on")
     p.add_argument("--fits", nargs="+", default=list(FITS), choices=list(FITS))
     p.add_argument("--sklearn-missions", type=int, default=0, help="check 'authors' against scikit-learn (0: skip)")
+    p.add_argument("--cost-rounds", type=int, default=3, help="rounds of the cost rows (their median)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", type=Path, default=Path("bench/gp_fit"))
     a = p.parse_args(argv)
@@ -178,7 +197,7 @@ def main(argv: list[str] | None = None) -> dict:
     results: dict = {"missions": a.missions, "steps": a.steps, "tune_seed": a.tune_seed, "test_seeds": a.test_seeds,
                      "fits": {name: dataclasses.asdict(k) for name, k in fits.items()}}
     results["cells"] = compare(a.missions, a.steps, [a.tune_seed, *a.test_seeds], fits)
-    results["env_steps_per_s"] = {name: env_steps_per_second(k) for name, k in fits.items() if name != "authors"}
+    results["env_steps_per_s"] = cost({name: k for name, k in fits.items() if name != "authors"}, a.cost_rounds)
     if a.sklearn_missions:
         results["sklearn"] = sklearn_check(a.sklearn_missions, a.steps, a.tune_seed)
     a.out.mkdir(parents=True, exist_ok=True)

@@ -27,6 +27,7 @@ cells and must first reach the field, so it takes fewer distinct samples than th
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -34,17 +35,20 @@ import torch
 
 from lgpmarl import build
 from lgpmarl.config import BenchmarkConfig
-from lgpmarl.defaults import REFERENCE_CELL_M
+from lgpmarl.defaults import OPTIMIZERS, REFERENCE_CELL_M
 from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED
 from lgpmarl.fields import make_fields
 from lgpmarl.gp import GlobalGP, LocalGPs
+from lgpmarl.gp.local import lake_kernel
 from lgpmarl.lake import Lake
 from lgpmarl.metrics import nsor
 
 SUPPORT = 0.05  # field value above which a cell counts as part of the field's support
 RIM_M = 2 * REFERENCE_CELL_M  # metres around the support also sampled by ``truth`` (a vehicle's step)
 PLACEMENTS = ("lake", "truth")
-MODELS = {"local": LocalGPs, "global": GlobalGP}
+MODELS = ("local", "global")
+#: The local GPs' fit of the shipped policies, and so of the grid's tables the oracle stands beside.
+SHIPPED_FIT = "adam"
 
 
 def held_out_fields(bench: BenchmarkConfig, lake: Lake, episodes: int, seed: int) -> torch.Tensor:
@@ -83,19 +87,26 @@ def farthest_point_cells(lake: Lake, candidates: torch.Tensor, count: int) -> to
     return torch.stack(picks, 1)
 
 
-def placed_nsor(model_cls, lake: Lake, fields: torch.Tensor, cells: torch.Tensor, agents: int,
-                batch: int = 50) -> torch.Tensor:
-    """(B,) final nSoR of ``model_cls`` fed the water cells ``cells`` (B, S) in rounds of ``agents``."""
+def make_model(name: str, lake: Lake, batch: int, fit: str):
+    """The ``local`` GPs with the fit ``fit`` (``gp.optimizer``), or the ``global`` GP (its own fit)."""
+    if name == "global":
+        return GlobalGP(lake, batch)
+    return LocalGPs(lake, batch, dataclasses.replace(lake_kernel(lake), optimizer=fit))
+
+
+def placed_nsor(model: str, lake: Lake, fields: torch.Tensor, cells: torch.Tensor, agents: int,
+                batch: int = 50, fit: str = SHIPPED_FIT) -> torch.Tensor:
+    """(B,) final nSoR of ``model`` (see MODELS) fed the water cells ``cells`` (B, S) in rounds of ``agents``."""
     out = []
     for start in range(0, fields.shape[0], batch):
         f, c = fields[start:start + batch], cells[start:start + batch]
-        model = model_cls(lake, f.shape[0])
+        model_ = make_model(model, lake, f.shape[0], fit)
         rc = lake.water[c]  # (b, S, 2)
         values = f[torch.arange(f.shape[0])[:, None], rc[..., 0], rc[..., 1]]
         for k in range(0, c.shape[1], agents):
-            model.observe(rc[:, k:k + agents], values[:, k:k + agents])
+            model_.observe(rc[:, k:k + agents], values[:, k:k + agents])
         truth = f[:, lake.nav]
-        out.append(nsor(truth, model.mu))
+        out.append(nsor(truth, model_.mu))
     return torch.cat(out)
 
 
@@ -115,7 +126,7 @@ def grid_reference(grid: dict, cell: str) -> dict:
 
 
 def run(benchmark: str, scenario: str, agents: list[int], episodes: int, seed: int, max_steps: int | None,
-        grid: dict, map_name: str = "58x38") -> dict:
+        grid: dict, map_name: str = "58x38", fit: str = SHIPPED_FIT) -> dict:
     bench = BenchmarkConfig(name=benchmark, scenario=scenario, map=map_name, max_steps=max_steps)
     lake = build.mission_grid(bench)
     max_steps = build.mission_steps(bench)
@@ -130,8 +141,8 @@ def run(benchmark: str, scenario: str, agents: list[int], episodes: int, seed: i
         row = {"samples": count, "map": map_name, "water_cells": lake.n_water}
         for place in PLACEMENTS:
             cells = farthest_point_cells(lake, candidates[place], count)
-            for name, cls in MODELS.items():
-                e = placed_nsor(cls, lake, fields, cells, n)
+            for name in MODELS:
+                e = placed_nsor(name, lake, fields, cells, n, fit=fit)
                 row[f"{place}/{name}"] = {"mean": e.mean().item(), "std": e.std().item()}
                 print(f"{benchmark} N={n} {place:5s} {name:6s}: nSoR {e.mean():.3f} +- {e.std():.3f}", flush=True)
         row.update(grid_reference(grid, f"{benchmark}_n{n}"))
@@ -167,6 +178,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--max-steps", type=int, default=None, help="steps per mission (default: the map's budget)")
     ap.add_argument("--map", default="58x38", help="a shipped map: its grid, budget and held-out missions")
     ap.add_argument("--grid", type=Path, default=Path("results/grid"), help="a grid folder to read D-DQL's numbers from")
+    ap.add_argument("--fit", default=SHIPPED_FIT, choices=OPTIMIZERS,
+                    help="the local GPs' fit (gp.optimizer; default: the shipped policies', as in the grid)")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--out", type=Path, default=Path("results/oracle"))
     args = ap.parse_args(argv)
@@ -178,7 +191,8 @@ def main(argv: list[str] | None = None) -> dict:
     grid = json.loads(summary.read_text()) if summary.is_file() else {}
     results = {}
     for b in args.benchmark:
-        results.update(run(b, args.scenario, args.agents, args.episodes, args.seed, args.max_steps, grid, args.map))
+        results.update(run(b, args.scenario, args.agents, args.episodes, args.seed, args.max_steps, grid, args.map,
+                           args.fit))
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "summary.json").write_text(json.dumps(results, indent=1))
     table = markdown(results, args.episodes, args.seed, args.scenario)

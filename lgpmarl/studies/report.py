@@ -182,10 +182,22 @@ def bench_table(path: str = "bench/results.json") -> str:
     return "\n".join(head + [f"| {a} | {b} | {c} |" for a, b, c in rows]) + "\n"
 
 
+def accuracy_table(path: str = "bench/results.json") -> str:
+    """``bench.accuracy``: each fit's final nSoR per benchmark / scenario / path kind, and the default against the best."""
+    rows = _json(path)["accuracy"]
+    fits = [k for k in next(iter(rows.values())) if k != "default_vs_best"]
+    lines = ["| benchmark / scenario / paths | " + " | ".join(fits) + " | default vs best |",
+             "|---|" + "---|" * (len(fits) + 1)]
+    for key, row in rows.items():
+        lines.append(f"| {key.replace('/', ' / ')} | " + " | ".join(f"{row[f]:.3f}" for f in fits)
+                     + f" | {100 * row['default_vs_best']:+.1f} % |")
+    return "\n".join(lines) + "\n"
+
+
 RENDERERS: dict[str, Callable[..., str]] = {
     "headline": headline, "grid": grid_table, "oracle": oracle_table, "resolution": resolution_table,
     "swap": swap_table, "uncertainty": uncertainty_table, "lakes": lakes_table, "tables": tables,
-    "bench": bench_table, "spread": spread_table, "transfer": transfer_table,
+    "bench": bench_table, "spread": spread_table, "transfer": transfer_table, "accuracy": accuracy_table,
 }
 
 
