@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import gpytorch
+import numpy as np
 import pytest
 import torch
 from gpytorch.constraints import GreaterThan, Interval
@@ -754,3 +755,17 @@ def test_lbfgs_each_fits_each_gp_as_if_alone():
     for g in range(len(COUNTS)):
         alone = exact.lbfgs_each(h.raw[g:g + 1], p.d2[g:g + 1], p.y[g:g + 1], p.noise[g:g + 1], h, 100)
         torch.testing.assert_close(together[g:g + 1], alone)
+
+
+def test_lbfgs_each_survives_gps_that_do_not_factorise_or_run_off():
+    """A non-PSD GP keeps its start; a trial step to an infinite output scale is refused, not raised."""
+    p = Ragged((4, 6, 5), seed=7)
+    kernel = KernelConfig(noise=p.noise_value, optimizer="lbfgs", grid=0)  # output scale unbounded above
+    h = Hypers(3, kernel, torch.device("cpu"), F64)
+    noise = p.noise.clone()
+    noise[1, 0] = -10.0
+    out = exact.lbfgs_each(h.raw, p.d2, p.y, noise, h, 50)
+    assert torch.isfinite(out).all()
+    torch.testing.assert_close(out[1], h.raw[1])
+    value, grad = exact._nll_and_grad(np.array([0.0, 800.0]), p.d2[0].numpy(), p.y[0].numpy(), p.noise[0].numpy())
+    assert value == np.inf and (grad == 0).all()

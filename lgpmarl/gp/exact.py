@@ -241,8 +241,11 @@ def scoring(raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.T
 
 def _nll_and_grad(log_theta: np.ndarray, d2: np.ndarray, y: np.ndarray, noise: np.ndarray):
     """One GP's NLL and its gradient w.r.t. (log lengthscale, log output scale), as scikit-learn's."""
-    ls, os_ = np.exp(log_theta)
-    k_f = os_ * np.exp(d2 * (-0.5 / ls**2))
+    with np.errstate(over="ignore"):  # a trial step far out: an infinite kernel, refused below
+        ls, os_ = np.exp(log_theta)
+        k_f = os_ * np.exp(d2 * (-0.5 / ls**2))
+    if not np.isfinite(k_f).all():
+        return np.inf, np.zeros(2)
     try:
         chol = scipy.linalg.cholesky(k_f + np.diag(noise), lower=True)
     except np.linalg.LinAlgError:  # scikit-learn's answer to a failed factorisation: -inf likelihood

@@ -176,7 +176,7 @@ def table(results: dict, tune: int) -> str:
     if results.get("sklearn"):
         lines += ["", "| authors' fit vs scikit-learn | missions | mean abs dmu | worst step |", "|---|---:|---:|---:|"]
         for bench, s in results["sklearn"].items():
-            lines.append(f"| {bench} | {s['missions']} | {s['mean_abs_dmu']:.5f} | {s['max_step_mean_abs_dmu']:.5f} |")
+            lines.append(f"| {bench} | {s['missions']} | {s['mean_abs_dmu']:.1e} | {s['max_step_mean_abs_dmu']:.1e} |")
     return "\n".join(lines) + "\n"
 
 
