@@ -64,7 +64,7 @@ bench-lakes: install  ## large lakes: env cost and memory against water cells, t
 	$(PY) -m lgpmarl.studies.lakes --eval-missions 300
 
 compare-gp: install  ## local vs global GP (and kNN, tree) on the same samples, paper scenario -> bench/gp_compare_paper/
-	$(PY) -m lgpmarl.studies.gp_compare --out bench/gp_compare_paper
+	$(PY) -m lgpmarl.studies.gp_compare --fit adam --out bench/gp_compare_paper
 
 resolution: install  ## the baselines on the same lake at 290 m and 102.4 m cells, EG-PSO on other lakes -> results/metres/
 	for b in algae wqp; do for m in 58x38 150x121; do \

@@ -153,12 +153,14 @@ def test_every_shipped_policy_loads_and_flies(folder, name):
 
 
 def test_the_figures_fly_a_shipped_policy_on_its_saved_env():
-    """``figures.policy_missions``: the held-out missions of a policy, its paths on water, its online error."""
+    """``figures.policy_missions``: the held-out missions of a policy, its paths on water, its online error,
+    and the fit it was trained with (so the study replays its samples into the same local GPs)."""
     from lgpmarl.studies.figures import policy_missions
 
     name = "wqp_paper_n1_mu_s0"
     entry = SHIPPED[policies.POLICY_DIR, name]
-    fields, paths, lake, online = policy_missions(entry, policies.POLICY_DIR, missions=2, seed=0)
+    fields, paths, lake, online, fit = policy_missions(entry, policies.POLICY_DIR, missions=2, seed=0)
+    assert fit == "adam"
     steps = entry["max_steps"]
     assert fields.shape == (2, *lake.shape) and paths.shape == (steps + 1, 2, 1, 2)
     assert online.shape == (2, steps + 1) and (online[:, -1] < online[:, 0]).all()  # it learns the field

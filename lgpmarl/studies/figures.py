@@ -85,7 +85,8 @@ def reward_table(cells: dict[str, tuple[list[str], dict]], index: dict[str, dict
 
 @torch.no_grad()
 def policy_missions(entry: dict, folder: Path, missions: int, seed: int):
-    """(fields (M, H, W), paths (T+1, M, N, 2), lake, online nSoR (M, T+1)) of ``missions`` held-out missions of a policy."""
+    """(fields (M, H, W), paths (T+1, M, N, 2), lake, online nSoR (M, T+1), the local GPs' fit) of
+    ``missions`` held-out missions of a policy."""
     from lgpmarl.checkpoint import load
     from lgpmarl.dqn import policy_from_state
 
@@ -95,17 +96,17 @@ def policy_missions(entry: dict, folder: Path, missions: int, seed: int):
     m = run_missions(env, policy, TEST_SEED + SEED_STRIDE * seed)
     paths = with_start(m.td, ("agents", "position"))
     online = with_start(m.td, "nsor")[..., 0]
-    return m.fields, paths.transpose(0, 1).contiguous(), env.lake, online
+    return m.fields, paths.transpose(0, 1).contiguous(), env.lake, online, env.model.kernel.optimizer
 
 
 def local_vs_global(name: str, entry: dict, folder: Path, out: Path, missions: int, seed: int) -> dict:
     """The model comparison on a policy's own samples; checks the replayed local GPs against the env's online maps."""
     from lgpmarl.studies import gp_compare as compare
 
-    fields, paths, lake, online = policy_missions(entry, folder, missions, seed)
+    fields, paths, lake, online, fit = policy_missions(entry, folder, missions, seed)
     summary = compare.run(missions, entry["benchmark"], entry["agents"], paths.shape[0] - 1, seed, out,
                           models=("local GP", "global GP", "global GP (paper fit)"), scenario=entry["scenario"],
-                          fields=fields, paths=paths, lake=lake)
+                          fields=fields, paths=paths, lake=lake, fit=fit)
     summary["policy"] = name
     summary["online_final_nsor"] = float(online[:, -1].mean())
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -25,6 +25,7 @@ import torch  # noqa: E402
 from sklearn.neighbors import KNeighborsRegressor  # noqa: E402
 from sklearn.tree import DecisionTreeRegressor  # noqa: E402
 
+from lgpmarl.defaults import OPTIMIZERS  # noqa: E402
 from lgpmarl.fields import make_fields  # noqa: E402
 from lgpmarl.gp import GLOBAL_KERNEL, GlobalGP, LocalGPs, global_kernel  # noqa: E402
 from lgpmarl.gp.core import DEFAULT_KERNEL, REFERENCE_KERNEL  # noqa: E402
@@ -105,12 +106,14 @@ PAPER_GLOBAL = dataclasses.replace(GLOBAL_KERNEL, optimizer="lbfgs", steps=100, 
 
 def run(missions: int, benchmark: str, agents: int, steps: int, seed: int, out: Path,
         models: tuple[str, ...] = ALL_MODELS, scenario: str = "paper", lengthscale_max: float | None = None,
-        fields: torch.Tensor | None = None, paths: torch.Tensor | None = None, lake: Lake | None = None) -> dict:
+        fields: torch.Tensor | None = None, paths: torch.Tensor | None = None, lake: Lake | None = None,
+        fit: str = DEFAULT_KERNEL.optimizer) -> dict:
     """Every model of ``models`` on the same fields and paths; ``lengthscale_max`` replaces the
     local GPs' upper lengthscale bound (10; the paper's histogram used 100).
 
     ``fields`` (M, H, W) and ``paths`` (T+1, M, N, 2) replace the drawn fields and the bouncing
     paths (e.g. a trained policy's missions); ``missions``, ``agents`` and ``steps`` then follow them.
+    ``fit`` is the local GPs' ``gp.optimizer``.
     """
     lake = lake or make_lake()
     if (fields is None) != (paths is None):
@@ -119,8 +122,9 @@ def run(missions: int, benchmark: str, agents: int, steps: int, seed: int, out: 
         fields = make_fields(benchmark, lake, missions, seed, scenario)
         paths = bounce_paths(lake, missions, agents, steps, seed + 1)
     steps, missions, agents = paths.shape[0] - 1, paths.shape[1], paths.shape[2]
-    local = DEFAULT_KERNEL if lengthscale_max is None else dataclasses.replace(
-        DEFAULT_KERNEL, lengthscale_bounds=(DEFAULT_KERNEL.lengthscale_bounds[0], lengthscale_max))
+    local = dataclasses.replace(DEFAULT_KERNEL, optimizer=fit)
+    if lengthscale_max is not None:
+        local = dataclasses.replace(local, lengthscale_bounds=(local.lengthscale_bounds[0], lengthscale_max))
     truth = fields[:, lake.water[:, 0], lake.water[:, 1]]
     rows = torch.arange(missions)[:, None]
     makers = {
@@ -252,12 +256,15 @@ def main() -> None:
     p.add_argument("--paper-fits", action="store_true",
                    help="also run both GPs with the paper's fit (L-BFGS from the initial values at every step; slow)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fit", default=DEFAULT_KERNEL.optimizer, choices=OPTIMIZERS,
+                   help="the local GPs' fit (gp.optimizer); the committed runs used adam, the fit of the shipped policies")
     p.add_argument("--out", type=Path, default=Path("bench/gp_compare"))
     a = p.parse_args()
     if a.missions < 1 or a.agents < 1 or a.steps < 1:
         p.error("--missions, --agents and --steps must be >= 1")
     models = ALL_MODELS[:2] + (PAPER_FITS if a.paper_fits else ()) + ALL_MODELS[2:]
-    summary = run(a.missions, a.benchmark, a.agents, a.steps, a.seed, a.out, models, a.scenario, a.lengthscale_max)
+    summary = run(a.missions, a.benchmark, a.agents, a.steps, a.seed, a.out, models, a.scenario, a.lengthscale_max,
+                  fit=a.fit)
     print(json.dumps({k: v for k, v in summary.items() if k != "final_lengthscales"}, indent=2))
 
 
