@@ -108,7 +108,7 @@ def test_paper_margins():
     assert paper_margin("algae", 3) == pytest.approx((0.09 - 0.04) / 0.09)
 
 
-FOLDERS = (policies.POLICY_DIR, policies.ABLATION_DIR, policies.SIGMA_LONG_DIR)
+FOLDERS = (policies.POLICY_DIR, policies.ABLATION_DIR, policies.SIGMA_LONG_DIR, policies.LAKE_DIR)
 SHIPPED = {(folder, name): entry for folder in FOLDERS for name, entry in policies.read_index(folder).items()}
 
 
@@ -120,14 +120,16 @@ def test_the_index_lists_every_shipped_file(folder):
 
 @pytest.mark.parametrize("folder", FOLDERS, ids=lambda f: f.name)
 def test_the_index_states_each_policys_changes(folder):
-    """The committed entries' ``changes`` are their files' (grid policies: none, the preset as it stands)."""
+    """The committed entries' ``changes`` are their files' (grid policies: the preset as it stands, but for
+    the local GPs' Adam fit, the default until 2026-12-19)."""
     entries = {name: e for (f, name), e in SHIPPED.items() if f == folder}
     computed = policies.changes([checkpoint.load(folder / e["file"])["config"] for e in entries.values()])
     assert {name: e["changes"] for name, e in entries.items()} == dict(zip(entries, computed, strict=True))
     if folder == policies.POLICY_DIR:  # the grid's: the preset; a large lake's: its map and the window view
         for entry, changed in zip(entries.values(), computed, strict=True):
-            allowed = set() if entry["map"] == "58x38" else {"benchmark.map", "observation.view", "model.name", "model.convs"}
-            assert set(changed) <= allowed, (entry["file"], changed)
+            allowed = {"gp.optimizer"} if entry["map"] == "58x38" else {
+                "gp.optimizer", "benchmark.map", "observation.view", "model.name", "model.convs"}
+            assert set(changed) <= allowed and changed.get("gp.optimizer", "adam") == "adam", (entry["file"], changed)
 
 
 @pytest.mark.parametrize("folder, name", sorted(SHIPPED), ids=lambda x: getattr(x, "name", x))

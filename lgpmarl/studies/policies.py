@@ -36,6 +36,8 @@ ABLATION_DIR = POLICY_DIR / "ablations"
 #: The sigma-reward policies of the paper's 10 000 missions as they finish (they replace the
 #: 2 000-mission ones of the reward comparison once all six cells are in).
 SIGMA_LONG_DIR = POLICY_DIR / "sigma_long"
+#: Window policies trained on other lakes (``examples/lakes/``): the transfer study's trained-there policies.
+LAKE_DIR = POLICY_DIR / "lakes"
 INDEX = "index.json"
 #: What a grid cell is made of: a policy is picked by these, never by its file name.
 CELL_KEYS = ("benchmark", "scenario", "agents", "reward", "seed")
