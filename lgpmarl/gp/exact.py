@@ -175,9 +175,7 @@ def _nll_terms(raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torc
     """
     ls, os_ = h.constrained(raw)
     k_f = decoupled(rbf(d2, ls, os_), real)
-    chol, ok = safe_cholesky(k_f + torch.diag_embed(noise), os_)
-    alpha = torch.cholesky_solve(y[..., None], chol)[..., 0]
-    nll = 0.5 * (y * alpha).sum(-1) + torch.where(real, chol.diagonal(dim1=-2, dim2=-1).log(), 0.0).sum(-1)
+    chol, alpha, nll, ok = _factor(k_f + torch.diag_embed(noise), y, real, os_)
     kinv = torch.cholesky_inverse(chol)
     dk = torch.stack((k_f * d2 / ls[:, None, None] ** 2, k_f), 1)  # (G, 2, n, n)
     inner = kinv - alpha[:, :, None] * alpha[:, None, :]
@@ -190,15 +188,21 @@ def _nll_terms(raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torc
         (jac,) = torch.autograd.grad(log_theta.sum(), r)
     grad = grad * jac
     fisher = fisher * jac[:, :, None] * jac[:, None, :]
-    return torch.where(ok, nll, torch.inf), grad, fisher, ok
+    return nll, grad, fisher, ok
+
+
+def _factor(k: torch.Tensor, y: torch.Tensor, real: torch.Tensor, scale: torch.Tensor):
+    """(L, alpha, NLL without the constant, ok) of kernel matrices with noise; the NLL is infinite where K
+    does not factorise."""
+    chol, ok = safe_cholesky(k, scale)
+    alpha = torch.cholesky_solve(y[..., None], chol)[..., 0]
+    nll = 0.5 * (y * alpha).sum(-1) + torch.where(real, chol.diagonal(dim1=-2, dim2=-1).log(), 0.0).sum(-1)
+    return chol, alpha, torch.where(ok, nll, torch.inf), ok
 
 
 def _exact_nll(k: torch.Tensor, y: torch.Tensor, real: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
     """NLL (G,) without the constant from the kernel matrices with noise; infinite where K does not factorise."""
-    chol, ok = safe_cholesky(k, scale)
-    alpha = torch.cholesky_solve(y[..., None], chol)[..., 0]
-    nll = 0.5 * (y * alpha).sum(-1) + torch.where(real, chol.diagonal(dim1=-2, dim2=-1).log(), 0.0).sum(-1)
-    return torch.where(ok, nll, torch.inf)
+    return _factor(k, y, real, scale)[2]
 
 
 def _nll(raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, real: torch.Tensor,
