@@ -394,10 +394,9 @@ def evaluate(cfg) -> dict:
         warnings.warn(f"the checkpoints were trained with different GP settings {kernels}; the table uses the first's",
                       stacklevel=2)
     kernel = kernels[0] if kernels else None
-    if cfg.fusion is not None:
-        kernel = dataclasses.replace(kernel or build.kernel_config(GPConfig(), lake), fusion=cfg.fusion)
-    if cfg.fit is not None:
-        kernel = dataclasses.replace(kernel or build.kernel_config(GPConfig(), lake), optimizer=cfg.fit)
+    overrides = {key: value for key, value in (("fusion", cfg.fusion), ("optimizer", cfg.fit)) if value is not None}
+    if overrides:  # for every planner, over the first checkpoint's (or the default) settings
+        kernel = dataclasses.replace(kernel or build.kernel_config(GPConfig(), lake), **overrides)
     trail = max([s["config"]["observation"]["trail"] for s in states.values()], default=0)
 
     batch = eval_batch(cfg.num_envs, cfg.episodes, lake.n_water)

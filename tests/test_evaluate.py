@@ -124,6 +124,7 @@ def test_evaluate_end_to_end_writes_every_file(tmp_path):
     (["planners=[astar]"], "planners"),
     (["episodes=0"], "episodes"),
     (["fusion=mean"], "fusion"),
+    (["fit=newton"], "fit"),
 ])
 def test_bad_input_fails_before_any_work(tmp_path, args, message):
     proc = evaluate(*args, f"out={tmp_path / 'res'}", cwd=tmp_path)
