@@ -23,6 +23,7 @@ from lgpmarl.env import IPPEnv
 from lgpmarl.evaluation import (
     SEED_STRIDE,
     TRAIN_EVAL_SEED,
+    eval_batch,
     final_maps,
     paths,
     summarise_missions,
@@ -35,15 +36,15 @@ from lgpmarl.progress import Progress
 
 config.register()
 cli.report_hydra_errors()
-#: Missions an in-training evaluation rolls out at once (the same missions in any batch): its memory
-#: is one batch's rollout, ~0.2 GB on the 150x121 map.
+#: Missions an in-training evaluation rolls out at most at once (the same missions in any batch), within
+#: ``evaluation.eval_batch``'s cap on water cells: its memory is one batch's rollout, ~0.2 GB on 150x121.
 EVAL_BATCH = 25
 
 
 def make_envs(cfg: config.TrainConfig, lake: Lake, device: torch.device) -> tuple[IPPEnv, IPPEnv]:
     train_env = build.config_env(cfg, lake, num_envs=cfg.algo.num_envs, seed=cfg.seed, device=device)
-    eval_env = build.config_env(cfg, lake, num_envs=min(cfg.experiment.eval_episodes, EVAL_BATCH),
-                              seed=TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed, device=device)
+    batch = eval_batch(EVAL_BATCH, cfg.experiment.eval_episodes, lake.n_water)
+    eval_env = build.config_env(cfg, lake, num_envs=batch, seed=TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed, device=device)
     return train_env, eval_env
 
 
