@@ -200,7 +200,7 @@ def test_reward_table_holds_one_row_per_policy_beside_the_papers_sigma(tmp_path)
     from lgpmarl.config import BenchmarkConfig, EvalConfig
     from lgpmarl.evaluation import evaluate as run_evaluation
     from lgpmarl.studies import policies
-    from lgpmarl.studies.figures import reward_table
+    from lgpmarl.studies.figures import reward_table, reward_verdicts
 
     index = policies.read_index(ROOT / "policies")
     names = ["algae_paper_n3_mu_s0", "algae_paper_n3_sigma_s0"]
@@ -212,6 +212,27 @@ def test_reward_table_holds_one_row_per_policy_beside_the_papers_sigma(tmp_path)
     assert [r.split(" | ")[-1] for r in rows] == ["0.235 |", "0.104 |"]  # the paper's table of final uncertainty
     best = summary["wilcoxon"]["best"]
     assert sum(" | best | " in r for r in rows) == 1 and names[0 if "mu" in best else 1] in next(r for r in rows if " | best | " in r)
+    (verdict,) = [r.split(" | ") for r in reward_verdicts({"algae_paper_n3": (names, summary)}, index).splitlines()
+                  if r.startswith("| algae")]
+    labels = list(summary["planners"])
+    p = summary["paired"][labels[0]][labels[1]]["100%"]
+    mu_lower = p["p_value"] < 0.05 and p["mean_difference"] < 0
+    assert verdict[1:3] == ["algae_paper_n3_mu_s0", "algae_paper_n3_sigma_s0 (2000)"]
+    assert verdict[7:] == ["mu ~50 % lower (p < 0.05)", "yes |" if mu_lower else "no |"]  # the paper's verdict, and ours beside it
+
+
+def test_the_reward_comparison_takes_its_sigma_policies_from_their_own_folder():
+    from lgpmarl.studies import policies
+    from lgpmarl.studies.figures import reward_pair, reward_policies
+
+    index, files = reward_policies(policies.POLICY_DIR, policies.SIGMA_LONG_DIR)
+    assert {e["reward"] for e in index.values()} == {"mu", "sigma"}
+    assert files["wqp_paper_n1_sigma_s0"].parent == policies.SIGMA_LONG_DIR
+    assert index["wqp_paper_n1_sigma_s0"]["missions_total"] == 10000
+    assert all(files[n].parent == policies.POLICY_DIR for n, e in index.items() if e["reward"] == "mu")
+    index, _ = reward_policies(policies.POLICY_DIR)
+    cell = sorted(n for n in index if n.startswith("wqp_paper_n3_"))  # mu seeds 0-2, sigma seed 0
+    assert reward_pair(cell, index) == ("wqp_paper_n3_mu_s0", "wqp_paper_n3_sigma_s0")  # the same training seed
 
 
 def test_a_paired_test_of_300_missions_all_one_way_keeps_its_tiny_p_value() -> None:

@@ -1,6 +1,7 @@
 """The paper's figures that need trained policies, from the shipped ones (`make figures`):
 
     python -m lgpmarl.studies.figures [--grid results/grid] [--out results/figures] [--missions 30] [--seed 0]
+                                      [--sigma-policies policies/sigma_long] [--reward-only]
 
 - ``uncertainty.md``: the final mean sigma of every planner in every cell of the grid (read from
   ``results/grid/summary.json``, written by ``make reproduce``).
@@ -10,7 +11,10 @@
   initial hyper-parameters with L-BFGS at every step (the paper's fit).
 - ``reward/<benchmark>_<scenario>_n<N>/``: the ``mu`` and ``sigma`` policies of a cell on the same
   held-out missions (nSoR against the budget), for every cell that has both; ``reward.md`` puts
-  every such cell in one table beside the paper's final mean sigma.
+  every such cell in one table beside the paper's final mean sigma, then states each cell's verdict
+  (mu against sigma of the same training seed, paired Wilcoxon at 100 %) beside the paper's.
+  ``--sigma-policies`` takes the sigma policies from another folder (the 10 000-mission ones of
+  ``policies/sigma_long`` while they are trained).
 """
 
 from __future__ import annotations
@@ -38,6 +42,15 @@ PAPER_FINAL_SIGMA = {
     ("wqp", "mu", 1): 0.252, ("wqp", "mu", 2): 0.152, ("wqp", "mu", 3): 0.024,
     ("wqp", "sigma", 1): 0.259, ("wqp", "sigma", 2): 0.185, ("wqp", "sigma", 3): 0.050,
 }
+
+
+#: The paper's verdict on the rewards at 100 % of the budget (its reward comparison), by (benchmark, N):
+#: the reward that ends significantly lower (Wilcoxon p < 0.05), or None for no significant difference.
+PAPER_REWARD_WINNER = {("wqp", 1): "mu", ("wqp", 2): None, ("wqp", 3): None,
+                       ("algae", 1): "mu", ("algae", 2): "mu", ("algae", 3): "mu"}
+PAPER_REWARD_TEXT = {("wqp", 1): "mu ~26 % lower (p < 0.05)", ("wqp", 2): "no significant difference",
+                     ("wqp", 3): "no significant difference", ("algae", 1): "mu ~50 % lower (p < 0.05)",
+                     ("algae", 2): "mu ~50 % lower (p < 0.05)", ("algae", 3): "mu ~50 % lower (p < 0.05)"}
 
 
 def uncertainty_table(grid_summary: dict) -> str:
@@ -83,6 +96,40 @@ def reward_table(cells: dict[str, tuple[list[str], dict]], index: dict[str, dict
             "length; its best checkpoint is shipped).\n\n" + "\n".join(rows) + "\n")
 
 
+def reward_pair(names: list[str], index: dict[str, dict]) -> tuple[str, str]:
+    """The (mu, sigma) policies a cell's verdict compares: the sigma policy of the lowest training seed
+    and the mu policy of the same seed (else the mu policy of the lowest seed)."""
+    by_reward = {r: sorted((index[n]["seed"], n) for n in names if index[n]["reward"] == r) for r in ("mu", "sigma")}
+    seed, sigma = by_reward["sigma"][0]
+    mu = next((n for s, n in by_reward["mu"] if s == seed), by_reward["mu"][0][1])
+    return mu, sigma
+
+
+def reward_verdicts(cells: dict[str, tuple[list[str], dict]], index: dict[str, dict], alpha: float = 0.05) -> str:
+    """Markdown: per cell, the mu policy against the sigma policy of the same training seed at 100 % of
+    the budget (paired Wilcoxon on the same missions), beside the paper's verdict."""
+    rows = ["| cell | mu policy | sigma policy (missions trained) | nSoR 100 % mu / sigma | mu lower by | Wilcoxon p "
+            "| verdict | paper | agrees |", "|---|---|---|---|---|---|---|---|---|"]
+    for cell, (names, summary) in cells.items():
+        mu, sigma = reward_pair(names, index)
+        labels = dict(zip(names, summary["planners"], strict=True))
+        finals = {n: summary["planners"][labels[n]]["100%"]["nsor"]["mean"] for n in (mu, sigma)}
+        paired = summary["paired"]
+        test = (paired.get(labels[mu], {}).get(labels[sigma]) or paired[labels[sigma]][labels[mu]])["100%"]
+        p = test["p_value"]
+        winner = None if not p < alpha else ("mu" if finals[mu] < finals[sigma] else "sigma")
+        verdict = {"mu": "mu lower", "sigma": "sigma lower", None: "no significant difference"}[winner]
+        key = (index[mu]["benchmark"], index[mu]["agents"])
+        paper = PAPER_REWARD_TEXT.get(key, "-") if index[mu]["scenario"] == "paper" else "-"
+        agrees = ("yes" if winner == PAPER_REWARD_WINNER[key] else "no") if paper != "-" else "-"
+        gain = (finals[sigma] - finals[mu]) / finals[sigma]
+        rows.append(f"| {cell} | {mu} | {sigma} ({index[sigma]['missions_total']}) | {finals[mu]:.3f} / "
+                    f"{finals[sigma]:.3f} | {100 * gain:+.0f} % | {p:.1g} | {verdict} | {paper} | {agrees} |")
+    return (f"The verdict per cell: the mu policy against the sigma policy of the same training seed on the same "
+            f"held-out missions, at 100 % of the budget (mu lower by: (sigma - mu) / sigma; a verdict needs "
+            f"p < {alpha}).\n\n" + "\n".join(rows) + "\n")
+
+
 @torch.no_grad()
 def policy_missions(entry: dict, folder: Path, missions: int, seed: int):
     """(fields (M, H, W), paths (T+1, M, N, 2), lake, online nSoR (M, T+1), the local GPs' fit) of
@@ -113,42 +160,43 @@ def local_vs_global(name: str, entry: dict, folder: Path, out: Path, missions: i
     return summary
 
 
-def reward_comparison(folder: Path, out: Path, episodes: int, seed: int) -> dict[str, tuple[list[str], dict]]:
+def reward_policies(folder: Path, sigma_folder: Path | None = None) -> tuple[dict[str, dict], dict[str, Path]]:
+    """(name -> index entry, name -> file) of the reward comparison's policies on the paper's map: the mu
+    policies of ``folder`` and the sigma policies of ``sigma_folder`` (default: ``folder``)."""
+    entries, files = {}, {}
+    for reward, where in (("mu", folder), ("sigma", sigma_folder or folder)):
+        for name, path in policies.find(where, reward=reward, map=BenchmarkConfig.map).items():
+            entries[name], files[name] = policies.read_index(where)[name], path
+    return entries, files
+
+
+def reward_comparison(folder: Path, out: Path, episodes: int, seed: int,
+                      sigma_folder: Path | None = None) -> tuple[dict[str, tuple[list[str], dict]], dict[str, dict]]:
     """Evaluate the mu and sigma policies of every cell that has both on the same missions.
 
-    cell -> (the policies' index names, evaluate's summary, whose D-DQL labels follow the names' order).
+    Returns (cell -> (the policies' index names, evaluate's summary, whose D-DQL labels follow the names'
+    order), name -> index entry of every policy compared).
     """
     done = {}
-    index = policies.read_index(folder)
-    paper_map = BenchmarkConfig.map  # the paper's figures: the policies of its map
-    cells = {(e["benchmark"], e["scenario"], e["agents"]) for e in index.values() if e["map"] == paper_map}
+    index, files = reward_policies(folder, sigma_folder)
+    cells = {(e["benchmark"], e["scenario"], e["agents"]) for e in index.values()}
     for bench, scenario, n in sorted(cells):
-        by_reward = {r: policies.find(folder, benchmark=bench, scenario=scenario, agents=n, reward=r, map=paper_map)
-                     for r in ("mu", "sigma")}
-        if not all(by_reward.values()):
+        names = [name for r in ("mu", "sigma") for name, e in sorted(index.items())
+                 if (e["benchmark"], e["scenario"], e["agents"], e["reward"]) == (bench, scenario, n, r)]
+        if {index[name]["reward"] for name in names} != {"mu", "sigma"}:
             continue
-        names = [name for r in ("mu", "sigma") for name in sorted(by_reward[r])]
         try:
             setup = cell_benchmark({name: index[name] for name in names}, bench, scenario)
         except ValueError:  # trained on different maps or budgets: not comparable on the same missions
             continue
-        cfg = EvalConfig(benchmark=setup, agents=n, planners=["dqn"],
-                         checkpoint=[str(folder / index[name]["file"]) for name in names], episodes=episodes, seed=seed,
-                         out=str(out / f"{bench}_{scenario}_n{n}"))
+        cfg = EvalConfig(benchmark=setup, agents=n, planners=["dqn"], checkpoint=[str(files[name]) for name in names],
+                         episodes=episodes, seed=seed, out=str(out / f"{bench}_{scenario}_n{n}"))
         done[f"{bench}_{scenario}_n{n}"] = names, evaluate(cfg)
-    return done
+    return done, index
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--policies", type=Path, default=policies.POLICY_DIR)
-    p.add_argument("--grid", type=Path, default=Path("results/grid"), help="make reproduce's output")
-    p.add_argument("--out", type=Path, default=Path("results/figures"))
-    p.add_argument("--missions", type=int, default=30, help="held-out missions of the model comparison")
-    p.add_argument("--episodes", type=int, default=300, help="held-out missions of the reward comparison")
-    p.add_argument("--seed", type=int, default=0, help="held-out mission stream")
-    a = p.parse_args()
-    a.out.mkdir(parents=True, exist_ok=True)
+def model_figures(a: argparse.Namespace) -> None:
+    """The uncertainty table and the local-against-global model comparison of ``main``'s arguments."""
     grid = a.grid / "summary.json"
     if grid.is_file():
         (a.out / "uncertainty.md").write_text(uncertainty_table(json.loads(grid.read_text())))
@@ -169,9 +217,26 @@ def main() -> None:
              f"fitted on the same samples.\n\n" + "\n".join(rows) + "\n")
     (a.out / "local_vs_global.md").write_text(table)
     print(table)
-    cells = reward_comparison(a.policies, a.out / "reward", a.episodes, a.seed)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--policies", type=Path, default=policies.POLICY_DIR)
+    p.add_argument("--grid", type=Path, default=Path("results/grid"), help="make reproduce's output")
+    p.add_argument("--out", type=Path, default=Path("results/figures"))
+    p.add_argument("--missions", type=int, default=30, help="held-out missions of the model comparison")
+    p.add_argument("--episodes", type=int, default=300, help="held-out missions of the reward comparison")
+    p.add_argument("--seed", type=int, default=0, help="held-out mission stream")
+    p.add_argument("--sigma-policies", type=Path, default=None,
+                   help="the folder of the reward comparison's sigma policies (default: --policies)")
+    p.add_argument("--reward-only", action="store_true", help="only the reward comparison")
+    a = p.parse_args()
+    a.out.mkdir(parents=True, exist_ok=True)
+    if not a.reward_only:
+        model_figures(a)
+    cells, index = reward_comparison(a.policies, a.out / "reward", a.episodes, a.seed, a.sigma_policies)
     if cells:
-        (a.out / "reward.md").write_text(reward_table(cells, index))
+        (a.out / "reward.md").write_text(reward_table(cells, index) + "\n" + reward_verdicts(cells, index))
         print((a.out / "reward.md").read_text())
     else:
         print("reward comparison: no cell has both a mu and a sigma policy yet")
