@@ -232,6 +232,12 @@ def paired_tests(results: list[PlannerResult], metric: str = "nsor") -> dict:
     return out
 
 
+def paired_test(paired: dict, a: str, b: str) -> dict:
+    """The tests of planners ``a`` and ``b`` by point from ``paired_tests``' output, whichever order they were run in
+    (the test is symmetric)."""
+    return paired.get(a, {}).get(b) or paired[b][a]
+
+
 def best_against_others(results: list[PlannerResult], paired: dict, metric: str = "nsor") -> dict:
     """The best planner at 100 % of the budget against each other one, read from ``paired_tests``' output."""
     finals = {r.label: r.at(metric, "100%") for r in results}
@@ -239,7 +245,7 @@ def best_against_others(results: list[PlannerResult], paired: dict, metric: str 
     tests = {}
     for label in finals:
         if label != best:
-            pair = paired.get(best, {}).get(label) or paired[label][best]  # the test is symmetric
+            pair = paired_test(paired, best, label)
             tests[label] = {"p_value": pair["100%"]["p_value"], "best_mean": float(finals[best].mean()),
                             "other_mean": float(finals[label].mean())}
     return {"metric": f"{metric} at 100%", "best": best, "against": tests}

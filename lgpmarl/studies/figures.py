@@ -27,7 +27,14 @@ import torch
 
 from lgpmarl.build import saved_env
 from lgpmarl.config import BenchmarkConfig, EvalConfig
-from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED, evaluate, run_missions, with_start
+from lgpmarl.evaluation import (
+    SEED_STRIDE,
+    TEST_SEED,
+    evaluate,
+    paired_test,
+    run_missions,
+    with_start,
+)
 from lgpmarl.metrics import CHECKPOINTS
 from lgpmarl.studies import policies
 from lgpmarl.studies.reproduce import cell_benchmark
@@ -45,12 +52,11 @@ PAPER_FINAL_SIGMA = {
 
 
 #: The paper's verdict on the rewards at 100 % of the budget (its reward comparison), by (benchmark, N):
-#: the reward that ends significantly lower (Wilcoxon p < 0.05), or None for no significant difference.
-PAPER_REWARD_WINNER = {("wqp", 1): "mu", ("wqp", 2): None, ("wqp", 3): None,
-                       ("algae", 1): "mu", ("algae", 2): "mu", ("algae", 3): "mu"}
-PAPER_REWARD_TEXT = {("wqp", 1): "mu ~26 % lower (p < 0.05)", ("wqp", 2): "no significant difference",
-                     ("wqp", 3): "no significant difference", ("algae", 1): "mu ~50 % lower (p < 0.05)",
-                     ("algae", 2): "mu ~50 % lower (p < 0.05)", ("algae", 3): "mu ~50 % lower (p < 0.05)"}
+#: (the reward that ends significantly lower, Wilcoxon p < 0.05, or None for no significant difference; its words).
+_SAME = (None, "no significant difference")
+_ALGAE = ("mu", "mu ~50 % lower (p < 0.05)")
+PAPER_REWARD = {("wqp", 1): ("mu", "mu ~26 % lower (p < 0.05)"), ("wqp", 2): _SAME, ("wqp", 3): _SAME,
+                ("algae", 1): _ALGAE, ("algae", 2): _ALGAE, ("algae", 3): _ALGAE}
 
 
 def uncertainty_table(grid_summary: dict) -> str:
@@ -114,14 +120,12 @@ def reward_verdicts(cells: dict[str, tuple[list[str], dict]], index: dict[str, d
         mu, sigma = reward_pair(names, index)
         labels = dict(zip(names, summary["planners"], strict=True))
         finals = {n: summary["planners"][labels[n]]["100%"]["nsor"]["mean"] for n in (mu, sigma)}
-        paired = summary["paired"]
-        test = (paired.get(labels[mu], {}).get(labels[sigma]) or paired[labels[sigma]][labels[mu]])["100%"]
-        p = test["p_value"]
+        p = paired_test(summary["paired"], labels[mu], labels[sigma])["100%"]["p_value"]
         winner = None if not p < alpha else ("mu" if finals[mu] < finals[sigma] else "sigma")
         verdict = {"mu": "mu lower", "sigma": "sigma lower", None: "no significant difference"}[winner]
         key = (index[mu]["benchmark"], index[mu]["agents"])
-        paper = PAPER_REWARD_TEXT.get(key, "-") if index[mu]["scenario"] == "paper" else "-"
-        agrees = ("yes" if winner == PAPER_REWARD_WINNER[key] else "no") if paper != "-" else "-"
+        paper_winner, paper = PAPER_REWARD.get(key, (None, "-")) if index[mu]["scenario"] == "paper" else (None, "-")
+        agrees = ("yes" if winner == paper_winner else "no") if paper != "-" else "-"
         gain = (finals[sigma] - finals[mu]) / finals[sigma]
         rows.append(f"| {cell} | {mu} | {sigma} ({index[sigma]['missions_total']}) | {finals[mu]:.3f} / "
                     f"{finals[sigma]:.3f} | {100 * gain:+.0f} % | {p:.1g} | {verdict} | {paper} | {agrees} |")
@@ -165,8 +169,9 @@ def reward_policies(folder: Path, sigma_folder: Path | None = None) -> tuple[dic
     policies of ``folder`` and the sigma policies of ``sigma_folder`` (default: ``folder``)."""
     entries, files = {}, {}
     for reward, where in (("mu", folder), ("sigma", sigma_folder or folder)):
-        for name, path in policies.find(where, reward=reward, map=BenchmarkConfig.map).items():
-            entries[name], files[name] = policies.read_index(where)[name], path
+        for name, entry in policies.read_index(where).items():
+            if entry["reward"] == reward and entry["map"] == BenchmarkConfig.map:
+                entries[name], files[name] = entry, Path(where) / entry["file"]
     return entries, files
 
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from lgpmarl.checkpoint import load
 from lgpmarl.config import BenchmarkConfig, EvalConfig
-from lgpmarl.evaluation import checkpoint_labels, evaluate
+from lgpmarl.evaluation import checkpoint_labels, evaluate, paired_test
 from lgpmarl.metrics import CHECKPOINTS
 from lgpmarl.runtime import apply_threads
 
@@ -37,7 +37,7 @@ def row(lake: str, cells: int, cell_m: float, summ: dict, here: str, moved: str)
     """One lake's numbers from an evaluation's summary: both policies, the gap, its test, the best baseline."""
     planners, paired = summ["planners"], summ["paired"]
     nsor = {label: [planners[label][q]["nsor"]["mean"] for q in CHECKPOINTS] for label in (here, moved)}
-    test = paired[here][moved]["100%"] if moved in paired.get(here, {}) else paired[moved][here]["100%"]
+    test = paired_test(paired, here, moved)["100%"]
     base = {b: planners[b]["100%"]["nsor"]["mean"] for b in BASELINES if b in planners}
     best = min(base, key=base.get)
     return {"lake": lake, "water_cells": cells, "cell_m": cell_m, "trained_there": nsor[here], "transferred": nsor[moved],
