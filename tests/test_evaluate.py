@@ -212,13 +212,38 @@ def test_reward_table_holds_one_row_per_policy_beside_the_papers_sigma(tmp_path)
     assert [r.split(" | ")[-1] for r in rows] == ["0.235 |", "0.104 |"]  # the paper's table of final uncertainty
     best = summary["wilcoxon"]["best"]
     assert sum(" | best | " in r for r in rows) == 1 and names[0 if "mu" in best else 1] in next(r for r in rows if " | best | " in r)
-    (verdict,) = [r.split(" | ") for r in reward_verdicts({"algae_paper_n3": (names, summary)}, index).splitlines()
+    (verdict,) = [r.split(" | ") for r in reward_verdicts({0: {"algae_paper_n3": (names, summary)}}, index).splitlines()
                   if r.startswith("| algae")]
     labels = list(summary["planners"])
     p = summary["paired"][labels[0]][labels[1]]["100%"]
     mu_lower = p["p_value"] < 0.05 and p["mean_difference"] < 0
     assert verdict[1:3] == ["algae_paper_n3_mu_s0", "algae_paper_n3_sigma_s0 (2000)"]
-    assert verdict[7:] == ["mu ~50 % lower (p < 0.05)", "yes |" if mu_lower else "no |"]  # the paper's verdict, and ours beside it
+    assert verdict[-2:] == ["mu ~50 % lower (p < 0.05)", "yes |" if mu_lower else "no |"]  # the paper's verdict, and ours beside it
+
+
+def test_a_reward_verdict_stands_only_where_every_evaluation_stream_gives_it():
+    from lgpmarl.studies import policies
+    from lgpmarl.studies.figures import reward_verdicts
+
+    index = policies.read_index(ROOT / "policies")
+    names = ["wqp_paper_n2_mu_s0", "wqp_paper_n2_sigma_s0"]  # the paper: no significant difference
+
+    def stream(mu: float, sigma: float, p: float) -> dict:
+        planners = {"D-DQL (mu)": {"100%": {"nsor": {"mean": mu}}}, "D-DQL (sigma)": {"100%": {"nsor": {"mean": sigma}}}}
+        paired = {"D-DQL (sigma)": {"D-DQL (mu)": {"100%": {"p_value": p, "mean_difference": sigma - mu}}}}
+        return {"wqp_paper_n2": (names, {"planners": planners, "paired": paired})}
+
+    def row(streams: dict) -> list[str]:
+        (line,) = [r for r in reward_verdicts(streams, index).splitlines() if r.startswith("| wqp")]
+        return line.strip("| ").split(" | ")
+
+    both = row({0: stream(0.075, 0.071, 0.009), 1: stream(0.078, 0.070, 0.001)})
+    assert both[3:] == ["0.075 / 0.071 (-6 %), p 0.009", "0.078 / 0.070 (-11 %), p 0.001", "sigma lower",
+                        "no significant difference", "no"]
+    split = row({0: stream(0.075, 0.071, 0.009), 1: stream(0.072, 0.073, 0.8)})
+    assert split[5:] == ["differs: sigma lower / no significant difference", "no significant difference", "on 1 of 2 seeds"]
+    level = row({0: stream(0.072, 0.073, 0.8), 1: stream(0.074, 0.073, 0.3)})
+    assert level[5:] == ["no significant difference", "no significant difference", "yes"]
 
 
 def test_the_reward_comparison_takes_its_sigma_policies_from_their_own_folder():

@@ -1,7 +1,7 @@
 """The paper's figures that need trained policies, from the shipped ones (`make figures`):
 
     python -m lgpmarl.studies.figures [--grid results/grid] [--out results/figures] [--missions 30] [--seed 0]
-                                      [--sigma-policies policies/sigma_long] [--reward-only]
+                                      [--reward-seeds 0 1] [--sigma-policies policies/sigma_long] [--reward-only]
 
 - ``uncertainty.md``: the final mean sigma of every planner in every cell of the grid (read from
   ``results/grid/summary.json``, written by ``make reproduce``).
@@ -10,9 +10,11 @@
   GP once warm-started step after step (EG-PSO's model) and once refitted offline from its
   initial hyper-parameters with L-BFGS at every step (the paper's fit).
 - ``reward/<benchmark>_<scenario>_n<N>/``: the ``mu`` and ``sigma`` policies of a cell on the same
-  held-out missions (nSoR against the budget), for every cell that has both; ``reward.md`` puts
-  every such cell in one table beside the paper's final mean sigma, then states each cell's verdict
-  (mu against sigma of the same training seed, paired Wilcoxon at 100 %) beside the paper's.
+  held-out missions (nSoR against the budget), for every cell that has both, on evaluation seed 0;
+  ``reward_s<K>/`` the same on seed K (``--reward-seeds``, default 0 and 1). ``reward.md`` puts
+  every such cell in one table per seed beside the paper's final mean sigma, then states each cell's
+  verdict (mu against sigma of the same training seed, paired Wilcoxon at 100 %) on every seed, a
+  verdict of its own only where all seeds give it, beside the paper's.
   ``--sigma-policies`` takes the sigma policies from another folder (the 10 000-mission ones of
   ``policies/sigma_long`` while they are trained).
 """
@@ -80,13 +82,13 @@ def uncertainty_table(grid_summary: dict) -> str:
             "several D-DQL values: one per training seed).\n\n" + "\n".join(rows) + "\n")
 
 
-def reward_table(cells: dict[str, tuple[list[str], dict]], index: dict[str, dict]) -> str:
-    """Markdown: each policy of the reward comparison in one row.
+def reward_table(cells: dict[str, tuple[list[str], dict]], index: dict[str, dict], seed: int = 0) -> str:
+    """Markdown: each policy of the reward comparison in one row, on evaluation stream ``seed``.
 
     ``cells``: cell -> (the index names of its policies, evaluate's summary of them, labelled in that order).
     """
-    rows = ["| cell | policy | reward | missions trained | nSoR 33 / 66 / 100 % | Wilcoxon p vs the cell's best "
-            "(100 %) | mean sigma | paper mean sigma |", "|---|---|---|---|---|---|---|---|"]
+    rows = [f"| cell | policy | reward | missions trained | nSoR 33 / 66 / 100 %, seed {seed} | Wilcoxon p vs the "
+            "cell's best (100 %) | mean sigma | paper mean sigma |", "|---|---|---|---|---|---|---|---|"]
     for cell, (names, summary) in cells.items():
         best = summary["wilcoxon"]["best"]
         against = summary["wilcoxon"]["against"]
@@ -111,27 +113,46 @@ def reward_pair(names: list[str], index: dict[str, dict]) -> tuple[str, str]:
     return mu, sigma
 
 
-def reward_verdicts(cells: dict[str, tuple[list[str], dict]], index: dict[str, dict], alpha: float = 0.05) -> str:
+#: A stream's verdict by the reward that ends significantly lower (None: neither).
+VERDICT = {"mu": "mu lower", "sigma": "sigma lower", None: "no significant difference"}
+
+
+def stream_verdict(names: list[str], summary: dict, index: dict[str, dict], alpha: float = 0.05) -> tuple[str | None, str]:
+    """(the reward that ends significantly lower on one evaluation stream, or None; the table's cell text):
+    the cell's ``reward_pair`` at 100 % of the budget, paired Wilcoxon on the stream's missions."""
+    mu, sigma = reward_pair(names, index)
+    labels = dict(zip(names, summary["planners"], strict=True))
+    finals = {n: summary["planners"][labels[n]]["100%"]["nsor"]["mean"] for n in (mu, sigma)}
+    p = paired_test(summary["paired"], labels[mu], labels[sigma])["100%"]["p_value"]
+    winner = None if not p < alpha else ("mu" if finals[mu] < finals[sigma] else "sigma")
+    gain = (finals[sigma] - finals[mu]) / finals[sigma]
+    return winner, f"{finals[mu]:.3f} / {finals[sigma]:.3f} ({100 * gain:+.0f} %), p {p:.1g}"
+
+
+def reward_verdicts(streams: dict[int, dict[str, tuple[list[str], dict]]], index: dict[str, dict],
+                    alpha: float = 0.05) -> str:
     """Markdown: per cell, the mu policy against the sigma policy of the same training seed at 100 % of
-    the budget (paired Wilcoxon on the same missions), beside the paper's verdict."""
-    rows = ["| cell | mu policy | sigma policy (missions trained) | nSoR 100 % mu / sigma | mu lower by | Wilcoxon p "
-            "| verdict | paper | agrees |", "|---|---|---|---|---|---|---|---|---|"]
-    for cell, (names, summary) in cells.items():
+    the budget on every evaluation stream (``streams``: seed -> ``reward_comparison``'s cells), the
+    verdict (one only where every stream gives it), and the paper's beside it."""
+    seeds = list(streams)
+    rows = ["| cell | mu policy | sigma policy (missions trained) | "
+            + " | ".join(f"seed {s}: mu / sigma (mu lower by), p" for s in seeds) + " | verdict | paper | agrees |",
+            "|---|---|---|" + "---|" * len(seeds) + "---|---|---|"]
+    for cell, (names, _) in streams[seeds[0]].items():
         mu, sigma = reward_pair(names, index)
-        labels = dict(zip(names, summary["planners"], strict=True))
-        finals = {n: summary["planners"][labels[n]]["100%"]["nsor"]["mean"] for n in (mu, sigma)}
-        p = paired_test(summary["paired"], labels[mu], labels[sigma])["100%"]["p_value"]
-        winner = None if not p < alpha else ("mu" if finals[mu] < finals[sigma] else "sigma")
-        verdict = {"mu": "mu lower", "sigma": "sigma lower", None: "no significant difference"}[winner]
-        key = (index[mu]["benchmark"], index[mu]["agents"])
-        paper_winner, paper = PAPER_REWARD.get(key, (None, "-")) if index[mu]["scenario"] == "paper" else (None, "-")
-        agrees = ("yes" if winner == paper_winner else "no") if paper != "-" else "-"
-        gain = (finals[sigma] - finals[mu]) / finals[sigma]
-        rows.append(f"| {cell} | {mu} | {sigma} ({index[sigma]['missions_total']}) | {finals[mu]:.3f} / "
-                    f"{finals[sigma]:.3f} | {100 * gain:+.0f} % | {p:.1g} | {verdict} | {paper} | {agrees} |")
+        winners, texts = zip(*(stream_verdict(*streams[s][cell], index, alpha) for s in seeds), strict=True)
+        verdict = VERDICT[winners[0]] if len(set(winners)) == 1 else "differs: " + " / ".join(VERDICT[w] for w in winners)
+        paper_winner, paper = PAPER_REWARD.get((index[mu]["benchmark"], index[mu]["agents"]), (None, "-"))
+        if index[mu]["scenario"] != "paper":
+            paper = "-"
+        same = sum(w == paper_winner for w in winners)
+        agrees = "-" if paper == "-" else "yes" if same == len(seeds) else "no" if same == 0 else f"on {same} of {len(seeds)} seeds"
+        rows.append(f"| {cell} | {mu} | {sigma} ({index[sigma]['missions_total']}) | " + " | ".join(texts)
+                    + f" | {verdict} | {paper} | {agrees} |")
     return (f"The verdict per cell: the mu policy against the sigma policy of the same training seed on the same "
-            f"held-out missions, at 100 % of the budget (mu lower by: (sigma - mu) / sigma; a verdict needs "
-            f"p < {alpha}).\n\n" + "\n".join(rows) + "\n")
+            f"held-out missions, at 100 % of the budget, on {len(seeds)} evaluation stream(s) (mu lower by: "
+            f"(sigma - mu) / sigma; a stream's verdict needs p < {alpha}, the cell's the same verdict on every "
+            f"stream).\n\n" + "\n".join(rows) + "\n")
 
 
 @torch.no_grad()
@@ -231,7 +252,9 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=Path("results/figures"))
     p.add_argument("--missions", type=int, default=30, help="held-out missions of the model comparison")
     p.add_argument("--episodes", type=int, default=300, help="held-out missions of the reward comparison")
-    p.add_argument("--seed", type=int, default=0, help="held-out mission stream")
+    p.add_argument("--seed", type=int, default=0, help="held-out mission stream of the model comparison")
+    p.add_argument("--reward-seeds", type=int, nargs="+", default=[0, 1],
+                   help="held-out mission streams of the reward comparison (its verdict must hold on all)")
     p.add_argument("--sigma-policies", type=Path, default=None,
                    help="the folder of the reward comparison's sigma policies (default: --policies)")
     p.add_argument("--reward-only", action="store_true", help="only the reward comparison")
@@ -239,9 +262,13 @@ def main() -> None:
     a.out.mkdir(parents=True, exist_ok=True)
     if not a.reward_only:
         model_figures(a)
-    cells, index = reward_comparison(a.policies, a.out / "reward", a.episodes, a.seed, a.sigma_policies)
-    if cells:
-        (a.out / "reward.md").write_text(reward_table(cells, index) + "\n" + reward_verdicts(cells, index))
+    streams = {}
+    for seed in a.reward_seeds:
+        where = a.out / ("reward" if seed == 0 else f"reward_s{seed}")
+        streams[seed], index = reward_comparison(a.policies, where, a.episodes, seed, a.sigma_policies)
+    if streams[a.reward_seeds[0]]:
+        tables = [reward_table(cells, index, seed) for seed, cells in streams.items()]
+        (a.out / "reward.md").write_text("\n".join(tables) + "\n" + reward_verdicts(streams, index))
         print((a.out / "reward.md").read_text())
     else:
         print("reward comparison: no cell has both a mu and a sigma policy yet")
