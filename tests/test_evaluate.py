@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -217,7 +218,7 @@ def test_reward_table_holds_one_row_per_policy_beside_the_papers_sigma(tmp_path)
     labels = list(summary["planners"])
     p = summary["paired"][labels[0]][labels[1]]["100%"]
     mu_lower = p["p_value"] < 0.05 and p["mean_difference"] < 0
-    assert verdict[1:3] == ["algae_paper_n3_mu_s0", "algae_paper_n3_sigma_s0 (2000)"]
+    assert verdict[1:3] == ["algae_paper_n3_mu_s0", f"algae_paper_n3_sigma_s0 ({index[names[1]]['missions_trained']})"]
     assert verdict[-2:] == ["mu ~50 % lower (p < 0.05)", "yes |" if mu_lower else "no |"]  # the paper's verdict, and ours beside it
 
 
@@ -246,18 +247,23 @@ def test_a_reward_verdict_stands_only_where_every_evaluation_stream_gives_it():
     assert level[5:] == ["no significant difference", "no significant difference", "yes"]
 
 
-def test_the_reward_comparison_takes_its_sigma_policies_from_their_own_folder():
+def test_the_reward_comparison_compares_both_rewards_at_the_papers_budget_and_can_take_sigma_from_elsewhere(tmp_path):
     from lgpmarl.studies import policies
     from lgpmarl.studies.figures import reward_pair, reward_policies
 
-    index, files = reward_policies(policies.POLICY_DIR, policies.SIGMA_LONG_DIR)
-    assert {e["reward"] for e in index.values()} == {"mu", "sigma"}
-    assert files["wqp_paper_n1_sigma_s0"].parent == policies.SIGMA_LONG_DIR
-    assert index["wqp_paper_n1_sigma_s0"]["missions_total"] == 10000
-    assert all(files[n].parent == policies.POLICY_DIR for n, e in index.items() if e["reward"] == "mu")
-    index, _ = reward_policies(policies.POLICY_DIR)
+    index, files = reward_policies(policies.POLICY_DIR)
+    assert {(e["benchmark"], e["agents"], e["reward"]) for e in index.values()} == {
+        (b, n, r) for b in ("wqp", "algae") for n in (1, 2, 3) for r in ("mu", "sigma")}
+    assert {e["missions_total"] for e in index.values()} == {10000}  # the paper's budget, for both rewards
     cell = sorted(n for n in index if n.startswith("wqp_paper_n3_"))  # mu seeds 0-2, sigma seed 0
     assert reward_pair(cell, index) == ("wqp_paper_n3_mu_s0", "wqp_paper_n3_sigma_s0")  # the same training seed
+
+    name = "wqp_paper_n1_sigma_s0"
+    shutil.copyfile(files[name], tmp_path / files[name].name)
+    policies.reindex(tmp_path)
+    index, files = reward_policies(policies.POLICY_DIR, tmp_path)
+    assert [n for n, e in index.items() if e["reward"] == "sigma"] == [name] and files[name].parent == tmp_path
+    assert all(files[n].parent == policies.POLICY_DIR for n, e in index.items() if e["reward"] == "mu")
 
 
 def test_a_paired_test_of_300_missions_all_one_way_keeps_its_tiny_p_value() -> None:

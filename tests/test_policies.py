@@ -108,7 +108,7 @@ def test_paper_margins():
     assert paper_margin("algae", 3) == pytest.approx((0.09 - 0.04) / 0.09)
 
 
-FOLDERS = (policies.POLICY_DIR, policies.ABLATION_DIR, policies.SIGMA_LONG_DIR, policies.LAKE_DIR)
+FOLDERS = (policies.POLICY_DIR, policies.ABLATION_DIR, policies.LAKE_DIR)
 SHIPPED = {(folder, name): entry for folder in FOLDERS for name, entry in policies.read_index(folder).items()}
 
 

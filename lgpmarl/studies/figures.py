@@ -1,7 +1,7 @@
 """The paper's figures that need trained policies, from the shipped ones (`make figures`):
 
     python -m lgpmarl.studies.figures [--grid results/grid] [--out results/figures] [--missions 30] [--seed 0]
-                                      [--reward-seeds 0 1] [--sigma-policies policies/sigma_long] [--reward-only]
+                                      [--reward-seeds 0 1] [--sigma-policies DIR] [--reward-only]
 
 - ``uncertainty.md``: the final mean sigma of every planner in every cell of the grid (read from
   ``results/grid/summary.json``, written by ``make reproduce``).
@@ -15,8 +15,8 @@
   every such cell in one table per seed beside the paper's final mean sigma, then states each cell's
   verdict (mu against sigma of the same training seed, paired Wilcoxon at 100 %) on every seed, a
   verdict of its own only where all seeds give it, beside the paper's.
-  ``--sigma-policies`` takes the sigma policies from another folder (the 10 000-mission ones of
-  ``policies/sigma_long`` while they are trained).
+  ``--sigma-policies`` takes the sigma policies from another folder (a retrained set, shipped there with
+  ``lgpmarl.studies.policies ship <run> --folder DIR``, against the shipped mu policies).
 """
 
 from __future__ import annotations

@@ -33,9 +33,6 @@ ROOT = POLICY_DIR.parent
 #: Policies that test one change against a grid cell's (e.g. ``observation.budget``), indexed the
 #: same way; the grid reads only ``POLICY_DIR``, whose policies of a cell are its training seeds.
 ABLATION_DIR = POLICY_DIR / "ablations"
-#: The sigma-reward policies of the paper's 10 000 missions as they finish (they replace the
-#: 2 000-mission ones of the reward comparison once all six cells are in).
-SIGMA_LONG_DIR = POLICY_DIR / "sigma_long"
 #: Window policies trained on other lakes (``examples/lakes/``): the transfer study's trained-there policies.
 LAKE_DIR = POLICY_DIR / "lakes"
 INDEX = "index.json"
