@@ -218,7 +218,7 @@ def test_reward_table_holds_one_row_per_policy_beside_the_papers_sigma(tmp_path)
     labels = list(summary["planners"])
     p = summary["paired"][labels[0]][labels[1]]["100%"]
     mu_lower = p["p_value"] < 0.05 and p["mean_difference"] < 0
-    assert verdict[1:3] == ["algae_paper_n3_mu_s0", f"algae_paper_n3_sigma_s0 ({index[names[1]]['missions_trained']})"]
+    assert verdict[1:3] == ["algae_paper_n3_mu_s0", f"algae_paper_n3_sigma_s0 ({index[names[1]]['missions_total']})"]
     assert verdict[-2:] == ["mu ~50 % lower (p < 0.05)", "yes |" if mu_lower else "no |"]  # the paper's verdict, and ours beside it
 
 

@@ -87,7 +87,7 @@ def reward_table(cells: dict[str, tuple[list[str], dict]], index: dict[str, dict
 
     ``cells``: cell -> (the index names of its policies, evaluate's summary of them, labelled in that order).
     """
-    rows = [f"| cell | policy | reward | missions trained | nSoR 33 / 66 / 100 %, seed {seed} | Wilcoxon p vs the "
+    rows = [f"| cell | policy | reward | missions of its run | nSoR 33 / 66 / 100 %, seed {seed} | Wilcoxon p vs the "
             "cell's best (100 %) | mean sigma | paper mean sigma |", "|---|---|---|---|---|---|---|---|"]
     for cell, (names, summary) in cells.items():
         best = summary["wilcoxon"]["best"]
@@ -100,8 +100,8 @@ def reward_table(cells: dict[str, tuple[list[str], dict]], index: dict[str, dict
             paper_text = f"{paper:.3f}" if paper is not None and entry["scenario"] == "paper" else "-"
             rows.append(f"| {cell} | {name} | {entry['reward']} | {entry['missions_total']} | {nsor} | {p} | "
                         f"{result['100%']['sigma_mean']['mean']:.3f} | {paper_text} |")
-    return ("The mu and sigma policies of each cell on the same held-out missions (missions trained: the run's "
-            "length; its best checkpoint is shipped).\n\n" + "\n".join(rows) + "\n")
+    return ("The mu and sigma policies of each cell on the same held-out missions (missions of its run: the "
+            "training budget; the shipped weights are the run's best in-training evaluation).\n\n" + "\n".join(rows) + "\n")
 
 
 def reward_pair(names: list[str], index: dict[str, dict]) -> tuple[str, str]:
@@ -135,7 +135,7 @@ def reward_verdicts(streams: dict[int, dict[str, tuple[list[str], dict]]], index
     the budget on every evaluation stream (``streams``: seed -> ``reward_comparison``'s cells), the
     verdict (one only where every stream gives it), and the paper's beside it."""
     seeds = list(streams)
-    rows = ["| cell | mu policy | sigma policy (missions trained) | "
+    rows = ["| cell | mu policy | sigma policy (missions of its run) | "
             + " | ".join(f"seed {s}: mu / sigma (mu lower by), p" for s in seeds) + " | verdict | paper | agrees |",
             "|---|---|---|" + "---|" * len(seeds) + "---|---|---|"]
     for cell, (names, _) in streams[seeds[0]].items():
