@@ -90,7 +90,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     replay = dqn.make_replay(train_env, cfg.algo, cfg.observation, cfg.seed)
     loss_module = dqn.make_loss(lake, cfg.observation, net, cfg.algo)
     target = dqn.make_target_updater(loss_module, cfg.algo)
-    optim = torch.optim.Adam(loss_module.parameters(), lr=cfg.algo.lr)
+    optim = dqn.make_optimizer(loss_module, cfg.algo)
     counters = {"frames": 0, "episodes": 0, "updates": 0, "best_nsor": float("inf"), "final_nsor": float("nan")}
     state = dqn.TrainingState(cfg_dict, loss_module, net, optim, exploration, replay, train_env, counters)
     if saved is not None:

@@ -9,6 +9,7 @@ from lgpmarl.config import AlgoConfig, ModelConfig, ObservationConfig
 from lgpmarl.dqn import (
     make_fleet_policy,
     make_loss,
+    make_optimizer,
     make_qnet,
     make_renderer,
     make_replay,
@@ -117,7 +118,7 @@ def test_loss_updates_priorities_and_target_moves():
     env, algo, net, replay = filled()
     loss_module = make_loss(env.lake, ObservationConfig(), net, algo)
     target = make_target_updater(loss_module, AlgoConfig(tau=0.5))
-    optim = torch.optim.Adam(loss_module.parameters(), lr=1e-3)
+    optim = make_optimizer(loss_module, AlgoConfig(lr=1e-3))
     before_target = loss_module.target_value_network_params.clone()
     sampler = replay.buffer.sampler
     batch = replay.sample()
@@ -142,6 +143,25 @@ def test_loss_updates_priorities_and_target_moves():
     gap = max((a - b).abs().max()
               for a, b in zip(online.values(True, True), after_target.values(True, True), strict=True))
     assert gap > 0  # soft update: the target trails the online network
+
+
+def test_the_learners_fused_adam_steps_as_the_per_tensor_loop_does():
+    """make_optimizer's fused Adam moves the online network as torch's default Adam would."""
+    env, algo, net, replay = filled()
+    loss_module = make_loss(env.lake, ObservationConfig(), net, algo)
+    start = [p.detach().clone() for p in loss_module.parameters()]
+    twin = [p.clone().requires_grad_() for p in start]
+    fused, loop = make_optimizer(loss_module, AlgoConfig(lr=1e-3)), torch.optim.Adam(twin, lr=1e-3, foreach=False)
+    for _ in range(3):
+        fused.zero_grad()
+        loss_module(replay.sample())["loss"].backward()
+        for mine, other in zip(loss_module.parameters(), twin, strict=True):
+            other.grad = mine.grad.clone()
+        fused.step()
+        loop.step()
+    moved = max((p.detach() - s).abs().max() for p, s in zip(loss_module.parameters(), start, strict=True))
+    apart = max((p.detach() - q.detach()).abs().max() for p, q in zip(loss_module.parameters(), twin, strict=True))
+    assert moved > 1e-4 and apart < 1e-3 * moved, (moved, apart)  # apart: float rounding only
 
 
 def test_loss_renders_each_next_state_once_with_torchrl_values():
