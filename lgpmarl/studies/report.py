@@ -48,13 +48,21 @@ def grid_table(folder: str) -> str:
 
 
 def spread_table(folder: str, planner: str = "D-DQL") -> str:
-    """Mission by mission, how ``planner``'s final nSoR differs from each other planner's (an evaluation folder)."""
+    """Mission by mission, how ``planner``'s final nSoR differs from each other planner's (an evaluation folder).
+
+    ``planner`` is a label, or a part of exactly one (a policy's name, where the folder holds several).
+    """
     import numpy as np
 
     from lgpmarl.evaluation import read_final
 
     final = read_final(ROOT / folder / "final.csv")
     paired = _json(folder)["paired"]
+    if planner not in final:
+        found = [label for label in final if planner in label]
+        if len(found) != 1:
+            raise ValueError(f"'{planner}' names {len(found)} of the planners in {folder}: {list(final)}")
+        planner = found[0]
     rows = [f"| {planner} minus | mean | median | missions where {planner} is lower | 5 % / 95 % quantiles | "
             "Wilcoxon p |", "|---|---:|---:|---:|---:|---:|"]
     for other in (label for label in final if label != planner):
