@@ -26,7 +26,7 @@ def test_a_block_is_rendered_from_its_data_and_unknown_blocks_are_refused():
 def test_the_spread_of_one_policy_among_several_is_named_by_a_part_of_its_label():
     folder = "results/window_58x38/wqp_n3"  # two D-DQL policies beside the baselines
     table = report.spread_table(folder, "window_s0")
-    assert "| D-DQL (wqp_paper_n3_mu_window_s0.pt) minus |" in table
+    assert "| wqp_paper_n3_mu_window_s0 minus |" in table
     assert "| D-DQL (wqp_paper_n3_mu_s0.pt) |" in table and "| LMPP |" in table
     with pytest.raises(ValueError, match="names 2 of the planners"):
         report.spread_table(folder, "D-DQL")

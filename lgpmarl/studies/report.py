@@ -63,7 +63,8 @@ def spread_table(folder: str, planner: str = "D-DQL") -> str:
         if len(found) != 1:
             raise ValueError(f"'{planner}' names {len(found)} of the planners in {folder}: {list(final)}")
         planner = found[0]
-    rows = [f"| {planner} minus | mean | median | missions where {planner} is lower | 5 % / 95 % quantiles | "
+    name = re.sub(r"^D-DQL \((.+)\.pt\)$", r"\1", planner)  # a policy among several: its name
+    rows = [f"| {name} minus | mean | median | missions where {name} is lower | 5 % / 95 % quantiles | "
             "Wilcoxon p |", "|---|---:|---:|---:|---:|---:|"]
     for other in (label for label in final if label != planner):
         d = final[planner] - final[other]
