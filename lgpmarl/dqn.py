@@ -98,8 +98,8 @@ def make_optimizer(loss: DQNLoss, algo: AlgoConfig) -> torch.optim.Adam:
 
     On the CPU the fused step is 3-5x faster than the per-tensor loop (one thread: 1.6 against
     5.2 ms for the centred network, 0.6 against 3.0 for the window one), with the same arithmetic
-    to float rounding. A checkpoint's
-    optimiser state brings its own setting back: runs saved unfused resume unfused.
+    to float rounding. A checkpoint's optimiser state brings its own setting back: runs saved
+    unfused resume unfused.
     """
     return torch.optim.Adam(loss.parameters(), lr=algo.lr, fused=True)
 
