@@ -11,7 +11,7 @@ install: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --upgrade pip
-	$(PY) -m pip install -e '.[test,docs]'
+	$(PY) -m pip install -e '.[test,docs,gis]'
 	touch $(STAMP)
 
 test: install  ## the test suite (< 15 min on 2 cores)

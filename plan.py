@@ -7,8 +7,9 @@
 ``row,col`` with the map's georeference: the policy's, or ``benchmark.georef=<lat,lon grid>``, or
 ``benchmark.origin=[lat,lon]`` of cell (0, 0)). Writes to ``out``:
 plan.json (per vehicle: its cell, the next cells, the moves and their Q-values), model.npz (the
-fused mean and uncertainty maps) and plan.png; with ``replay=true``, replay.csv: at every step,
-what the policy would have done beside what the fleet did.
+fused mean and uncertainty maps) and plan.png; on a georeferenced map also plan.geojson (each
+vehicle's position and planned path in WGS84, for a GIS or a ground station); with ``replay=true``,
+replay.csv: at every step, what the policy would have done beside what the fleet did.
 """
 
 from __future__ import annotations

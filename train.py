@@ -69,6 +69,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     ckpt_dir = run_dir / "checkpoints"
 
     lake = build.mission_grid(cfg.benchmark, device, verbose=True)
+    print(build.units(cfg, lake))
     build.check_fleet(cfg.agents, lake)
     train_env, eval_env = make_envs(cfg, lake, device)
     b, steps = cfg.algo.num_envs, train_env.max_steps
@@ -212,7 +213,7 @@ def own_lake(cfg) -> str:
 
 
 #: The benchmark keys that describe the lake and the budget (an evaluation must repeat them).
-LAKE_KEYS = ("map", "cell_m", "map_cell_m", "water", "georef", "zones", "zone_m", "budget_km", "move_m", "max_steps",
+LAKE_KEYS = ("map", "scale", "cell_m", "map_cell_m", "water", "georef", "zones", "zone_m", "budget_km", "move_m", "max_steps",
              "field_cell_m")
 
 

@@ -13,18 +13,32 @@ reaches all of them. Distances are metres in the config and cells from here on:
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
+import os
 from typing import Any
 
 import numpy as np
 import torch
 
+from lgpmarl import gis
 from lgpmarl.config import BenchmarkConfig, ConfigError, GPConfig
+from lgpmarl.defaults import REFERENCE_CELL_M, REFERENCE_WATER_M2
 from lgpmarl.env import IPPEnv
 from lgpmarl.gp import KernelConfig
-from lgpmarl.lake import SHIPPED_ZONES, Lake, cell_size, cells, make_lake, read_map, zone_side
-from lgpmarl.maps import Georeference, MapError, describe, read_georef, resample, tidy
+from lgpmarl.lake import (
+    SHIPPED_CELL_M,
+    SHIPPED_ZONES,
+    Lake,
+    cell_size,
+    cells,
+    make_lake,
+    read_map,
+    zone_side,
+)
+from lgpmarl.maps import Chart, Georeference, MapError, describe, read_georef, resample, tidy
 
-__all__ = ["benchmark_config", "grid_cell_m", "move_cells", "mission_steps", "mission_grid", "georeference",
+__all__ = ["benchmark_config", "chart", "scale", "units", "grid_cell_m", "move_cells", "mission_steps", "mission_grid", "georeference",
            "kernel_config", "config_env", "make_env", "saved_env", "check_fleet"]
 
 
@@ -36,20 +50,81 @@ def benchmark_config(bench: BenchmarkConfig | dict) -> BenchmarkConfig:
     return BenchmarkConfig(**{k: v for k, v in dict(bench).items() if k in names})
 
 
+#: Appended to every error of a lake too small or too large for the method's distances.
+SCALE_HINT = "or set benchmark.scale=auto (every distance scaled to the lake's size)"
+
+
+def chart(bench: BenchmarkConfig | dict) -> Chart:
+    """The lake as its files give it: the mask on the file's cells, their size and its georeference.
+
+    Read once per file state (cached): ``benchmark.scale=auto`` and the builder both need it.
+    """
+    bench = benchmark_config(bench)
+    key = (str(bench.map), bench.water, bench.georef, _cell_pair(bench.map_cell_m),
+           _stamp(bench.map), _stamp(bench.georef))
+    return _read_chart(*key[:4], *key[4:])
+
+
+def _stamp(path: str | None) -> float | None:
+    """A file's modification time (None for a shipped map or no file): a rewritten file is read anew."""
+    return os.stat(path).st_mtime_ns if path and os.path.isfile(path) else None
+
+
+def _cell_pair(cell: Any) -> tuple[float, float] | None:
+    if cell is None:
+        return None
+    return (float(cell), float(cell)) if isinstance(cell, int | float) else (float(cell[0]), float(cell[1]))
+
+
+@functools.lru_cache(maxsize=16)
+def _read_chart(source: str, water: int | None, georef: str | None, map_cell: tuple[float, float] | None,
+                *_stamps) -> Chart:
+    if source in SHIPPED_CELL_M:
+        cell = SHIPPED_CELL_M[source]
+        return Chart(read_map(source), (cell, cell), None, f"shipped map {source}")
+    if source.lower().endswith(gis.SUFFIXES):
+        found = gis.read_chart(source, water=water)
+    else:
+        found = Chart(read_map(source, water), None, None, f"mask {source}")
+    if georef:
+        if found.georef is not None:
+            raise MapError(f"{source} is georeferenced by its own file: drop benchmark.georef={georef}")
+        grid = read_georef(georef, found.mask.shape)
+        found = dataclasses.replace(found, georef=grid, cell=(grid.row_m, grid.col_m),
+                                    source=f"{found.source}, georeferenced by {georef} ({grid.note})")
+    if map_cell is not None:
+        found = dataclasses.replace(found, cell=map_cell)
+    return found
+
+
+def scale(bench: BenchmarkConfig | dict) -> float:
+    """``benchmark.scale``; ``auto``: the square root of the lake's water area over the paper's lake's, to two
+    significant digits (1 on both shipped maps of the paper's lake)."""
+    bench = benchmark_config(bench)
+    if bench.scale != "auto":
+        return float(bench.scale)
+    area = chart(bench).water_m2
+    if area is None and bench.cell_m is not None:  # the file's cells are the mission grid's
+        area = float(chart(bench).mask.sum()) * bench.cell_m**2
+    if area is None:
+        raise ConfigError(f"benchmark.scale=auto needs the size of map {bench.map!r} in metres: set "
+                          "benchmark.map_cell_m=<the file's cell size> or benchmark.georef=<its lat,lon grid>")
+    ratio = math.sqrt(area / REFERENCE_WATER_M2)
+    return float(f"{ratio:.2g}")
+
+
 def grid_cell_m(bench: BenchmarkConfig | dict) -> float:
-    """The mission grid's cell size in metres; a map that is not shipped needs ``benchmark.cell_m``."""
+    """The mission grid's cell size in metres: ``benchmark.cell_m``, a shipped map's, else the paper's 290 m
+    times the scale."""
     bench = benchmark_config(bench)
     cell = cell_size(bench.map, bench.cell_m)
-    if cell is None:
-        raise ConfigError(f"config key 'benchmark.cell_m' is required for map {bench.map!r}: the size in metres of "
-                          "a mission-grid cell (e.g. benchmark.cell_m=100)")
-    return cell
+    return cell if cell is not None else REFERENCE_CELL_M * scale(bench)
 
 
 def move_cells(bench: BenchmarkConfig | dict) -> int:
     """A move's length along an axis in cells (2 on the paper's map)."""
     bench = benchmark_config(bench)
-    return cells(bench.move_m, grid_cell_m(bench))
+    return cells(bench.move_m * scale(bench), grid_cell_m(bench))
 
 
 def mission_steps(bench: BenchmarkConfig | dict) -> int:
@@ -57,54 +132,43 @@ def mission_steps(bench: BenchmarkConfig | dict) -> int:
     bench = benchmark_config(bench)
     if bench.max_steps is not None:
         return int(bench.max_steps)
-    return max(1, round(bench.budget_km * 1000 / (move_cells(bench) * grid_cell_m(bench))))
-
-
-def _source_cell(bench: BenchmarkConfig, georef) -> tuple[float, float]:
-    """The file's cell size (along rows, along cols) in metres."""
-    if bench.map_cell_m is not None:
-        c = bench.map_cell_m
-        return (float(c), float(c)) if isinstance(c, int | float) else (float(c[0]), float(c[1]))
-    if georef is not None:
-        return georef.row_m, georef.col_m
-    cell = grid_cell_m(bench)
-    return cell, cell
+    return max(1, round(bench.budget_km * scale(bench) * 1000 / (move_cells(bench) * grid_cell_m(bench))))
 
 
 def mission_grid(bench: BenchmarkConfig | dict, device: torch.device | str = "cpu", verbose: bool = False) -> Lake:
     """The ``Lake`` of a benchmark config: the map read with its conventions, resampled to square cells of
     ``cell_m`` when the file's cells differ, tidied (the largest water body, every cell with a move onto
-    water), with its deployment zones. ``verbose`` prints what changed and the zones chosen."""
+    water), with its deployment zones and scale. ``verbose`` prints what changed and the zones chosen."""
     bench = benchmark_config(bench)
-    grid = read_map(bench.map, bench.water)
-    cell_m = grid_cell_m(bench)
-    step = move_cells(bench)
-    georef = read_georef(bench.georef) if bench.georef else None
-    if georef is not None and georef.shape != grid.shape:
-        raise MapError(f"{bench.georef}: a {georef.shape[0]}x{georef.shape[1]} grid of lat,lon pairs for the "
-                       f"{grid.shape[0]}x{grid.shape[1]} map {bench.map!r}: they must have the same shape")
-    src = _source_cell(bench, georef)
+    source = chart(bench)
+    grid, factor, cell_m, step = source.mask, scale(bench), grid_cell_m(bench), move_cells(bench)
+    src = source.cell or (cell_m, cell_m)
     before = describe(grid)
     resampled = not np.allclose(src, (cell_m, cell_m), rtol=1e-9)
     if resampled:
         grid = resample(grid, src, cell_m)
         if not grid.any():
-            raise MapError(f"{bench.map}: no water is left on cells of {cell_m:g} m; use a smaller benchmark.cell_m")
+            raise MapError(f"{bench.map}: no water is left on cells of {cell_m:g} m; use a smaller benchmark.cell_m, "
+                           + SCALE_HINT)
     water = int(grid.sum())
     grid = tidy(grid, step)
     dropped = water - int(grid.sum())
     if not grid.any():
-        raise MapError(f"{bench.map}: no water cell has a move of {step} cells ({bench.move_m:g} m) onto water")
-    if verbose and (resampled or dropped):
+        raise MapError(f"{bench.map}: no water cell has a move of {step} cells ({bench.move_m * factor:g} m) onto "
+                       f"water: the lake is small for the method's distances; {SCALE_HINT}")
+    if verbose and (resampled or dropped or str(bench.map) not in SHIPPED_CELL_M):
         src_txt = f"{src[0]:g} m" if src[0] == src[1] else f"{src[0]:g} x {src[1]:g} m"
-        print(f"map {bench.map}: {before} of {src_txt} -> mission grid {describe(grid)} of {cell_m:g} m; "
-              f"{dropped} water cells dropped (cut off from the main water body, or with no move of {step} cells "
-              "onto water)")
-    side = zone_side(bench.zone_m, cell_m)
+        print(f"map {bench.map} ({source.source}): {before} of {src_txt} -> mission grid {describe(grid)} of "
+              f"{cell_m:g} m; {dropped} water cells dropped (cut off from the main water body, or with no move of "
+              f"{step} cells onto water)")
+    side = zone_side(bench.zone_m * factor, cell_m)
     zones = bench.zones
     if zones is None and not resampled and str(bench.map) in SHIPPED_ZONES:
         zones = SHIPPED_ZONES[str(bench.map)]
-    lake = make_lake(grid, zones=zones, device=device, cell_m=cell_m, step=step, zone_cells=side)
+    try:
+        lake = make_lake(grid, zones=zones, device=device, cell_m=cell_m, step=step, zone_cells=side, scale=factor)
+    except MapError as err:
+        raise MapError(f"{err}; {SCALE_HINT}" if zones is None else str(err)) from None
     if verbose and zones is None:
         centres = ",".join(f"[{z[len(z) // 2][0]},{z[len(z) // 2][1]}]" for z in lake.zones.tolist())
         print(f"deployment zones chosen on water ({side}x{side} cells): benchmark.zones=[{centres}]")
@@ -112,13 +176,40 @@ def mission_grid(bench: BenchmarkConfig | dict, device: torch.device | str = "cp
 
 
 def georeference(bench: BenchmarkConfig | dict) -> Georeference | None:
-    """The mission grid's georeference: from ``benchmark.georef`` or ``benchmark.origin`` (north-up), or None."""
+    """The mission grid's georeference: from the map's files (``benchmark.georef``, a GIS file) or
+    ``benchmark.origin`` (north-up), or None."""
     bench = benchmark_config(bench)
-    if bench.georef:
-        return read_georef(bench.georef).mission(grid_cell_m(bench))
+    found = chart(bench).georef if (bench.georef or str(bench.map).lower().endswith(gis.SUFFIXES)) else None
     if bench.origin is not None:
+        if found is not None:
+            raise MapError(f"{bench.map} is georeferenced by its own file: drop benchmark.origin")
         return Georeference(tuple(bench.origin), grid_cell_m(bench))
-    return None
+    return None if found is None else found.mission(grid_cell_m(bench))
+
+
+def units(cfg: Any, lake: Lake) -> str:
+    """The distances a config gives on ``lake``, in metres and cells: printed at start-up."""
+    get = (lambda key: cfg.get(key)) if isinstance(cfg, dict) else (lambda key: getattr(cfg, key, None))
+    bench = benchmark_config(get("benchmark"))
+    s, cell = lake.scale, lake.cell_m
+    how = f"auto: {chart(bench).water_m2 / 1e6:.4g} km^2 of water against the paper's lake's " \
+          f"{REFERENCE_WATER_M2 / 1e6:.4g} km^2" if bench.scale == "auto" else "benchmark.scale"
+    m = lambda metres: f"{metres * s:.4g} m"  # noqa: E731
+    parts = [f"scale {s:g} ({how}): cells {cell:.4g} m", f"moves {m(bench.move_m)} ({lake.step} cells)",
+             f"budget {bench.budget_km * s:.4g} km ({mission_steps(bench)} steps)" if bench.max_steps is None else
+             f"budget {bench.max_steps} steps (benchmark.max_steps)", f"zones {m(bench.zone_m)}",
+             f"algae pixels {m(bench.field_cell_m)}"]
+    gp = get("gp")
+    if gp:
+        g = gp if isinstance(gp, GPConfig) else GPConfig(**gp)
+        parts.append(f"local GPs every {m(g.spacing_m)} from {m(g.offset_m)}, lengthscale {m(g.lengthscale_m)} "
+                     f"in [{m(g.lengthscale_min_m)}, {m(g.lengthscale_max_m)}]")
+    obs = get("observation")
+    view = (obs.get("view") if isinstance(obs, dict) else getattr(obs, "view", None)) if obs else None
+    if view == "window":
+        w, p = (obs[k] if isinstance(obs, dict) else getattr(obs, k) for k in ("window_m", "pixel_m"))
+        parts.append(f"window {m(w)} of {m(p)} pixels")
+    return ", ".join(parts)
 
 
 def kernel_config(gp: GPConfig | dict, lake: Lake) -> KernelConfig:
@@ -126,12 +217,13 @@ def kernel_config(gp: GPConfig | dict, lake: Lake) -> KernelConfig:
     from lgpmarl.gp.local import centroid_grid
 
     g = gp if isinstance(gp, GPConfig) else GPConfig(**gp)
-    spacing, offset = cells(g.spacing_m, lake.cell_m), cells(g.offset_m, lake.cell_m, 0)
+    spacing, offset = lake.whole_cells(g.spacing_m), lake.whole_cells(g.offset_m, 0)
     h, w = lake.shape
     if len(centroid_grid(lake, spacing, offset)) == 0:
-        raise ConfigError(f"config key 'gp.spacing_m' = {g.spacing_m:g} (offset {g.offset_m:g} m) puts no local-GP "
-                          f"centroid on the water of this {h * lake.cell_m:g} x {w * lake.cell_m:g} m map: set "
-                          "gp.spacing_m and gp.offset_m to a fraction of the lake (the paper: 2030 and 870 m)")
+        raise ConfigError(f"config key 'gp.spacing_m' = {g.spacing_m:g} (offset {g.offset_m:g} m, at scale "
+                          f"{lake.scale:g}) puts no local-GP centroid on the water of this {h * lake.cell_m:g} x "
+                          f"{w * lake.cell_m:g} m map: set gp.spacing_m and gp.offset_m to a fraction of the lake "
+                          f"(the paper: 2030 and 870 m), {SCALE_HINT}")
     return KernelConfig(lengthscale=lake.cells(g.lengthscale_m),
                         lengthscale_bounds=(lake.cells(g.lengthscale_min_m), lake.cells(g.lengthscale_max_m)),
                         noise=g.noise, grid=g.grid, optimizer=g.optimizer, steps=g.steps, lr=g.lr, backend=g.backend,
@@ -171,7 +263,8 @@ def config_env(cfg: Any, lake: Lake, *, num_envs: int, seed: int, model: str = "
     check_fleet(int(get("agents")), lake)
     return IPPEnv(bench.name, scenario=bench.scenario, agents=int(get("agents")), num_envs=num_envs, reward=reward,
                   lake=lake, max_steps=mission_steps(bench), model=model,
-                  kernel=kernel if model == "local" else None, trail=int(trail), field_cell_m=bench.field_cell_m,
+                  kernel=kernel if model == "local" else None, trail=int(trail),
+                  field_cell_m=bench.field_cell_m * lake.scale,
                   device=lake.device if device is None else device, seed=seed)
 
 

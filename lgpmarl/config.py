@@ -57,6 +57,10 @@ def _check_seed(seed: int) -> None:
     _check(isinstance(seed, int) and 0 <= seed <= MAX_SEED, "seed", seed, f"an integer in [0, {MAX_SEED}]")
 
 
+#: ``benchmark.scale``'s range: from a 20 m pond (1e-3) to a lake 100 times the paper's (1.7 Mm, 100).
+MIN_SCALE, MAX_SCALE = 1e-3, 100.0
+
+
 def _one_of(options: tuple[str, ...]) -> str:
     return "one of " + ", ".join(repr(o) for o in options)
 
@@ -68,11 +72,12 @@ class BenchmarkConfig:
 
     name: str = "algae"  # ground truth: "algae" (drifting blooms) or "wqp" (Shekel peaks)
     scenario: str = "paper"  # "paper": the generators behind the paper's tables; "open": anywhere, any stage
-    map: str = "58x38"  # navigation map: a shipped map name, or a mask file: text (commas, semicolons, spaces, tabs), .npy or .png
-    cell_m: float | None = None  # mission-grid cell size in metres (None: the shipped map's, 290 / 102.4; required for a file)
+    map: str = "58x38"  # navigation map: a shipped map name; a mask file (text with commas, semicolons, spaces or tabs; .npy; .png); or GIS (.geojson, .gpkg, .shp shoreline polygon in WGS84, .tif mask), needs lgpmarl[gis]
+    scale: Any = 1.0  # factor on every distance of the method (budget, moves, zones, GPs, blooms, views); "auto": the lake's size against the paper's lake
+    cell_m: float | None = None  # mission-grid cell size in metres (None: the shipped map's, 290 / 102.4; else the paper's 290 m times the scale)
     map_cell_m: Any = None  # the file's cell size in metres, or [along rows, along cols] (None: the georef's, else cell_m)
     water: int | None = None  # value that marks water in the file, 1 or 0 (None: 1, and a map that looks inverted is refused)
-    georef: str | None = None  # the file's per-cell lat,lon grid (space-separated pairs, one map row per line)
+    georef: str | None = None  # the file's lat,lon grid: one map row per line, pairs separated by ; spaces or tabs; its cells' centres, or their corners (one row and column more)
     zones: list[list[int]] | None = None  # deployment-zone centres [[row, col], ...] on the mission grid (default: chosen on water)
     zone_m: float = 870.0  # side of a square deployment zone (the paper's 3 x 3 px)
     budget_km: float = 29.0  # distance budget per vehicle (the paper's 100 px)
@@ -88,6 +93,9 @@ class BenchmarkConfig:
         _check(self.zones is None or (len(self.zones) >= 1 and all(len(z) == 2 for z in self.zones)),
                "benchmark.zones", self.zones, "a list of [row, col] centres")
         _check(self.water is None or self.water in (0, 1), "benchmark.water", self.water, "1 or 0 (the value that marks water)")
+        _check(self.scale == "auto" or (isinstance(self.scale, int | float) and not isinstance(self.scale, bool)
+                                        and MIN_SCALE <= self.scale <= MAX_SCALE),
+               "benchmark.scale", self.scale, f"'auto' or a number in [{MIN_SCALE:g}, {MAX_SCALE:g}]")
         for key in ("zone_m", "budget_km", "move_m", "field_cell_m"):
             _check(getattr(self, key) > 0, f"benchmark.{key}", getattr(self, key), "> 0")
         cell = self.map_cell_m

@@ -22,6 +22,9 @@ VIEWS = ("centred", "map", "window")
 BASELINES = ("lmpp", "rwpp", "pso")
 #: The paper's pixel: every distance of the method is defined on the 58x38 map's 290 m cells.
 REFERENCE_CELL_M = 290.0
+#: The paper's lake: the 58x38 map's 827 water cells of 290 m, 69.55 km^2 (the 150x121 map's water is within
+#: 0.05 % of it). ``benchmark.scale=auto`` is the square root of a lake's water area over this one.
+REFERENCE_WATER_M2 = 827 * REFERENCE_CELL_M**2
 #: The window view's radius: 5.8 km, 10 moves (20 of the paper's pixels: a 41 x 41 window).
 WINDOW_M = 5800.0
 #: How the local GPs are fitted and predicted: the closed-form batched solver (``gp.exact``, the

@@ -125,9 +125,9 @@ class IPPEnv(EnvBase):
         self._make_specs()
         # An agent's influence area: the water cells within a local GP's radius of it.
         self._reach = self.model.radius if model == "local" else lake_radius(self.lake)
-        # A reward sums |change| over cells: counted in the paper's 290 m pixels, so it means the same
-        # on any grid (1.0 on 58x38).
-        self._cell_area = (self.lake.cell_m / REFERENCE_CELL_M) ** 2
+        # A reward sums |change| over cells: counted in the paper's 290 m pixels at the lake's scale, so
+        # it means the same on any grid and any lake (1.0 on 58x38).
+        self._cell_area = (self.lake.cell_m / (REFERENCE_CELL_M * self.lake.scale)) ** 2
 
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:

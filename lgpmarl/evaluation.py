@@ -327,6 +327,20 @@ def evaluate_policy(env: IPPEnv, policy, label: str, episodes: int, seed: int) -
 
 
 PLANNER_LABELS = {"lmpp": "LMPP", "rwpp": "RWPP", "pso": "EG-PSO"}
+POLICY_LABEL = "D-DQL"
+
+
+def policy_label(name: str | None = None) -> str:
+    """A D-DQL policy's label in the tables: ``D-DQL`` alone, ``D-DQL (<name>)`` among several (``policy_name``)."""
+    return POLICY_LABEL if name is None else f"{POLICY_LABEL} ({name})"
+
+
+def policy_name(label: str) -> str | None:
+    """The name in a ``policy_label``: '' for ``D-DQL`` alone, None for another planner's label."""
+    if label == POLICY_LABEL:
+        return ""
+    name = label.removeprefix(f"{POLICY_LABEL} (")
+    return name[:-1] if name != label and name.endswith(")") else None
 
 
 def checkpoint_labels(paths: list[str]) -> dict[str, str]:
@@ -390,6 +404,7 @@ def evaluate(cfg) -> dict:
 
     device = resolve_device(cfg.device)
     lake = build.mission_grid(cfg.benchmark, device, verbose=True)
+    print(build.units(cfg, lake))
     build.check_fleet(cfg.agents, lake)
     base_seed = TEST_SEED + SEED_STRIDE * cfg.seed
 
@@ -421,7 +436,7 @@ def evaluate(cfg) -> dict:
         for diff in trained_differences(state["config"], cfg):
             warnings.warn(f"checkpoint {path} was trained on {diff}", stacklevel=2)
         policy, _ = policy_from_state(state, local_env, path, map_name=cfg.benchmark.map)
-        label = "D-DQL" if len(states) == 1 else f"D-DQL ({names[path]})"
+        label = policy_label(names[path] if len(states) > 1 else None)
         policies[label] = (policy, local_env)
     for p in cfg.planners:
         if p != "dqn":

@@ -70,6 +70,8 @@ class Lake:
         zones: (Z, C, 2) long, the cells of each square deployment zone (C cells each).
         cell_m: the cells' size in metres.
         step: the length of a move along an axis, in cells (the paper's 2 px = 580 m).
+        scale: the factor on every distance of the method (``benchmark.scale``): the method's metres,
+            given for the paper's lake, are ``scale`` times as long on this one (1 on the paper's lake).
     """
 
     nav: torch.Tensor
@@ -78,6 +80,7 @@ class Lake:
     zones: torch.Tensor
     cell_m: float = REFERENCE_CELL_M
     step: int = 2
+    scale: float = 1.0
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -89,8 +92,9 @@ class Lake:
 
     @property
     def ref_cells(self) -> float:
-        """The paper's 290 m pixel in this grid's cells (1.0 on 58x38): sizes defined in pixels scale by it."""
-        return REFERENCE_CELL_M / self.cell_m
+        """The paper's 290 m pixel, at this lake's scale, in this grid's cells (1.0 on 58x38): sizes
+        defined in pixels scale by it."""
+        return REFERENCE_CELL_M * self.scale / self.cell_m
 
     @property
     def moves(self) -> torch.Tensor:
@@ -98,8 +102,13 @@ class Lake:
         return torch.tensor(DIRECTIONS, device=self.nav.device) * self.step
 
     def cells(self, metres: float) -> float:
-        """A distance in metres in this grid's cells (not rounded)."""
-        return metres / self.cell_m
+        """A distance of the method, in metres on the paper's lake, in this grid's cells at this lake's
+        scale (not rounded)."""
+        return metres * self.scale / self.cell_m
+
+    def whole_cells(self, metres: float, minimum: int = 1) -> int:
+        """``cells(metres)`` as a whole number of cells (at least ``minimum``)."""
+        return cells(metres * self.scale, self.cell_m, minimum)
 
     def distances_to(self, cells: torch.Tensor) -> torch.Tensor:
         """(..., n_water) Euclidean distances in cells from ``cells`` (..., 2) long to every water cell.
@@ -116,7 +125,7 @@ class Lake:
 
     def to(self, device: torch.device | str) -> Lake:
         tensors = (t.to(device) for t in (self.nav, self.water, self.cell_index, self.zones))
-        return Lake(*tensors, cell_m=self.cell_m, step=self.step)
+        return Lake(*tensors, cell_m=self.cell_m, step=self.step, scale=self.scale)
 
     @property
     def device(self) -> torch.device:
@@ -174,6 +183,7 @@ def make_lake(
     cell_m: float = REFERENCE_CELL_M,
     step: int = 2,
     zone_cells: int = 3,
+    scale: float = 1.0,
 ) -> Lake:
     """Build a ``Lake`` from a shipped map name, a file or a boolean/0-1 array (already on the mission grid).
 
@@ -217,4 +227,4 @@ def make_lake(
     cell_index = torch.full((h, w), -1, dtype=torch.long, device=device)
     cell_index[water[:, 0], water[:, 1]] = torch.arange(water.shape[0], device=device)
     return Lake(nav, water, cell_index, torch.as_tensor(np.stack(blocks), device=device).long(),
-                cell_m=float(cell_m), step=int(step))
+                cell_m=float(cell_m), step=int(step), scale=float(scale))

@@ -281,6 +281,7 @@ class GridGeoreference:
     col_m: float  # metres between consecutive columns
     heading: float  # direction of increasing columns, degrees counter-clockwise from east
     shape: tuple[int, int]
+    note: str = "the cells' centres"  # how the file was read (centres, or corners averaged to centres)
 
     def mission(self, cell_m: float) -> Georeference:
         """The georeference of the square ``cell_m`` grid resampled from this one (same corner, same axes)."""
@@ -293,11 +294,38 @@ class GridGeoreference:
         return Georeference(origin, cell_m, self.heading)
 
 
-def read_georef(path: str | Path) -> GridGeoreference:
-    """Read a grid of each cell's centre as ``lat,lon`` pairs (space-separated, one map row per line).
+@dataclass(frozen=True)
+class Chart:
+    """A lake as its files give it, before it becomes a mission grid (``build.mission_grid``).
 
-    The grid is fitted with an affine map (least squares), so a rotated grid or one whose cells
-    are not square in metres (a square in degrees) is described exactly.
+    ``cell`` is the file's cell size in metres (along rows, along cols), None when the files do not
+    say (the mission grid's cells are then the file's); ``georef`` is anything with
+    ``mission(cell_m) -> Georeference`` (a ``GridGeoreference``, or ``gis``'s projected one).
+    """
+
+    mask: np.ndarray  # (H, W) bool, True on water
+    cell: tuple[float, float] | None = None
+    georef: object | None = None
+    source: str = ""  # how it was read, for the start-up line (e.g. "a GeoJSON polygon rasterised in UTM 30N")
+
+    @property
+    def water_m2(self) -> float | None:
+        """The water's area in square metres, None when the cell size is unknown."""
+        return None if self.cell is None else float(self.mask.sum()) * self.cell[0] * self.cell[1]
+
+
+#: Between a georeference file's pairs: semicolons, spaces or tabs (a pair is ``lat,lon``).
+PAIR_SEPARATORS = re.compile(r"[;\s]+")
+
+
+def read_georef(path: str | Path, shape: tuple[int, int] | None = None) -> GridGeoreference:
+    """Read a grid of ``lat,lon`` pairs, one map row per line, as fleet software writes it.
+
+    Pairs are separated by semicolons, spaces or tabs (trailing separators and CRLF line ends are
+    fine). With the map's ``shape``, a grid of that shape holds the cells' centres and one with a
+    row and a column more their corners (each centre the mean of its four corners); any other
+    shape is refused, naming both. The grid is fitted with an affine map (least squares), so a
+    rotated grid or one whose cells are not square in metres (a square in degrees) is described exactly.
     """
     path = Path(path)
     if not path.is_file():
@@ -308,7 +336,7 @@ def read_georef(path: str | Path) -> GridGeoreference:
         raise MapError(f"{path}: not a text file of lat,lon pairs") from None
     rows: list[list[tuple[float, float]]] = []
     for n, line in enumerate(lines, 1):
-        tokens = line.split()
+        tokens = [t for t in PAIR_SEPARATORS.split(line.strip()) if t]
         if not tokens:
             continue
         row = []
@@ -317,7 +345,8 @@ def read_georef(path: str | Path) -> GridGeoreference:
             try:
                 lat, lon = (float(p) for p in parts)
             except ValueError:
-                raise MapError(f"{path} line {n}, column {j}: {excerpt(token)} is not a lat,lon pair") from None
+                raise MapError(f"{path} line {n}, column {j}: {excerpt(token)} is not a lat,lon pair "
+                               "(pairs are lat,lon, separated by semicolons, spaces or tabs)") from None
             if not (-90 <= lat <= 90 and -180 <= lon <= 180):
                 raise MapError(f"{path} line {n}, column {j}: {excerpt(token)} is not a latitude,longitude in degrees")
             row.append((lat, lon))
@@ -327,6 +356,14 @@ def read_georef(path: str | Path) -> GridGeoreference:
     grid = np.array(rows, dtype=np.float64)
     if grid.ndim != 3 or grid.shape[0] < 2 or grid.shape[1] < 2:
         raise MapError(f"{path}: a georeference needs at least 2 rows and 2 columns of lat,lon pairs")
+    note = "the cells' centres"
+    if shape is not None and grid.shape[:2] != tuple(shape):
+        if grid.shape[:2] != (shape[0] + 1, shape[1] + 1):
+            raise MapError(f"{path}: a {grid.shape[0]}x{grid.shape[1]} grid of lat,lon pairs for a {shape[0]}x{shape[1]} "
+                           f"map: expected {shape[0]}x{shape[1]} (the cells' centres) or {shape[0] + 1}x{shape[1] + 1} "
+                           "(their corners)")
+        grid = (grid[:-1, :-1] + grid[1:, :-1] + grid[:-1, 1:] + grid[1:, 1:]) / 4
+        note = f"a {shape[0] + 1}x{shape[1] + 1} grid of the cells' corners, their centres the corners' means"
     h, w = grid.shape[:2]
     lat0 = grid[0, 0, 0]
     en = np.stack(((grid[..., 1] - grid[0, 0, 1]) * M_PER_DEG * math.cos(math.radians(lat0)),
@@ -346,4 +383,4 @@ def read_georef(path: str | Path) -> GridGeoreference:
     offset = coef[0]
     origin = (grid[0, 0, 0] + offset[1] / M_PER_DEG,
               grid[0, 0, 1] + offset[0] / (M_PER_DEG * math.cos(math.radians(lat0))))
-    return GridGeoreference(origin, row_m, col_m, heading, (h, w))
+    return GridGeoreference(origin, row_m, col_m, heading, (h, w), note)

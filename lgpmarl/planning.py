@@ -9,6 +9,9 @@ consensus: the next cells it returns are the ones the simulator would execute in
     state = load_planner("policies/algae_paper_n3_mu_s0.pt")
     log = read_log("samples.csv", state.lake)
     plan = plan_moves(state, log, steps=1)
+
+``python -m lgpmarl.planning POLICY log.csv [--latlon]`` writes the log of a simulated mission (a
+planner's test input), with ``--latlon`` in the policy's georeference.
 """
 
 from __future__ import annotations
@@ -231,17 +234,25 @@ def mission_log(td, mission: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     return cells, values[..., 0]
 
 
-def write_log(path: str | Path, cells: torch.Tensor, values: torch.Tensor, steps: list[int] | None = None) -> Path:
-    """Write a log of T steps of N vehicles (cells (T, N, 2), values (T, N)) in the planner's format."""
+def write_log(path: str | Path, cells: torch.Tensor, values: torch.Tensor, steps: list[int] | None = None,
+              geo: Georeference | None = None) -> Path:
+    """Write a log of T steps of N vehicles (cells (T, N, 2), values (T, N)) in the planner's format.
+
+    With ``geo`` the cells are written as the ``lat,lon`` of their centres (9 decimals, well under a
+    millimetre, so ``read_log`` with the same georeference reads back the same cells).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     steps = list(range(cells.shape[0])) if steps is None else steps
+    cells = np.asarray(torch.as_tensor(cells).cpu())
+    where = cells if geo is None else geo.to_latlon(cells)
     with open(path, "w", newline="") as fh:
         out = csv.writer(fh)
-        out.writerow(["step", "vehicle", "row", "col", "value"])
+        out.writerow(["step", "vehicle", *(("row", "col") if geo is None else ("lat", "lon")), "value"])
         for t, s in enumerate(steps):
             for v in range(cells.shape[1]):
-                out.writerow([s, v, int(cells[t, v, 0]), int(cells[t, v, 1]), f"{float(values[t, v]):.9g}"])
+                at = [int(c) for c in where[t, v]] if geo is None else [f"{float(x):.9f}" for x in where[t, v]]
+                out.writerow([s, v, *at, f"{float(values[t, v]):.9g}"])
     return path
 
 
@@ -361,14 +372,42 @@ def _json(obj) -> str:
     return re.sub(r"\[\s+([-\d.eE,\s]+?)\s+\]", lambda m: "[" + " ".join(m.group(1).split()) + "]", text) + "\n"
 
 
+def plan_geojson(plan: dict) -> dict | None:
+    """The plan as a WGS84 GeoJSON FeatureCollection, or None when it has no georeference.
+
+    Per vehicle a Point at its current cell and a LineString from there through each planned cell
+    (coordinates lon, lat, as GeoJSON orders them); plain JSON, so no GIS library is needed.
+    """
+    from lgpmarl.plots import vehicle_label
+
+    vehicles = plan["vehicles"]
+    if not vehicles or "latlon" not in vehicles[0]:
+        return None
+    lonlat = lambda p: [round(float(p[1]), 7), round(float(p[0]), 7)]  # noqa: E731
+    features = []
+    for v in vehicles:
+        common = {"vehicle": v["vehicle"], "name": vehicle_label(v["vehicle"]), "step": plan["step"]}
+        features.append({"type": "Feature", "geometry": {"type": "Point", "coordinates": lonlat(v["latlon"])},
+                         "properties": {**common, "kind": "position", "cell": v["cell"]}})
+        path = [lonlat(v["latlon"]), *(lonlat(p) for p in v["next_latlon"])]
+        features.append({"type": "Feature", "geometry": {"type": "LineString", "coordinates": path},
+                         "properties": {**common, "kind": "plan", "cells": [v["cell"], *v["next"]], "moves": v["move"],
+                                        "executed": v["executed"]}})
+    return {"type": "FeatureCollection", "features": features}
+
+
 def write_plan(plan: dict, policy: PolicyState, log: FleetLog, out: str | Path) -> Path:
-    """Write plan.json, model.npz (fused mean and sigma maps, the water mask) and plan.png to ``out``."""
+    """Write plan.json, model.npz (fused mean and sigma maps, the water mask) and plan.png to ``out``, and
+    plan.geojson (the fleet and its planned paths in WGS84) when the plan has a georeference."""
     from lgpmarl import plots
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     fleet: FleetModel = plan["_fleet"]
     (out / "plan.json").write_text(_json({k: v for k, v in plan.items() if not k.startswith("_")}))
+    geojson = plan_geojson(plan)
+    if geojson is not None:
+        (out / "plan.geojson").write_text(_json(geojson))
     mu, sigma = (to_map(policy.lake, x)[0].cpu() for x in (fleet.model.mu, fleet.model.sigma))
     np.savez_compressed(out / "model.npz", mu=mu.numpy(), sigma=sigma.numpy(), water=policy.lake.nav.cpu().numpy(),
                         vehicles=log.vehicles, cells=fleet.track[0, :, 0].cpu().numpy())
@@ -434,23 +473,29 @@ def run(cfg) -> str:
 
 
 def simulated_log(policy_path: str | Path, out: str | Path, steps: int = 20, seed: int = 0, agents: int | None = None,
-                  benchmark: str | None = None) -> Path:
+                  benchmark: str | None = None, latlon: bool = False) -> Path:
     """Fly ``steps`` steps of one simulated mission with a policy and write its log (a planner's test input).
 
     The mission is held-out mission ``seed`` of evaluation (``evaluate.py seed=0``'s first mission by default).
+    ``latlon`` writes each cell's ``lat,lon`` through the policy's georeference (as plan.py reads it).
     """
     from lgpmarl import build
+    from lgpmarl.config import GeoreferenceConfig
     from lgpmarl.dqn import policy_from_state
     from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED, run_missions
 
     planner = load_planner(policy_path)
+    geo = plan_georeference(planner, GeoreferenceConfig()) if latlon else None
+    if latlon and geo is None:
+        raise LogError(f"{planner.path}: the policy's map has no georeference (benchmark.origin, benchmark.georef or "
+                       "a GIS map), so its cells have no lat,lon: write the log without --latlon")
     cfg = planner.config
     bench = {**cfg["benchmark"], "name": benchmark or cfg["benchmark"]["name"], "max_steps": steps}
     env = build.config_env({**cfg, "benchmark": bench, "agents": agents or cfg["agents"]}, planner.lake, num_envs=1,
                          seed=0, trail=planner.trail)
     policy, _ = policy_from_state(checkpoint.load(planner.path), env)
     cells, values = mission_log(run_missions(env, policy, TEST_SEED + SEED_STRIDE * seed).td)
-    return write_log(out, cells, values)
+    return write_log(out, cells, values, geo=geo)
 
 
 def main() -> None:
@@ -458,14 +503,16 @@ def main() -> None:
 
     p = argparse.ArgumentParser(description="Write the measurement log of a simulated mission (plan.py's input).")
     p.add_argument("policy", help="a shipped policy's name or file, a checkpoint or a run dir")
-    p.add_argument("out", type=Path, help="the log to write (CSV: step,vehicle,row,col,value)")
+    p.add_argument("out", type=Path, help="the log to write (CSV: step,vehicle,row,col,value; lat,lon with --latlon)")
     p.add_argument("--steps", type=int, default=20, help="steps flown (the log holds steps + 1 rows per vehicle)")
     p.add_argument("--seed", type=int, default=0, help="held-out evaluation seed of the mission")
     p.add_argument("--agents", type=int, default=None, help="fleet size (default: the policy's)")
+    p.add_argument("--latlon", action="store_true",
+                   help="write lat,lon (the policy's georeference) in place of row,col")
     a = p.parse_args()
     try:
-        print(f"wrote {simulated_log(a.policy, a.out, a.steps, a.seed, a.agents)}")
-    except (checkpoint.CheckpointError, LogError) as err:
+        print(f"wrote {simulated_log(a.policy, a.out, a.steps, a.seed, a.agents, latlon=a.latlon)}")
+    except (checkpoint.CheckpointError, LogError, MapError) as err:
         raise SystemExit(f"error: {err}") from None
 
 
@@ -474,4 +521,5 @@ if __name__ == "__main__":
 
 
 __all__ = ["run", "simulated_log", "Georeference", "FleetLog", "FleetModel", "LogError", "PolicyState", "MOVE_NAMES", "load_planner",
-           "read_log", "mission_log", "write_log", "rebuild", "next_moves", "plan_moves", "replay", "write_plan", "write_replay"]
+           "read_log", "mission_log", "write_log", "rebuild", "next_moves", "plan_moves", "replay", "plan_geojson", "write_plan",
+           "write_replay"]

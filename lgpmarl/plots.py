@@ -136,7 +136,6 @@ def local_gp_panels(example: dict, lake, path, title: str = "") -> None:
 
     from lgpmarl.gp import to_map
     from lgpmarl.gp.local import OFFSET_M, SPACING_M, centroid_grid, lake_radius
-    from lgpmarl.lake import cells
 
     fig, axes = _map_panels(3, (10, 4.6))
     mu = to_map(lake, example["mu"][None].to(lake.device))[0]
@@ -149,7 +148,7 @@ def local_gp_panels(example: dict, lake, path, title: str = "") -> None:
         ax.set_title(name, fontsize=9)
         _cells_axes(ax, ylabel=ax is axes[0])
         fig.colorbar(im, ax=ax, shrink=0.8, pad=0.02).set_label(unit, fontsize=8)
-    spacing, offset, reach = cells(SPACING_M, lake.cell_m), cells(OFFSET_M, lake.cell_m, 0), lake_radius(lake)
+    spacing, offset, reach = lake.whole_cells(SPACING_M), lake.whole_cells(OFFSET_M, 0), lake_radius(lake)
     for c in centroid_grid(lake.to("cpu"), spacing, offset).numpy():
         axes[0].add_patch(plt.Circle((c[1], c[0]), reach, fill=False, color="w", lw=0.8))
         axes[0].plot(c[1], c[0], "+", color="w", ms=4)

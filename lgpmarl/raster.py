@@ -25,7 +25,8 @@ from lgpmarl.lake import Lake
 
 
 class Raster:
-    """``lake`` on square pixels of ``pixel_m`` metres.
+    """``lake`` on square pixels of ``pixel_m`` metres at the lake's scale (``pixel_m * lake.scale``: a
+    lake's view has the paper's proportions whatever its size).
 
     Attributes:
         shape: (rows, cols) of the raster.
@@ -36,7 +37,8 @@ class Raster:
     def __init__(self, lake: Lake, pixel_m: float = REFERENCE_CELL_M):
         if not pixel_m > 0:
             raise ValueError(f"pixel_m must be > 0, got {pixel_m!r}")
-        self.lake, self.pixel_m = lake, float(pixel_m)
+        self.lake, self.paper_pixel_m = lake, float(pixel_m)
+        self.pixel_m = self.paper_pixel_m * lake.scale  # metres on this lake
         h, w = lake.shape
         dev = lake.device
         scale = lake.cell_m / self.pixel_m  # pixels per cell
@@ -103,7 +105,7 @@ class Raster:
         return self._pixel_rc[cells[..., 0] * w + cells[..., 1]]
 
     def to(self, device: torch.device | str) -> Raster:
-        return self if self.water.device == torch.device(device) else Raster(self.lake.to(device), self.pixel_m)
+        return self if self.water.device == torch.device(device) else Raster(self.lake.to(device), self.paper_pixel_m)
 
 
 def _pixel_of(index: torch.Tensor, scale: float) -> torch.Tensor:

@@ -44,13 +44,16 @@ def test_the_fine_map_is_the_same_lake_in_metres():
     assert lake.n_water * 0.1024**2 == pytest.approx(827 * 0.29**2, rel=0.01)
 
 
-def test_a_map_of_ones_own_needs_its_cell_size(tmp_path):
+def test_a_map_of_ones_own_without_a_cell_size(tmp_path):
+    """Its cells are the mission grid's: the paper's 290 m times the scale; scale=auto asks for its size."""
     grid = np.zeros((20, 30), dtype=int)
     grid[2:-2, 2:-2] = 1
     path = tmp_path / "pond.csv"
     np.savetxt(path, grid, fmt="%d", delimiter=",")
-    with pytest.raises(ConfigError, match=r"^config key 'benchmark.cell_m' is required for map") as err:
-        build.mission_grid({"map": str(path)})
+    assert build.mission_grid({"map": str(path)}).cell_m == 290.0
+    assert build.mission_grid({"map": str(path), "scale": 0.5}).cell_m == 145.0
+    with pytest.raises(ConfigError, match=r"^benchmark.scale=auto needs the size of map .* benchmark.map_cell_m") as err:
+        build.mission_grid({"map": str(path), "scale": "auto"})
     assert "\n" not in str(err.value)
     lake = build.mission_grid({"map": str(path), "cell_m": 145.0})  # half the paper's pixel: moves of 4 cells
     assert lake.step == 4 and lake.zones.shape[1] == 49  # 870 m = 6 cells, made odd: 7 x 7

@@ -76,14 +76,25 @@ def test_evaluate_refuses_a_bad_map_in_one_line(tmp_path, body, needle):
     assert leftovers(tmp_path) == []
 
 
-def test_a_map_without_its_cell_size_names_the_key(tmp_path):
+def test_a_pond_without_its_scale_names_the_key(tmp_path):
+    """The fleet's pond flown at the paper's distances (580 m moves on 2 m cells): one line naming scale=auto."""
+    fleet = ROOT / "examples" / "fleet"
+    pond = [f"benchmark.map={fleet / 'pond_obstacles_94x215.csv'}", "benchmark.water=0",
+            f"benchmark.georef={fleet / 'pond_latlon_95x216.csv'}"]
+    for script in ("train.py", "evaluate.py"):
+        extra = ["experiment=smoke"] if script == "train.py" else [f"out={tmp_path / 'res'}"]
+        proc = run(script, *pond, *extra, cwd=tmp_path)
+        assert_one_line(proc, "no water is left on cells of 290 m", "benchmark.scale=auto")
+    assert leftovers(tmp_path) == []
+
+
+def test_auto_scale_without_the_files_cell_size_names_the_keys(tmp_path):
     grid = np.zeros((20, 20), dtype=int)
     grid[2:-2, 2:-2] = 1
     np.savetxt(tmp_path / "pond.csv", grid, fmt="%d")
-    for script in ("train.py", "evaluate.py"):
-        extra = ["experiment=smoke"] if script == "train.py" else [f"out={tmp_path / 'res'}"]
-        proc = run(script, f"benchmark.map={tmp_path / 'pond.csv'}", *extra, cwd=tmp_path)
-        assert_one_line(proc, "config key 'benchmark.cell_m' is required")
+    proc = run("train.py", f"benchmark.map={tmp_path / 'pond.csv'}", "benchmark.scale=auto", "experiment=smoke",
+               cwd=tmp_path)
+    assert_one_line(proc, "benchmark.scale=auto needs the size of map", "benchmark.map_cell_m", "benchmark.georef")
     assert leftovers(tmp_path) == []
 
 

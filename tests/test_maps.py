@@ -192,3 +192,41 @@ def test_georeference_round_trip():
 def test_to_mask_rejects_values_other_than_0_and_1():
     with pytest.raises(MapError, match="values must be 0 or 1"):
         to_mask(np.full((5, 5), 3.0), "m", 1)
+
+
+@pytest.mark.parametrize("sep, trailing, newline", [(" ", "", "\n"), (";", ";", "\r\n"), ("\t", "\t", "\n"),
+                                                    ("; ", ";", "\r\n")])
+def test_georef_reads_each_separator_trailing_ones_and_crlf(tmp_path, sep, trailing, newline):
+    """Fleet software writes pairs with semicolons (a trailing one too) and CRLF; spaces and tabs also work."""
+    rows = [line.split(" ") for line in latlon_grid(6, 7, row_m=2.0, col_m=2.0, heading=10.0).splitlines()]
+    path = tmp_path / "grid.csv"
+    path.write_bytes("".join(sep.join(r) + trailing + newline for r in rows).encode())
+    g = read_georef(path, (6, 7))
+    assert g.shape == (6, 7) and g.note == "the cells' centres"
+    assert (g.row_m, g.col_m, g.heading) == pytest.approx((2.0, 2.0, 10.0), rel=1e-4)
+
+
+def test_georef_with_a_row_and_a_column_more_is_read_as_the_corners(tmp_path):
+    """The corners' grid of a 6x7 map is 7x8: its centres are the corners' means, half a cell in."""
+    corners, centres = tmp_path / "corners.csv", tmp_path / "centres.csv"
+    corners.write_text(latlon_grid(7, 8, row_m=2.0, col_m=2.0, heading=-4.0).replace(" ", ";"))
+    g = read_georef(corners, (6, 7))
+    assert g.shape == (6, 7) and "corners" in g.note
+    # The same grid shifted by half a cell along both axes, given as centres.
+    a = math.radians(-4.0)
+    col = np.array([math.cos(a), math.sin(a)]) * 2.0
+    row = np.array([col[1], -col[0]])
+    east, north = 0.5 * row + 0.5 * col
+    lat0, lon0 = -25.3 + north / M_PER_DEG, -57.4 + east / (M_PER_DEG * math.cos(math.radians(-25.3)))
+    centres.write_text(latlon_grid(6, 7, row_m=2.0, col_m=2.0, heading=-4.0, origin=(lat0, lon0)))
+    c = read_georef(centres, (6, 7))
+    assert g.origin == pytest.approx(c.origin, abs=1e-8)
+    assert (g.row_m, g.col_m) == pytest.approx((c.row_m, c.col_m), rel=1e-5)
+    assert g.heading == pytest.approx(c.heading, abs=1e-4)
+
+
+def test_georef_of_another_shape_names_both(tmp_path):
+    path = tmp_path / "grid.csv"
+    path.write_text(latlon_grid(5, 9))
+    with pytest.raises(MapError, match=r"a 5x9 grid of lat,lon pairs for a 6x7 map: expected 6x7 .* or 7x8 \(their corners\)"):
+        read_georef(path, (6, 7))

@@ -263,3 +263,55 @@ def test_plan_json_plan_png_and_the_printed_line_name_the_vehicles_alike(tmp_pat
     (figure,) = figures
     legend = [t.get_text() for t in figure.axes[0].get_legend().get_texts()]
     assert legend == [plots.vehicle_label(v["vehicle"]) for v in plan["vehicles"]] == ["vehicle 3", "vehicle 5", "vehicle 8"]
+
+
+def test_plan_geojson_holds_the_fleet_and_its_paths_in_wgs84(tmp_path, monkeypatch):
+    """Beside plan.json on a georeferenced map: a Point per vehicle at its cell and a LineString through its
+    planned cells, lon,lat in GeoJSON's order; no plan.geojson without a georeference."""
+    from lgpmarl import plots
+
+    monkeypatch.setattr(plots.plt, "close", lambda fig: None)
+    td, _ = simulate(SHIPPED, 3)
+    cells, values = planning.mission_log(td[None])
+    planner = planning.load_planner(SHIPPED)
+    geo = maps.Georeference((-25.25, -57.40), 290.0)
+    written = planning.write_log(tmp_path / "geo.csv", cells[:10], values[:10], geo=geo)
+    assert written.read_text().splitlines()[0] == "step,vehicle,lat,lon,value"
+    log = planning.read_log(written, planner.lake, geo)
+    assert torch.equal(log.cells, cells[:10])  # lat,lon read back to the very cells
+    plan = planning.plan_moves(planner, log, 3, geo)
+    planning.write_plan(plan, planner, log, tmp_path / "plan")
+    collection = json.loads((tmp_path / "plan" / "plan.geojson").read_text())
+    assert collection["type"] == "FeatureCollection" and len(collection["features"]) == 6
+    for v in plan["vehicles"]:
+        mine = [f for f in collection["features"] if f["properties"]["vehicle"] == v["vehicle"]]
+        point, line = (next(f["geometry"] for f in mine if f["geometry"]["type"] == kind) for kind in ("Point", "LineString"))
+        lat, lon = geo.to_latlon(np.array(v["cell"]))
+        assert point["coordinates"] == pytest.approx([lon, lat], abs=1e-7)
+        path = np.array(line["coordinates"])  # (1 + steps, 2) lon, lat
+        assert len(path) == 4 and path[0].tolist() == point["coordinates"]
+        assert geo.to_cells(path[:, 1], path[:, 0]).tolist() == [v["cell"], *v["next"]]
+    (tmp_path / "plain").mkdir()
+    planning.write_plan(planning.plan_moves(planner, log, 1), planner, log, tmp_path / "plain")
+    assert (tmp_path / "plain" / "plan.json").is_file() and not (tmp_path / "plain" / "plan.geojson").exists()
+
+
+def test_a_simulated_log_in_lat_lon_reads_back_to_its_cells(tmp_path):
+    """``python -m lgpmarl.planning --latlon`` writes lat,lon through the policy's georeference; read_log with
+    that georeference gives the cells of the same mission logged as row,col."""
+    state = checkpoint.load(SHIPPED)
+    cfg = copy.deepcopy(state["config"])
+    cfg["benchmark"]["origin"] = [-25.25, -57.40]
+    policy = checkpoint.save(tmp_path / "geo.pt", {"config": cfg, "net": state["net"]})
+    proc = subprocess.run([sys.executable, "-m", "lgpmarl.planning", str(policy), str(tmp_path / "latlon.csv"),
+                           "--steps", "6", "--latlon"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (tmp_path / "latlon.csv").read_text().splitlines()[0] == "step,vehicle,lat,lon,value"
+    by_cell = planning.simulated_log(policy, tmp_path / "cells.csv", steps=6)
+    planner = planning.load_planner(policy)
+    geo = planning.plan_georeference(planner, config.GeoreferenceConfig())
+    by_latlon = planning.read_log(tmp_path / "latlon.csv", planner.lake, geo)
+    cells = planning.read_log(by_cell, planner.lake)
+    assert len(by_latlon) == 7 and torch.equal(by_latlon.cells, cells.cells) and torch.equal(by_latlon.values, cells.values)
+    with pytest.raises(planning.LogError, match="no georeference .* without --latlon"):
+        planning.simulated_log(SHIPPED, tmp_path / "x.csv", steps=2, latlon=True)

@@ -72,7 +72,8 @@ def _pixel_lake(nav: bytes, shape: tuple[int, int], cell_m: float, pixel_m: floa
     coarse = resample(grid, (cell_m, cell_m), pixel_m)
     if coarse.sum() < 2:
         raise MapError(f"the algae blooms are drawn on pixels of {pixel_m:g} m and this lake holds fewer than two of "
-                       "them: set benchmark.field_cell_m smaller (blooms shrink with it)")
+                       "them: set benchmark.field_cell_m smaller (blooms shrink with it), or benchmark.scale=auto (every "
+                       "distance scaled to the lake's size)")
     return grid_lake(coarse, pixel_m)
 
 

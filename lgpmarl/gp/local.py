@@ -36,9 +36,7 @@ def gp_radius(spacing: int) -> float:
 
 def lake_radius(lake: Lake) -> float:
     """The local GPs' radius in ``lake``'s cells at the paper's spacing (the reach used by rewards and views)."""
-    from lgpmarl.lake import cells
-
-    return gp_radius(cells(SPACING_M, lake.cell_m))
+    return gp_radius(lake.whole_cells(SPACING_M))
 
 
 def lake_kernel(lake: Lake, base: KernelConfig = DEFAULT_KERNEL) -> KernelConfig:
@@ -46,13 +44,12 @@ def lake_kernel(lake: Lake, base: KernelConfig = DEFAULT_KERNEL) -> KernelConfig
     from dataclasses import replace
 
     from lgpmarl.defaults import REFERENCE_CELL_M
-    from lgpmarl.lake import cells
 
     lo, hi = base.lengthscale_bounds
     return replace(base, lengthscale=lake.cells(base.lengthscale * REFERENCE_CELL_M),
                    lengthscale_bounds=(lake.cells(lo * REFERENCE_CELL_M), lake.cells(hi * REFERENCE_CELL_M)),
-                   spacing=cells(base.spacing * REFERENCE_CELL_M, lake.cell_m),
-                   offset=cells(base.offset * REFERENCE_CELL_M, lake.cell_m, 0))
+                   spacing=lake.whole_cells(base.spacing * REFERENCE_CELL_M),
+                   offset=lake.whole_cells(base.offset * REFERENCE_CELL_M, 0))
 
 
 def centroid_grid(lake: Lake, spacing: int = SPACING, offset: int = OFFSET) -> torch.Tensor:

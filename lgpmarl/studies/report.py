@@ -54,7 +54,7 @@ def spread_table(folder: str, planner: str = "D-DQL") -> str:
     """
     import numpy as np
 
-    from lgpmarl.evaluation import read_final
+    from lgpmarl.evaluation import policy_name, read_final
 
     final = read_final(ROOT / folder / "final.csv")
     paired = _json(folder)["paired"]
@@ -63,7 +63,8 @@ def spread_table(folder: str, planner: str = "D-DQL") -> str:
         if len(found) != 1:
             raise ValueError(f"'{planner}' names {len(found)} of the planners in {folder}: {list(final)}")
         planner = found[0]
-    name = re.sub(r"^D-DQL \((.+)\.pt\)$", r"\1", planner)  # a policy among several: its name
+    name = policy_name(planner) or ""  # a policy among several: its name, without .pt
+    name = name.removesuffix(".pt") if name.endswith(".pt") else planner
     rows = [f"| {name} minus | mean | median | missions where {name} is lower | 5 % / 95 % quantiles | "
             "Wilcoxon p |", "|---|---:|---:|---:|---:|---:|"]
     for other in (label for label in final if label != planner):
@@ -281,7 +282,8 @@ def config_page() -> str:
             "Every key of the three entry points, from the typed schemas in `lgpmarl/config.py` (written by",
             "`make report`; do not edit). Override any on the command line (`python train.py gp.spacing_m=1500`);",
             "a value outside its range stops the run at start-up with one line naming the key. Distances are",
-            "metres (`_m`) or kilometres (`_km`), converted to the grid's cells from `benchmark.cell_m`. An empty",
+            "metres (`_m`) or kilometres (`_km`) on the paper's lake, times `benchmark.scale` on another (`auto`:",
+            "the lake's size against the paper's), converted to the grid's cells from `benchmark.cell_m`. An empty",
             "`accepted` means any value of its type at start-up (checked where it is used, e.g. on the lake).", ""]
     table_head = ["| key | type | default | accepted | what it sets |", "|---|---|---|---|---|"]
     parts = []
