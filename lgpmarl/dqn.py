@@ -227,7 +227,8 @@ class TrainingState:
             "config": self.config, "net": self.net.state_dict(), "loss": self.loss.state_dict(),
             "optim": self.optim.state_dict(), "exploration": self.exploration.state_dict(),
             "counters": dict(self.counters), "run_id": self.run_id,
-            "meta": {"commit": code_commit(), "train_seconds": self.train_seconds, "versions": package_versions()},
+            "meta": {"commit": code_commit(), "train_seconds": self.train_seconds, "versions": package_versions(),
+                     "lake": {"scale": self.env.lake.scale, "cell_m": self.env.lake.cell_m, "step": self.env.lake.step}},
             "rng": {"torch": torch.get_rng_state(), "env": self.env.rng_at_reset,
                     "exploration": self.exploration.generator.get_state(), "replay": self.replay.generator.get_state()},
         }

@@ -236,11 +236,16 @@ class FleetReplay:
         return sum(stored_bytes(store) for store in (self.buffer, self.missions, self.ends)) / len(self.buffer)
 
     def state_dict(self) -> dict:
-        """Both stores as far as they are filled (not their allocated capacity), priorities and cursors."""
+        """The stores as far as they are filled (not their allocated capacity), priorities and cursors.
+
+        Tensors and plain containers only (the rows a nested dict, the sampler's segment trees the
+        tensors of their leaves): a checkpoint loads with ``weights_only=True``.
+        """
         return {"missions": _store_state(self.missions), "ends": _store_state(self.ends),
                 "buffer": _store_state(self.buffer)}
 
     def load_state_dict(self, state: dict) -> None:
+        state = {k: {**v, "rows": as_rows(v["rows"])} for k, v in state.items()}
         if "ends" not in state:
             state = _with_ends(state)
         stored = [state[k]["rows"] for k in ("missions", "ends") if state[k]["rows"] is not None]
@@ -249,6 +254,17 @@ class FleetReplay:
         _load_store(self.missions, state["missions"])
         _load_store(self.ends, state["ends"])
         _load_store(self.buffer, state["buffer"])
+
+
+#: The sampler's segment trees in its ``state_dict``: saved as the tensors of their leaves.
+TREES = ("_sum_tree", "_min_tree")
+
+
+def as_rows(rows: TensorDictBase | dict | None) -> TensorDictBase | None:
+    """A store's saved rows (a nested dict of tensors, one row per leading index) as a TensorDict."""
+    if rows is None or isinstance(rows, TensorDictBase):
+        return rows
+    return TensorDict(rows).auto_batch_size_(batch_dims=1)
 
 
 def _store_state(buffer: ReplayBuffer) -> dict:
@@ -263,14 +279,25 @@ def _store_state(buffer: ReplayBuffer) -> dict:
     rows = buffer.storage[:n] if n else None
     if rows is not None and 2 * n < buffer.storage.max_size:
         rows = rows.clone()
-    return {"rows": rows, "writer": buffer.writer.state_dict(), "sampler": buffer.sampler.state_dict()}
+    sampler = buffer.sampler.state_dict()
+    for key in TREES:
+        if key in sampler:  # torchrl's C++ tree pickles as a numpy array: its leaves as a tensor
+            sampler[key] = sampler[key].at(torch.arange(sampler[key].size))
+    return {"rows": None if rows is None else rows.to_dict(), "writer": buffer.writer.state_dict(), "sampler": sampler}
 
 
 def _load_store(buffer: ReplayBuffer, state: dict) -> None:
     if state["rows"] is not None:
         buffer.storage.set(torch.arange(state["rows"].shape[0]), state["rows"])
     buffer.writer.load_state_dict(state["writer"])
-    buffer.sampler.load_state_dict(state["sampler"])
+    sampler = dict(state["sampler"])
+    for key in TREES:
+        if isinstance(sampler.get(key), torch.Tensor):  # its leaves: a tree of the sampler's own kind that holds them
+            leaves = sampler[key].to("cpu", torch.float32)
+            tree = type(getattr(buffer.sampler, key))(leaves.numel())
+            tree.update(torch.arange(leaves.numel()), leaves)
+            sampler[key] = tree
+    buffer.sampler.load_state_dict(sampler)
 
 
 def _with_ends(state: dict) -> dict:

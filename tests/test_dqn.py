@@ -17,7 +17,7 @@ from lgpmarl.dqn import (
 )
 from lgpmarl.keys import GAP_KEY, MU_KEY, SIGMA_KEY, TRACK_KEY
 from lgpmarl.nets import DuelingQNet
-from lgpmarl.replay import JoinMissionState, dequantise, quantise
+from lgpmarl.replay import JoinMissionState, as_rows, dequantise, quantise
 
 PAPER_MODEL = ModelConfig(name="paper", convs=[[64, 3, 1], [32, 3, 1], [16, 3, 1]], hidden=[512, 256, 256, 256])
 MAP_FRAME = ObservationConfig(view="map", trail=0, coverage=False)
@@ -286,17 +286,39 @@ def test_a_buffer_saved_before_end_states_loads_with_the_same_transitions():
     env, algo, _, replay = filled()
     new = replay.state_dict()
     rows = joined(replay)
-    missions = new["missions"]["rows"].clone()
+    missions = as_rows(new["missions"]["rows"]).clone()
     assert "gap" in missions.keys()  # the coverage channel: every stored key must come back
     following = missions.clone().zero_()
     for i in range(len(replay)):  # every transition of a mission-step shares its next state
         j = rows["next_slot"][i]
         following[rows["slot"][i]] = replay.ends.storage[j] if rows["next_end"][i] else replay.missions.storage[j]
-    old = {"missions": {**new["missions"], "rows": missions.update({"next": following})},
-           "buffer": {**new["buffer"], "rows": new["buffer"]["rows"].exclude("next_slot", "next_end")}}
+    # as an old file loads: its rows as plain dicts of tensors (``checkpoint.load``)
+    old = {"missions": {**new["missions"], "rows": missions.update({"next": following}).to_dict()},
+           "buffer": {**new["buffer"], "rows": as_rows(new["buffer"]["rows"]).exclude("next_slot", "next_end").to_dict()}}
     loaded = make_replay(env, algo, ObservationConfig())
     loaded.load_state_dict(old)
     again = joined(loaded)
     for key in (MU_KEY, SIGMA_KEY, GAP_KEY, "track", ("next", MU_KEY), ("next", SIGMA_KEY), ("next", GAP_KEY),
                 ("next", "track"), "action"):
         assert torch.equal(again[key], rows[key]), key
+
+
+def test_a_saved_replay_is_plain_and_loads_the_same_priorities_and_samples(tmp_path):
+    """A buffer's state is tensors and plain containers (a checkpoint loads it with ``weights_only=True``)."""
+    from lgpmarl import checkpoint
+
+    env, algo, _, replay = filled()
+    sampled = replay.sample()
+    replay.update_priority(sampled.set("td_error", torch.rand(sampled.shape[0]) ** 2))  # priorities of their own
+    checkpoint.save(tmp_path / "replay.pt", {"replay": replay.state_dict()})
+    with checkpoint.only_these_globals([]):  # torch's own types only, not tensordict's
+        state = torch.load(tmp_path / "replay.pt", weights_only=True)["replay"]
+    loaded = make_replay(env, algo, ObservationConfig())
+    loaded.load_state_dict(state)
+    a, b = replay.buffer.sampler, loaded.buffer.sampler
+    n = torch.arange(a._sum_tree.size)
+    assert torch.equal(a._sum_tree.at(n), b._sum_tree.at(n)) and torch.equal(a._min_tree.at(n), b._min_tree.at(n))
+    assert a._sum_tree.query(0, len(replay)) == b._sum_tree.query(0, len(replay))
+    loaded.generator.set_state(replay.generator.get_state())
+    assert torch.equal(joined(loaded)["action"], joined(replay)["action"])
+    assert torch.equal(loaded.sample()["index"], replay.sample()["index"])

@@ -32,6 +32,7 @@ def test_smoke_run_writes_checkpoints_and_figures(smoke_run):
     state = checkpoint.load(smoke_run)
     assert state["counters"]["episodes"] == 8
     assert state["counters"]["updates"] > 0
+    assert state["meta"]["lake"] == {"scale": 1.0, "cell_m": 290.0, "step": 2}  # the scale it trained at
     assert (smoke_run / "checkpoints" / "best.pt").is_file()
     assert list((smoke_run / "figures").glob("eval_mission_*.png"))
 
@@ -120,7 +121,7 @@ def test_buffer_checkpoint_holds_only_the_filled_rows(tmp_path):
     """The rows written are the filled ones (a view of the live storage, so a save copies nothing)."""
     train("experiment=smoke", "logger=csv", "save_buffer=true", f"hydra.run.dir={tmp_path / 'r'}", cwd=tmp_path)
     state = checkpoint.load(tmp_path / "r")
-    rows = state["replay"]["buffer"]["rows"].shape[0]
+    rows = state["replay"]["buffer"]["rows"]["slot"].shape[0]  # the rows are saved as a plain dict of tensors
     assert rows == 8 * 10 * 3 < 5000  # 8 missions x 10 steps x 3 agents, not the 5000 allocated
 
 
