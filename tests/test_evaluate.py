@@ -20,6 +20,8 @@ from lgpmarl.evaluation import (
     checkpoint_labels,
     eval_batch,
     paired_tests,
+    policy_label,
+    policy_name,
     read_final,
     run_missions,
     summarise,
@@ -85,6 +87,13 @@ def test_checkpoint_labels_are_distinct_and_short():
     assert checkpoint_labels(["/x/s0", "/x/s1"]) == {"/x/s0": "s0", "/x/s1": "s1"}
     assert checkpoint_labels(["/x/run/checkpoints/best.pt", "/x/run/checkpoints/last.pt"]) == {
         "/x/run/checkpoints/best.pt": "best.pt", "/x/run/checkpoints/last.pt": "last.pt"}
+
+
+def test_a_policy_label_reads_back_its_name():
+    assert policy_label() == "D-DQL" and policy_label("a/run (2)") == "D-DQL (a/run (2))"
+    for name in ("", "s0", "best.pt", "a/run (2)"):
+        assert policy_name(policy_label(name or None)) == name
+    assert [policy_name(label) for label in ("EG-PSO", "LMPP", "D-DQL(s0)", "D-DQL (s0")] == [None] * 4
 
 
 def test_evaluate_end_to_end_writes_every_file(tmp_path):

@@ -43,9 +43,8 @@ from lgpmarl.defaults import BENCHMARKS, SCENARIOS
 from lgpmarl.env import IPPEnv
 from lgpmarl.fields import make_fields
 from lgpmarl.gp.core import DEFAULT_KERNEL, REFERENCE_KERNEL
-from lgpmarl.studies.gp_compare import PATHS, bounce_paths
-from lgpmarl.studies.gp_fit import AUTHORS_KERNEL
-from lgpmarl.studies.gp_fit import final_nsor as mission_nsor
+from lgpmarl.studies.gp_compare import AUTHORS_KERNEL, PATHS, bounce_paths
+from lgpmarl.studies.gp_compare import final_nsor as mission_nsor
 
 ROOT = Path(__file__).resolve().parents[2]
 

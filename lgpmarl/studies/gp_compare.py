@@ -5,6 +5,9 @@
 Fleets follow non-reactive bouncing paths (straight lines, a random new heading when blocked);
 every model is refitted on all samples so far after every step. Writes ``compare.csv``,
 ``summary.json`` and three figures to ``--out``.
+
+The other GP studies (``gp_fit``, ``gp_variants``, ``bench``'s accuracy rows) draw their samples here
+too: ``PATHS``, the authors' fit ``AUTHORS_KERNEL`` and ``final_nsor`` of local GPs fed along paths.
 """
 
 from __future__ import annotations
@@ -28,8 +31,9 @@ from sklearn.tree import DecisionTreeRegressor  # noqa: E402
 from lgpmarl.defaults import OPTIMIZERS  # noqa: E402
 from lgpmarl.fields import make_fields  # noqa: E402
 from lgpmarl.gp import GLOBAL_KERNEL, GlobalGP, LocalGPs, global_kernel  # noqa: E402
-from lgpmarl.gp.core import DEFAULT_KERNEL, REFERENCE_KERNEL  # noqa: E402
+from lgpmarl.gp.core import DEFAULT_KERNEL, REFERENCE_KERNEL, KernelConfig  # noqa: E402
 from lgpmarl.lake import Lake, make_lake  # noqa: E402
+from lgpmarl.metrics import nsor  # noqa: E402
 from lgpmarl.navigation import on_water, zone_cells  # noqa: E402
 
 
@@ -75,6 +79,26 @@ def random_paths(lake: Lake, missions: int, agents: int, steps: int, seed: int) 
 
 #: The two kinds of non-reactive paths the fits are compared on.
 PATHS = {"bouncing": bounce_paths, "random": random_paths}
+
+#: The public implementation's fit: scikit-learn's ConstantKernel(1.0, (1e-5, 1e5)) * RBF(5, (0.5, 10))
+#: + WhiteKernel(1e-5, fixed) with alpha 1e-5, L-BFGS from those values at every update.
+AUTHORS_KERNEL = dataclasses.replace(REFERENCE_KERNEL, lengthscale=5.0, outputscale_max=1e5, noise=2e-5)
+
+
+def fed(lake: Lake, fields: torch.Tensor, paths: torch.Tensor, kernel: KernelConfig, model_cls=LocalGPs):
+    """Local GPs fed the samples along ``paths`` (T+1, M, N, 2) of ``fields``: yields the model after each step."""
+    rows = torch.arange(fields.shape[0])[:, None]
+    gp = model_cls(lake, fields.shape[0], kernel)
+    for cells in paths:
+        gp.observe(cells, fields[rows, cells[..., 0], cells[..., 1]])
+        yield gp
+
+
+def final_nsor(lake: Lake, fields: torch.Tensor, paths: torch.Tensor, kernel: KernelConfig,
+               model_cls=LocalGPs) -> np.ndarray:
+    """Per-mission final nSoR of local GPs fed the samples along ``paths`` (T+1, M, N, 2)."""
+    *_, gp = fed(lake, fields, paths, kernel, model_cls)  # the same model, after the last step
+    return nsor(fields[:, lake.water[:, 0], lake.water[:, 1]], gp.mu).double().numpy()
 
 
 class SklearnModel:

@@ -35,14 +35,11 @@ from scipy.stats import wilcoxon
 from lgpmarl.defaults import BENCHMARKS
 from lgpmarl.fields import make_fields
 from lgpmarl.gp import LocalGPs
-from lgpmarl.gp.core import DEFAULT_KERNEL, REFERENCE_KERNEL, KernelConfig
-from lgpmarl.lake import Lake, make_lake
-from lgpmarl.metrics import nsor
-from lgpmarl.studies.gp_compare import PATHS
+from lgpmarl.gp.core import DEFAULT_KERNEL, KernelConfig
+from lgpmarl.lake import make_lake
+from lgpmarl.studies.bench import env_steps_per_second as env_rate
+from lgpmarl.studies.gp_compare import AUTHORS_KERNEL, PATHS, fed, final_nsor
 
-#: The public implementation's fit: scikit-learn's ConstantKernel(1.0, (1e-5, 1e5)) * RBF(5, (0.5, 10))
-#: + WhiteKernel(1e-5, fixed) with alpha 1e-5, L-BFGS from those values at every update.
-AUTHORS_KERNEL = dataclasses.replace(REFERENCE_KERNEL, lengthscale=5.0, outputscale_max=1e5, noise=2e-5)
 FITS: dict[str, KernelConfig] = {
     "default": DEFAULT_KERNEL,
     "authors": AUTHORS_KERNEL,
@@ -52,22 +49,6 @@ FITS: dict[str, KernelConfig] = {
     "scoring, 3 steps": dataclasses.replace(DEFAULT_KERNEL, steps=3),
     "output scale <= 1e5": dataclasses.replace(DEFAULT_KERNEL, outputscale_max=1e5),
 }
-
-
-def fed(lake: Lake, fields: torch.Tensor, paths: torch.Tensor, kernel: KernelConfig, model_cls=LocalGPs):
-    """Local GPs fed the samples along ``paths`` (T+1, M, N, 2) of ``fields``: yields the model after each step."""
-    rows = torch.arange(fields.shape[0])[:, None]
-    gp = model_cls(lake, fields.shape[0], kernel)
-    for cells in paths:
-        gp.observe(cells, fields[rows, cells[..., 0], cells[..., 1]])
-        yield gp
-
-
-def final_nsor(lake: Lake, fields: torch.Tensor, paths: torch.Tensor, kernel: KernelConfig,
-               model_cls=LocalGPs) -> np.ndarray:
-    """Per-mission final nSoR of local GPs fed the samples along ``paths`` (T+1, M, N, 2)."""
-    *_, gp = fed(lake, fields, paths, kernel, model_cls)  # the same model, after the last step
-    return nsor(fields[:, lake.water[:, 0], lake.water[:, 1]], gp.mu).double().numpy()
 
 
 class SklearnLocalGPs(LocalGPs):
@@ -100,9 +81,7 @@ class SklearnLocalGPs(LocalGPs):
 
 
 def env_steps_per_second(kernel: KernelConfig, batch: int = 16, steps: int = 50) -> float:
-    from lgpmarl.studies.bench import env_steps_per_second as rate
-
-    return rate(batch, torch.device("cpu"), steps, kernel)
+    return env_rate(batch, torch.device("cpu"), steps, kernel)
 
 
 def cost(fits: dict[str, KernelConfig], rounds: int) -> dict[str, float]:

@@ -16,7 +16,7 @@ sample at the cell farthest from the samples so far, so they spread evenly) over
 
 The samples are fed to the model in ``max_steps + 1`` rounds of N, as a mission would feed them,
 and the final nSoR is reported for the local GPs (the method's model) and the global GP (EG-PSO's
-model), with their default settings on the map's grid, on the held-out missions of ``evaluate.py`` / ``lgpmarl.grid`` (same seeds, same fields).
+model), with their default settings on the map's grid, on the held-out missions of ``evaluate.py`` / ``studies.reproduce`` (same seeds, same fields).
 Beside them, from ``--grid``'s ``summary.json`` when it holds the cell: D-DQL's and the best
 baseline's final nSoR on the same missions. ``truth`` on the local GPs is a reference, not a bound:
 the samples of a planner that knew the field, spread evenly over it (a planner could still do
@@ -36,7 +36,7 @@ import torch
 from lgpmarl import build
 from lgpmarl.config import BenchmarkConfig
 from lgpmarl.defaults import OPTIMIZERS, REFERENCE_CELL_M
-from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED
+from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED, policy_name
 from lgpmarl.fields import make_fields
 from lgpmarl.gp import GlobalGP, LocalGPs
 from lgpmarl.gp.local import lake_kernel
@@ -116,8 +116,8 @@ def grid_reference(grid: dict, cell: str) -> dict:
     final = {name: p["100%"]["nsor"]["mean"] for name, p in planners.items()}
     if not final:
         return {}
-    ddql = {k: v for k, v in final.items() if k.startswith("D-DQL")}
-    base = {k: v for k, v in final.items() if not k.startswith("D-DQL")}
+    ddql = {k: v for k, v in final.items() if policy_name(k) is not None}
+    base = {k: v for k, v in final.items() if policy_name(k) is None}
     ref = {"D-DQL": list(ddql.values())} if ddql else {}  # one per policy (training seed) of the cell
     if base:
         best = min(base, key=base.get)

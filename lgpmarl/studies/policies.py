@@ -10,7 +10,7 @@ checkpoint=policies/<name>.pt`` works) holding the network and the whole trainin
 nSoR, the commit it was trained at and its wall time. No optimiser, target network or buffer.
 ``<name>.eval.csv`` beside it is the run's in-training evaluation curve. ``policies/index.json`` lists
 them, each with its ``changes``: the settings where it differs from its experiment preset (an
-ablation's ``algo.n_steps=5``); ``lgpmarl.grid`` picks its cells from it by metadata.
+ablation's ``algo.n_steps=5``); ``studies.reproduce`` picks its cells from it by metadata.
 """
 
 from __future__ import annotations

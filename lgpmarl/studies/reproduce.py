@@ -21,7 +21,7 @@ from pathlib import Path
 
 from lgpmarl.build import mission_steps
 from lgpmarl.config import BenchmarkConfig, EvalConfig
-from lgpmarl.evaluation import evaluate
+from lgpmarl.evaluation import evaluate, policy_name
 from lgpmarl.metrics import CHECKPOINTS
 from lgpmarl.runtime import apply_threads
 from lgpmarl.studies import policies
@@ -133,7 +133,7 @@ def main() -> None:
                              num_envs=a.num_envs, seed=a.seed, device=a.device, out=str(a.out / f"{bench}_n{n}"))
             t0 = time.perf_counter()
             summ = evaluate(cfg)
-            labels = [lab for lab in summ["planners"] if lab.startswith("D-DQL")]
+            labels = [lab for lab in summ["planners"] if policy_name(lab) is not None]
             cell = verdict(summ, labels) if labels else {}
             results[f"{bench}_n{n}"] = {"policies": names, "planners": summ["planners"], "verdict": cell,
                                         "settings": settings, "rows": table_rows(bench, n, names, labels, summ, cell,

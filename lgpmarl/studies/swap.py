@@ -40,6 +40,7 @@ from lgpmarl.evaluation import (
     PlannerResult,
     checkpoint_labels,
     paired_tests,
+    policy_label,
     run_missions,
     with_start,
 )
@@ -103,7 +104,7 @@ def fly(states: dict, planners: list[str], episodes: int, seed: int, batch: int,
     makers[GLOBAL] = lambda n: GlobalGP(lake, n)
     envs = {m: saved_env(first, b, model=kind, lake=lake, trail=trail) for m, kind in ((models[0], "local"), (GLOBAL, "global"))}
     names = checkpoint_labels(list(states))
-    flyers = {f"D-DQL ({names[p]})": policy_from_state(s, envs[models[0]], p)[0] for p, s in states.items()}
+    flyers = {policy_label(names[p]): policy_from_state(s, envs[models[0]], p)[0] for p, s in states.items()}
     for p in planners:  # the same planner seeds as evaluate.py's
         flyers[PLANNER_LABELS[p]] = make_planner(p, envs[flies_on(PLANNER_LABELS[p], models)], seed=seed)
 

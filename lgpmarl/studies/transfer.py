@@ -21,7 +21,7 @@ from pathlib import Path
 
 from lgpmarl.checkpoint import load
 from lgpmarl.config import BenchmarkConfig, EvalConfig
-from lgpmarl.evaluation import checkpoint_labels, evaluate, paired_test
+from lgpmarl.evaluation import checkpoint_labels, evaluate, paired_test, policy_label
 from lgpmarl.metrics import CHECKPOINTS
 from lgpmarl.runtime import apply_threads
 
@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
                          num_envs=a.num_envs, seed=a.seed, device=a.device, out=str(out))
         summ = evaluate(cfg)
         names = checkpoint_labels([str(there), str(a.policy)])
-        here, moved = (f"D-DQL ({names[str(path)]})" for path in (there, a.policy))
+        here, moved = (policy_label(names[str(path)]) for path in (there, a.policy))
         rows.append(row(lake_name(bench), summ["lake"]["water_cells"], summ["lake"]["cell_m"], summ, here, moved))
         a.out.mkdir(parents=True, exist_ok=True)
         (a.out / "summary.json").write_text(json.dumps({"policy": str(a.policy), "episodes": a.episodes,

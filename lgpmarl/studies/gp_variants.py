@@ -1,6 +1,6 @@
 """Local-GP variants against the global GP on the same samples (the evidence of issue 2's note).
 
-    .venv/bin/python bench/gp_variants.py --missions 8
+    python -m lgpmarl.studies.gp_variants --missions 8
 
 Fleets of 3 follow the comparison's non-reactive bouncing paths on algae fields for 100 steps;
 every model sees the same samples. Prints, per variant, the final nSoR and the mean over steps
@@ -15,8 +15,8 @@ import torch
 
 from lgpmarl.fields import make_fields
 from lgpmarl.gp import GlobalGP, KernelConfig, LocalGPs
-from lgpmarl.studies.gp_compare import bounce_paths
 from lgpmarl.lake import make_lake
+from lgpmarl.studies.gp_compare import bounce_paths
 
 VARIANTS = {
     "local GP (default fit: grid 5 + 1 Adam step)": KernelConfig(),
