@@ -60,9 +60,8 @@ def chart(bench: BenchmarkConfig | dict) -> Chart:
     Read once per file state (cached): ``benchmark.scale=auto`` and the builder both need it.
     """
     bench = benchmark_config(bench)
-    key = (str(bench.map), bench.water, bench.georef, _cell_pair(bench.map_cell_m),
-           _stamp(bench.map), _stamp(bench.georef))
-    return _read_chart(*key[:4], *key[4:])
+    return _read_chart(str(bench.map), bench.water, bench.georef, _cell_pair(bench.map_cell_m),
+                       _stamp(bench.map), _stamp(bench.georef))
 
 
 def _stamp(path: str | None) -> float | None:
@@ -93,6 +92,8 @@ def _read_chart(source: str, water: int | None, georef: str | None, map_cell: tu
         found = dataclasses.replace(found, georef=grid, cell=(grid.row_m, grid.col_m),
                                     source=f"{found.source}, georeferenced by {georef} ({grid.note})")
     if map_cell is not None:
+        if found.georef is not None and not georef:
+            raise MapError(f"{source} gives its own cell size: drop benchmark.map_cell_m")
         found = dataclasses.replace(found, cell=map_cell)
     return found
 

@@ -420,3 +420,18 @@ def test_the_module_imports_without_the_gis_libraries():
             "import lgpmarl.gis\nprint(lgpmarl.gis.utm_crs(-6.0, 37.4))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert proc.returncode == 0 and proc.stdout.strip() == "EPSG:32630", proc.stderr[-2000:]
+
+
+def test_a_gis_lake_refuses_a_second_georeference_or_cell_size(tmp_path):
+    """The file georeferences itself and gives its cells: benchmark.georef, origin and map_cell_m are refused."""
+    from lgpmarl import build
+
+    path = polygon_file(tmp_path, "geojson")
+    grid = tmp_path / "grid.csv"
+    grid.write_text("0,0 0,1\n1,0 1,1\n")
+    with pytest.raises(MapError, match="georeferenced by its own file: drop benchmark.georef"):
+        build.mission_grid({"map": str(path), "georef": str(grid), "scale": "auto"})
+    with pytest.raises(MapError, match="georeferenced by its own file: drop benchmark.origin"):
+        build.georeference({"map": str(path), "origin": [37.4, -6.0], "scale": "auto"})
+    with pytest.raises(MapError, match="gives its own cell size: drop benchmark.map_cell_m"):
+        build.mission_grid({"map": str(path), "map_cell_m": 2.0, "scale": "auto"})
