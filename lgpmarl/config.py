@@ -15,10 +15,12 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import MissingMandatoryValue
 
 from lgpmarl.defaults import (
+    ACQUISITIONS,
     BACKENDS,
     BASELINES,
     BENCHMARKS,
     FUSIONS,
+    MAX_HORIZON,
     OPTIMIZERS,
     REFERENCE_CELL_M,
     REWARDS,
@@ -26,6 +28,7 @@ from lgpmarl.defaults import (
     VIEWS,
     WINDOW_M,
     KernelConfig,
+    RHPSettings,
 )
 
 
@@ -318,12 +321,36 @@ def validate(cfg: DictConfig, schema: type = TrainConfig) -> Any:
 
 
 PLANNERS = ("dqn", *BASELINES)
+_RHP = RHPSettings()
+
+
+@dataclass
+class RHPConfig:
+    """The receding-horizon planner (``planners=[...,rhp]``): each step, each vehicle in turn picks the path
+    of ``horizon`` moves that maximises the acquisition on the mission's model, and makes its first move."""
+
+    horizon: int = _RHP.horizon  # moves planned ahead per vehicle (only the first is made, then it replans)
+    acquisition: str = _RHP.acquisition  # "interest": drop of sigma^2 where mu + beta sigma >= threshold; "ucb": mu + kappa sigma of the path's new cells
+    beta: float = _RHP.beta  # interest: the weight of sigma in the test for a cell of interest
+    threshold: float = _RHP.threshold  # interest: mu + beta sigma at or above it makes a cell of interest (the fields span [0, 1])
+    kappa: float = _RHP.kappa  # ucb: the weight of sigma
+    beam: int = _RHP.beam  # partial paths kept per depth and vehicle (8^(horizon-1) <= beam: every path is scored)
+
+    def __post_init__(self) -> None:
+        _check(isinstance(self.horizon, int) and 1 <= self.horizon <= MAX_HORIZON, "rhp.horizon", self.horizon,
+               f"an integer in [1, {MAX_HORIZON}]")
+        _check(self.acquisition in ACQUISITIONS, "rhp.acquisition", self.acquisition, _one_of(ACQUISITIONS))
+        _check(self.beta >= 0, "rhp.beta", self.beta, ">= 0")
+        _check(0 <= self.threshold <= 1, "rhp.threshold", self.threshold, "in [0, 1]")
+        _check(self.kappa >= 0, "rhp.kappa", self.kappa, ">= 0")
+        _check(isinstance(self.beam, int) and 1 <= self.beam <= 8 ** (MAX_HORIZON - 1), "rhp.beam", self.beam,
+               f"an integer in [1, {8 ** (MAX_HORIZON - 1)}]")
 
 
 @dataclass
 class EvalConfig:
     agents: int = 3  # fleet size N
-    planners: list[str] = field(default_factory=lambda: ["lmpp", "rwpp", "pso"])  # any of dqn, lmpp, rwpp, pso
+    planners: list[str] = field(default_factory=lambda: ["lmpp", "rwpp", "pso"])  # any of dqn, lmpp, rwpp, pso, rhp
     checkpoint: Any = None  # dqn: a run dir or checkpoint file, or a list of them
     episodes: int = 300  # held-out missions per planner (the same missions for every planner)
     num_envs: int = 50  # missions stepped at once (at most 132 720 water cells' worth: 20 on 150x121)
@@ -335,6 +362,7 @@ class EvalConfig:
     fit: str | None = None  # the local GPs' fit (gp.optimizer) for every planner (null: the first checkpoint's, else scoring)
     benchmark: BenchmarkConfig = field(default_factory=BenchmarkConfig)  # the same group as training's
     reward: RewardConfig = field(default_factory=RewardConfig)  # reward in the rollouts (not in the metrics)
+    rhp: RHPConfig = field(default_factory=RHPConfig)  # the receding-horizon planner's settings
 
     def __post_init__(self) -> None:
         _check(isinstance(self.agents, int) and self.agents >= 1, "agents", self.agents, "an integer >= 1")

@@ -19,7 +19,12 @@ MODELS = ("local", "global")
 #: What an agent sees (``lgpmarl.observation``).
 VIEWS = ("centred", "map", "window")
 #: The baselines (``lgpmarl.planners``).
-BASELINES = ("lmpp", "rwpp", "pso")
+BASELINES = ("lmpp", "rwpp", "pso", "rhp")
+#: What the receding-horizon planner (``rhp``) maximises along a path: the drop of sigma^2 over the cells
+#: of interest (mu + beta sigma >= threshold), or the upper confidence mu + kappa sigma of its new cells.
+ACQUISITIONS = ("interest", "ucb")
+#: Its longest horizon: 8^5 = 32 768 paths per vehicle before the beam.
+MAX_HORIZON = 5
 #: The paper's pixel: every distance of the method is defined on the 58x38 map's 290 m cells.
 REFERENCE_CELL_M = 290.0
 #: The paper's lake: the 58x38 map's 827 water cells of 290 m, 69.55 km^2 (the 150x121 map's water is within
@@ -83,3 +88,15 @@ class KernelConfig:
             raise ValueError(f"optimizer must be one of {OPTIMIZERS}, got {self.optimizer!r}")
         if self.backend == "gpytorch" and self.optimizer != "adam":
             raise ValueError(f"the gpytorch backend fits with Adam only: optimizer 'adam', got {self.optimizer!r}")
+
+
+@dataclass(frozen=True)
+class RHPSettings:
+    """The receding-horizon planner's defaults (``lgpmarl.planners.rhp``; ``config.RHPConfig`` reads them)."""
+
+    horizon: int = 3  # moves planned ahead per vehicle; only the first is executed
+    acquisition: str = "interest"  # see ACQUISITIONS
+    beta: float = 1.0  # interest: a cell is of interest where mu + beta sigma >= threshold
+    threshold: float = 0.4  # interest: in the field's units (fields are normalised to [0, 1])
+    kappa: float = 1.0  # ucb: the weight of sigma
+    beam: int = 64  # partial paths kept per depth: exhaustive while 8^(horizon-1) <= beam (horizon <= 3)

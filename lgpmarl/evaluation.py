@@ -326,7 +326,7 @@ def evaluate_policy(env: IPPEnv, policy, label: str, episodes: int, seed: int) -
                          torch.cat(collisions).numpy(), example, bands)
 
 
-PLANNER_LABELS = {"lmpp": "LMPP", "rwpp": "RWPP", "pso": "EG-PSO"}
+PLANNER_LABELS = {"lmpp": "LMPP", "rwpp": "RWPP", "pso": "EG-PSO", "rhp": "RHP"}
 POLICY_LABEL = "D-DQL"
 
 
@@ -441,7 +441,8 @@ def evaluate(cfg) -> dict:
     for p in cfg.planners:
         if p != "dqn":
             env = env_for("global") if p == "pso" else local_env
-            policies[PLANNER_LABELS[p]] = (make_planner(p, env, seed=cfg.seed), env)
+            settings = dataclasses.asdict(cfg.rhp) if p == "rhp" else {}
+            policies[PLANNER_LABELS[p]] = (make_planner(p, env, seed=cfg.seed, **settings), env)
 
     results = []
     for label, (policy, env) in policies.items():

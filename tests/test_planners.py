@@ -1,9 +1,9 @@
-"""Baseline planners (LMPP, RWPP, EG-PSO): safety, coverage, model improvement, state re-initialisation.
+"""Baseline planners (LMPP, RWPP, EG-PSO, RHP): safety, coverage, model improvement, state re-initialisation.
 
-Safety and coverage do not depend on the field model, so the 18 full missions of the
+Safety and coverage do not depend on the field model, so the 24 full missions of the
 (benchmark, fleet size, planner) matrix run on local GPs without hyper-parameter fits; they are
 cached and shared between tests. The PSO's model-improvement check runs on the global GP it is
-meant for.
+meant for; the receding-horizon planner's search is checked against the enumeration of its paths.
 """
 
 from __future__ import annotations
@@ -16,15 +16,23 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from lgpmarl.config import ConfigError, RHPConfig
 from lgpmarl.consensus import ACTION_KEY, VALUE_KEY
+from lgpmarl.defaults import ACQUISITIONS
 from lgpmarl.env import IPPEnv
 from lgpmarl.gp import KernelConfig
 from lgpmarl.lake import make_lake
 from lgpmarl.metrics import checkpoint_metrics
-from lgpmarl.navigation import MOVES, on_water
+from lgpmarl.navigation import MOVES, move_targets, on_water
 from lgpmarl.planners import PLANNERS, make_planner
 from lgpmarl.planners.lawnmower import LawnMower
 from lgpmarl.planners.pso import EGPSO
+from lgpmarl.planners.rhp import (
+    RecedingHorizon,
+    rank_preferences,
+    sample_update,
+    squared_correlations,
+)
 from lgpmarl.planners.wanderer import RandomWanderer
 
 CHEAP = KernelConfig(steps=0, grid=0)  # safety and coverage do not depend on the fit
@@ -147,9 +155,10 @@ def test_state_reinitialises_on_new_mission(planner: str) -> None:
             elif planner == "lmpp":
                 assert (state["turn"] == 0).all()
                 assert torch.equal(state["side"], (state["heading"] - 2) % 8)
-            else:
+            elif planner == "rwpp":
                 mask = td.get(("agents", "action_mask"))[:, t]
                 assert torch.gather(mask, -1, state["heading"][..., None]).all()
+            # rhp keeps no state: it replans on the tensordict's maps at every step.
 
 
 @pytest.mark.parametrize("planner", PLANNERS)
@@ -305,6 +314,170 @@ def test_pso_pulls_to_personal_best_without_other_terms() -> None:
     values = pso(pso_td([(20, 14)], [0.1], 1, sigma_cell=(34, 10))).get(VALUE_KEY)[0, 0]
     assert values.argmax().item() == 6  # back west to the best cell
     assert torch.equal(MOVES[6], torch.tensor([0, -2]))
+
+
+# ---------------------------------------------------------------------------- receding horizon
+def maps_td(env: IPPEnv, positions, mu: torch.Tensor, sigma: torch.Tensor, gap: torch.Tensor | None = None):
+    """A hand-made step of ``env``'s missions with the given model maps (no cell sampled unless ``gap`` says)."""
+    pos = torch.as_tensor(positions).long()
+    mask = on_water(env.lake, move_targets(pos, env.lake.moves))
+    gap = torch.ones_like(mu) if gap is None else gap
+    return state_td(mask, pos, torch.ones(pos.shape[0]), model_mu=mu, model_sigma=sigma, sample_gap=gap)
+
+
+def quiet_maps(lake, sigma: float = 0.01) -> tuple[torch.Tensor, torch.Tensor]:
+    """(1, n_water) mu = 0 and a small sigma: a lake mapped already, with no cell of interest."""
+    return torch.zeros(1, lake.n_water), torch.full((1, lake.n_water), sigma)
+
+
+@pytest.mark.parametrize("acquisition", ACQUISITIONS)
+def test_rhp_heads_to_the_uncertainty_of_interest(acquisition: str) -> None:
+    """East of the vehicle, uncertain cells of interest; west, nearer and as uncertain, cells whose mean is so
+    low that mu + sigma stays under the threshold: the vehicle heads east."""
+    env = make_env("algae", 1, num_envs=1)
+    lake = env.lake
+    mu, sigma = quiet_maps(lake)
+    rows, cols = lake.water.unbind(1)
+    band = (rows >= 20) & (rows <= 28)
+    east, west = band & (cols >= 16), band & (cols <= 10)
+    sigma[0, east | west] = 1.0
+    mu[0, west] = -0.7  # mu + sigma = 0.3 < 0.4
+    values = make_planner("rhp", env, acquisition=acquisition).module[0](
+        maps_td(env, [[(24, 12)]], mu, sigma)).get(VALUE_KEY)[0, 0]
+    assert values.argmax().item() in (1, 2, 3), values  # south-east, east, north-east
+    assert values[[1, 2, 3]].max() > values[[5, 6, 7]].max() + 0.5
+
+
+def test_rhp_sample_update_takes_sigma_to_the_noise_at_the_sample_and_leaves_far_cells() -> None:
+    lake = make_lake()
+    cell, noise = torch.tensor([24, 12]), 1e-5
+    x = lake.cell_index[24, 12]
+    sigma2 = torch.full((lake.n_water,), 0.25)
+    r2 = squared_correlations(lake.water, cell, torch.tensor(2.0))
+    new = sample_update(sigma2, r2, x, noise)
+    assert noise / 2 < new[x] < 2 * noise  # sigma ~ sqrt(noise)
+    d = lake.distances_to(cell)
+    far, near = d > 20, (d > 0) & (d <= 2)  # 10 and 1 lengthscales away
+    assert far.any() and torch.equal(new[far], sigma2[far])
+    assert (new[near] < 0.7 * sigma2[near]).all() and (new <= sigma2).all()
+    # Sampled already: the model keeps one sample per cell, so nothing changes.
+    assert torch.equal(sample_update(new, r2, x, noise, torch.tensor(False)), new)
+    # The local GPs: a sample reaches only the cells predicted by a GP that trains on it.
+    env = make_env("algae", 1, num_envs=1)
+    planner = make_planner("rhp", env).module[0]
+    _, _, rows = planner._reachable(cell[None], planner._lengthscales(1))
+    reach = rows[0, planner.root]
+    assert (reach[d > 3 * env.model.radius] == 0).all() and (reach[d <= env.model.radius] > 0).all()
+
+
+def enumerated_preferences(env: IPPEnv, planner: RecedingHorizon, td) -> torch.Tensor:
+    """The planner's (B, N, 8) preferences by enumerating its 8^H paths one at a time: each sample a
+    ``sample_update`` with the model's lengthscale at the sample's local GP, reaching the cells a GP that
+    trains on it predicts; each vehicle on the maps its predecessors' best paths left."""
+    lake, model = env.lake, env.model
+    predicts = torch.zeros(model.n_gps, lake.n_water, dtype=torch.bool)
+    for k in range(model.n_gps):
+        predicts[k, model.test_cells[k][model.test_valid[k]]] = True
+    owner = torch.cdist(lake.water.float(), model.centroids.float()).argmin(1)
+    ls = model.lengthscales.float()
+    out = torch.empty(td.batch_size[0], env.n_agents, 8)
+    for b in range(td.batch_size[0]):
+        mu, sigma = td.get("model_mu")[b], td.get("model_sigma")[b]
+        sigma2, sampled = sigma.square(), td.get("sample_gap")[b] == 0
+        weight = (mu + planner.beta * sigma >= planner.threshold).float()
+        weight = weight if weight.any() else torch.ones_like(weight)
+        for i in range(env.n_agents):
+            best, top = torch.full((8,), -torch.inf), (-torch.inf, None)
+            for moves in itertools.product(range(8), repeat=planner.horizon):
+                cell, s2, seen, value = td.get(("agents", "position"))[b, i], sigma2, sampled, 0.0
+                for a in moves:
+                    cell = cell + lake.moves[a]
+                    if not on_water(lake, cell):
+                        value = -torch.inf
+                        break
+                    x = lake.cell_index[cell[0], cell[1]]
+                    r2 = squared_correlations(lake.water, cell, ls[b, owner[x]]) * predicts[model.member[:, x]].any(0)
+                    after = sample_update(s2, r2, x, planner.noise, ~seen[x])
+                    if planner.acquisition == "interest":
+                        value += float((weight * (s2 - after)).sum())
+                    else:
+                        value += float((mu[x] + planner.kappa * s2[x].sqrt()) * ~seen[x])
+                    s2, seen = after, seen.clone()
+                    seen[x] = True
+                best[moves[0]] = max(best[moves[0]], value)
+                if value > top[0]:
+                    top = (value, (s2, seen))
+            out[b, i] = rank_preferences(best[None], env.n_agents - i)[0]
+            sigma2, sampled = top[1]
+    return out
+
+
+@pytest.mark.parametrize("acquisition", ACQUISITIONS)
+@pytest.mark.parametrize("horizon", (1, 2))
+def test_rhp_search_scores_paths_as_their_enumeration_does(horizon: int, acquisition: str) -> None:
+    """Horizon 1 is the greedy planner (the best one-sample gain per move); at horizon 2 the tree search
+    gives every first move the value of its best of the 8 x 8 paths, as scoring each path alone does. On
+    maps of real missions: 2 vehicles after 6 steps, the local GPs fitted."""
+    env = IPPEnv("algae", agents=2, num_envs=2, seed=1)
+    walk = make_planner("rwpp", env, seed=0)
+    td = env.reset()
+    with torch.no_grad():
+        for _ in range(6):
+            td = env.step(walk(td))["next"]
+    planner = make_planner("rhp", env, horizon=horizon, acquisition=acquisition).module[0]
+    values = planner(td.clone()).get(VALUE_KEY)
+    expected = enumerated_preferences(env, planner, td)
+    torch.testing.assert_close(values, expected, atol=2e-4, rtol=0)
+    assert torch.equal(values.argmax(-1), expected.argmax(-1))
+
+
+def test_rhp_vehicles_do_not_claim_the_same_uncertainty() -> None:
+    """Two pockets of uncertainty, the larger north: alone, the second vehicle would head north; after the
+    first vehicle's path there, the pocket left is the south one."""
+    env = make_env("algae", 2, num_envs=1)
+    lake = env.lake
+    mu, sigma = quiet_maps(lake)
+    sigma[0, lake.distances_to(torch.tensor([16, 12])) <= 4] = 1.0
+    sigma[0, lake.distances_to(torch.tensor([32, 12])) <= 3] = 1.0
+    both = make_planner("rhp", env).module[0](maps_td(env, [[(24, 11), (24, 13)]], mu, sigma)).get(VALUE_KEY)[0]
+    alone_env = make_env("algae", 1, num_envs=1)
+    alone = make_planner("rhp", alone_env).module[0](maps_td(alone_env, [[(24, 13)]], mu, sigma)).get(VALUE_KEY)[0]
+    north, south = (3, 4, 5), (7, 0, 1)
+    assert both[0].argmax().item() in north and alone[0].argmax().item() in north
+    assert both[1].argmax().item() in south
+    assert both[0].max() > both[1].max()  # SafeConsensus lets the first vehicle decide first
+
+
+def test_rhp_beats_the_random_wanderer_on_algae() -> None:
+    """10 held-out algae missions of 3 vehicles on 58x38, 20 steps each: lower mean final nSoR than RWPP's
+    (0.454 against 0.688 here; on the first 10 missions of evaluation seeds 1, 2 and 3 0.475 against 0.642,
+    0.462 against 0.677 and 0.409 against 0.673; the narrowest seen, missions 10-19 of seed 0, 0.572 against 0.640)."""
+    from lgpmarl.evaluation import TEST_SEED, run_missions
+
+    final = {}
+    for name in ("rwpp", "rhp"):
+        env = IPPEnv("algae", agents=3, num_envs=10, max_steps=20, seed=0)
+        td = run_missions(env, make_planner(name, env, seed=0), TEST_SEED).td
+        final[name] = td.get(("next", "nsor"))[:, -1, 0]
+    assert final["rhp"].mean() < final["rwpp"].mean() - 0.05, final
+
+
+def test_rhp_flies_on_the_global_gp_too() -> None:
+    env = make_env("algae", 2, model="global", num_envs=2, seed=4, max_steps=6)
+    with torch.no_grad():
+        td = env.rollout(env.max_steps, make_planner("rhp", env, acquisition="ucb"), break_when_any_done=False)
+    assert_safe(env, td)
+
+
+def test_rhp_settings_are_checked() -> None:
+    env = make_env("algae", 1, num_envs=1)
+    for bad in ({"horizon": 6}, {"horizon": 0}, {"acquisition": "ei"}, {"beam": 0}, {"kappa": -1.0}):
+        with pytest.raises(ValueError):
+            make_planner("rhp", env, **bad)
+    for bad in ({"horizon": 6}, {"acquisition": "ei"}, {"threshold": 1.5}, {"beam": 5000}, {"beta": -1.0}):
+        with pytest.raises(ConfigError, match="rhp."):
+            RHPConfig(**bad)
+    assert make_planner("rhp", env, horizon=2, beam=8).module[0].horizon == 2
 
 
 def test_make_planner_rejects_unknown() -> None:

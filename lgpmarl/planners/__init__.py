@@ -1,4 +1,4 @@
-"""Non-learned baseline planners (lawn mower, random wanderer, EG-PSO) as batched fleet policies.
+"""Non-learned baseline planners (lawn mower, random wanderer, EG-PSO, receding horizon) as batched fleet policies.
 
 Each planner is a ``TensorDictModuleBase`` that reads the env's tensordict and writes
 ``("agents", "action_value")`` (..., N, 8) float preferences; ``make_planner`` composes it with
@@ -116,16 +116,18 @@ class Planner(TensorDictModuleBase):
 
 
 def make_planner(name: str, env, seed: int = 0, **kwargs) -> TensorDictSequential:
-    """Baseline ``name`` ("lmpp", "rwpp" or "pso") for ``env`` -> SafeConsensus, as one policy.
+    """Baseline ``name`` ("lmpp", "rwpp", "pso" or "rhp") for ``env`` -> SafeConsensus, as one policy.
 
     ``kwargs`` go to the planner (e.g. ``sidesteps`` of the lawn mower, ``coefficients`` of the
-    PSO). The PSO is meant for ``IPPEnv(..., model="global")``.
+    PSO, ``horizon`` of the receding-horizon planner). The PSO is meant for ``IPPEnv(..., model="global")``;
+    the receding-horizon planner plans on whichever model ``env`` has (``env.model``).
     """
     from lgpmarl.planners.lawnmower import LawnMower
     from lgpmarl.planners.pso import EGPSO
+    from lgpmarl.planners.rhp import RecedingHorizon
     from lgpmarl.planners.wanderer import RandomWanderer
 
-    planners = {"lmpp": LawnMower, "rwpp": RandomWanderer, "pso": EGPSO}
+    planners = {"lmpp": LawnMower, "rwpp": RandomWanderer, "pso": EGPSO, "rhp": RecedingHorizon}
     key = name.lower()
     if key not in planners:
         raise ValueError(f"unknown planner {name!r}; expected one of {sorted(planners)}")
