@@ -78,13 +78,14 @@ def spread_table(folder: str, planner: str = "D-DQL") -> str:
 
 def headline(folder: str = "results/grid") -> str:
     """README's table: one row per cell, final nSoR of D-DQL (per training seed) and the baselines, the verdict."""
-    from lgpmarl.studies.reproduce import paper_margin
+    from lgpmarl.studies.reproduce import BASELINES, paper_margin
 
-    rows = ["| cell | D-DQL | EG-PSO | LMPP | RWPP | margin (paper) | verdict |", "|---|---|---|---|---|---|---|"]
+    rows = ["| cell | D-DQL | EG-PSO | LMPP | RWPP | RHP | margin (paper) | verdict |", "|---|---|---|---|---|---|---|---|"]
     for name, cell in _json(folder).items():
         bench, n = name.rsplit("_n", 1)
         verdicts = list(cell["verdict"].values())
-        final = {b: f"{cell['planners'][b]['100%']['nsor']['mean']:.2f}" for b in ("EG-PSO", "LMPP", "RWPP")}
+        final = {b: f"{cell['planners'][b]['100%']['nsor']['mean']:.2f}" if b in cell["planners"] else "-"
+                 for b in BASELINES}
         ours = " / ".join(f"{v['nsor']['100%']:.2f}" for v in verdicts)
         margins = [v["margin"]["100%"] for v in verdicts]
         paper = paper_margin(bench, int(n))
@@ -98,7 +99,7 @@ def headline(folder: str = "results/grid") -> str:
         else:
             text += ", short of the paper's margin"
         noun = "vehicle" if n == "1" else "vehicles"
-        rows.append(f"| {bench}, {n} {noun} | {ours} | {final['EG-PSO']} | {final['LMPP']} | {final['RWPP']} | "
+        rows.append(f"| {bench}, {n} {noun} | {ours} | " + " | ".join(final.values()) + " | "
                     f"{' / '.join(f'{m:.0%}' for m in margins)} ({paper:.0%}) | {text} |")
     return "\n".join(rows) + "\n"
 

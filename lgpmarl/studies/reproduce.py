@@ -4,8 +4,8 @@
     python -m lgpmarl.studies.reproduce --map 150x121 --agents 3 --num-envs 20 --out results/grid_150x121
 
 For every (benchmark, fleet size) cell, the policies of ``policies/index.json`` trained on that
-benchmark, scenario, fleet size and reward (every training seed) are evaluated with the three
-baselines on the same held-out missions, on the map and budget they were trained on. Cells
+benchmark, scenario, fleet size and reward (every training seed) are evaluated with the four
+baselines (the paper's three and RHP, the receding-horizon planner) on the same held-out missions, on the map and budget they were trained on. Cells
 without a policy evaluate the baselines only. Writes one folder per cell (see evaluate.py),
 ``table.md`` (ours beside the paper's numbers and relative margins) and ``summary.json``.
 """
@@ -35,7 +35,7 @@ PAPER = {
     ("algae", 2): ((0.23, 0.10, 0.07), 0.38, 0.14, 0.16),
     ("algae", 3): ((0.13, 0.06, 0.04), 0.35, 0.10, 0.09),
 }
-BASELINES = ("EG-PSO", "LMPP", "RWPP")
+BASELINES = ("EG-PSO", "LMPP", "RWPP", "RHP")
 
 
 def paper_margin(bench: str, n: int) -> float:
@@ -128,7 +128,7 @@ def main() -> None:
             found = cell_policies(a.policies, bench, a.scenario, n, a.reward, a.map)
             names = list(found)
             cfg = EvalConfig(benchmark=cell_benchmark(found, bench, a.scenario, a.map), agents=n,
-                             planners=(["dqn"] if found else []) + ["lmpp", "rwpp", "pso"],
+                             planners=(["dqn"] if found else []) + ["lmpp", "rwpp", "pso", "rhp"],
                              checkpoint=[str(a.policies / e["file"]) for e in found.values()] or None, episodes=a.episodes,
                              num_envs=a.num_envs, seed=a.seed, device=a.device, out=str(a.out / f"{bench}_n{n}"))
             t0 = time.perf_counter()
@@ -148,7 +148,7 @@ def main() -> None:
 def table_rows(bench: str, n: int, names: list[str], labels: list[str], summ: dict, cell: dict,
                scenario: str) -> list[str]:
     """One table row per policy of a cell (one row of baselines when it has none)."""
-    base = [_fmt(summ["planners"][b]["100%"]["nsor"]["mean"]) for b in BASELINES]
+    base = [_fmt(summ["planners"][b]["100%"]["nsor"]["mean"]) for b in BASELINES if b in summ["planners"]]
     paper = PAPER.get((bench, n)) if scenario == "paper" else None  # its tables are of its own fields
     ref = (["/".join(f"{v:.2f}" for v in paper[0]), " / ".join(f"{v:.2f}" for v in paper[1:]),
             f"{paper_margin(bench, n):.0%}"] if paper else ["-"] * 3)
@@ -164,10 +164,11 @@ def table_rows(bench: str, n: int, names: list[str], labels: list[str], summ: di
 
 
 def table(cells: dict) -> str:
-    """The grid's markdown table from the cells' rows."""
-    head = ["| benchmark | N | policy | D-DQL 33/66/100 % | EG-PSO | LMPP | RWPP | margin | wins 33/66/100 % "
+    """The grid's markdown table from the cells' rows (a folder written before RHP joined has no RHP column)."""
+    base = [b for b in BASELINES if all(b in c["planners"] for c in cells.values())]
+    head = ["| benchmark | N | policy | D-DQL 33/66/100 % | " + " | ".join(base) + " | margin | wins 33/66/100 % "
             "| paper D-DQL 33/66/100 % | paper PSO / LMPP / RWPP | paper margin |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+            "|---" * (9 + len(base)) + "|"]
     return "\n".join(head + [row for c in cells.values() for row in c["rows"]]) + "\n"
 
 
