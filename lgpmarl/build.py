@@ -98,20 +98,26 @@ def _read_chart(source: str, water: int | None, georef: str | None, map_cell: tu
     return found
 
 
+def water_m2(bench: BenchmarkConfig | dict) -> float | None:
+    """The lake's water area in square metres from its files (None when they do not give its size)."""
+    bench = benchmark_config(bench)
+    found = chart(bench)
+    if found.water_m2 is None and bench.cell_m is not None:  # the file's cells are the mission grid's
+        return float(found.mask.sum()) * bench.cell_m**2
+    return found.water_m2
+
+
 def scale(bench: BenchmarkConfig | dict) -> float:
     """``benchmark.scale``; ``auto``: the square root of the lake's water area over the paper's lake's, to two
     significant digits (1 on both shipped maps of the paper's lake)."""
     bench = benchmark_config(bench)
     if bench.scale != "auto":
         return float(bench.scale)
-    area = chart(bench).water_m2
-    if area is None and bench.cell_m is not None:  # the file's cells are the mission grid's
-        area = float(chart(bench).mask.sum()) * bench.cell_m**2
+    area = water_m2(bench)
     if area is None:
         raise ConfigError(f"benchmark.scale=auto needs the size of map {bench.map!r} in metres: set "
                           "benchmark.map_cell_m=<the file's cell size> or benchmark.georef=<its lat,lon grid>")
-    ratio = math.sqrt(area / REFERENCE_WATER_M2)
-    return float(f"{ratio:.2g}")
+    return float(f"{math.sqrt(area / REFERENCE_WATER_M2):.2g}")
 
 
 def grid_cell_m(bench: BenchmarkConfig | dict) -> float:
@@ -193,7 +199,7 @@ def units(cfg: Any, lake: Lake) -> str:
     get = (lambda key: cfg.get(key)) if isinstance(cfg, dict) else (lambda key: getattr(cfg, key, None))
     bench = benchmark_config(get("benchmark"))
     s, cell = lake.scale, lake.cell_m
-    how = f"auto: {chart(bench).water_m2 / 1e6:.4g} km^2 of water against the paper's lake's " \
+    how = f"auto: {water_m2(bench) / 1e6:.4g} km^2 of water against the paper's lake's " \
           f"{REFERENCE_WATER_M2 / 1e6:.4g} km^2" if bench.scale == "auto" else "benchmark.scale"
     m = lambda metres: f"{metres * s:.4g} m"  # noqa: E731
     parts = [f"scale {s:g} ({how}): cells {cell:.4g} m", f"moves {m(bench.move_m)} ({lake.step} cells)",

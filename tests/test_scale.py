@@ -137,3 +137,13 @@ def test_the_start_up_line_gives_the_distances(shrunk, lakes):
     for part in ("budget 0.725 km (50 steps)", "zones 21.75 m", "local GPs every 50.75 m", "window 145 m of 7.25 m"):
         assert part in line, (part, line)
     assert math.isclose(lakes[1].cells(580.0), 2.0)
+
+
+def test_auto_from_the_grids_own_cells_prints_its_area(tmp_path):
+    """A file whose cells are the mission grid's (cell_m given, no map_cell_m): the area comes from cell_m."""
+    path = tmp_path / "lake.csv"
+    np.savetxt(path, read_map("58x38").astype(int), fmt="%d", delimiter=",")
+    bench = {"map": str(path), "cell_m": 290.0 / 2, "scale": "auto", "zones": [[17, 9], [22, 8], [28, 9]]}
+    assert build.scale(bench) == 0.5
+    line = build.units({"benchmark": bench}, build.mission_grid(bench))
+    assert line.startswith("scale 0.5 (auto: 17.39 km^2 of water against the paper's lake's 69.55 km^2)")
