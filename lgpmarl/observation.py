@@ -68,6 +68,7 @@ def render(
         the budget left when given.
 
     Every channel is scattered straight into its frame: only water cells and vehicles are written.
+    The frames are channels-last in memory (``torch.channels_last``); their values do not depend on it.
     """
     if view not in VIEWS:
         raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
@@ -88,7 +89,10 @@ def render(
     flat = lambda cells: origin[:, None] + cells[..., 0] * fw + cells[..., 1]  # noqa: E731  (O, K) frame indices
     water = flat(lake.water[None])  # (O, n_water)
     fleet = flat(positions[mission])  # (O, N)
-    frame = torch.zeros(mission.shape[0], channels, fh * fw, device=dev)
+    # Drawn pixel-major, (O, H' W', C), so the frames come out channels-last: the layout oneDNN's
+    # convolutions read, which the network would otherwise copy every batch into.
+    pixels = torch.zeros(mission.shape[0], fh * fw, channels, device=dev)
+    frame = pixels.transpose(1, 2)  # (O, C, H' W'), a view
     # A fitted output scale > 1 can push sigma above 1: both channels are clipped to [0, 1].
     frame[:, 0].scatter_(1, water, mu[mission].float().clamp(0, 1))
     frame[:, 1].scatter_(1, water, sigma[mission].float().clamp(0, 1))
@@ -130,7 +134,7 @@ def render_window(
         pixels within side // 2 of the agent's, the agent at the centre; beyond the lake 0) and then
         for the whole lake (the raster shrunk to fit, means over the pixels it merges): clip(mu),
         clip(sigma), the other agents, the agent and its fading path, the water fraction, then the gap
-        and the budget left when given.
+        and the budget left when given. Channels-last in memory, as ``render``'s frames.
     """
     track = raster.pixels(track)
     positions = track[:, :, 0]
@@ -155,7 +159,8 @@ def render_window(
         inside = ((d >= 0) & (d < side)).all(-1)
         return torch.where(inside, d[..., 0] * side + d[..., 1], size)
 
-    near = torch.zeros(o, channels, size + 1, device=dev)
+    # Both views are drawn pixel-major, (O, pixels, C), so the frames come out channels-last (see ``render``).
+    near = torch.zeros(o, size + 1, channels, device=dev).transpose(1, 2)
     water = local(raster.water[None].expand(o, -1, -1))
     for ch, values in zip((0, 1, 5), maps, strict=False):
         near[:, ch].scatter_(1, water, values[mission])
@@ -165,7 +170,7 @@ def render_window(
 
     # The whole lake: per-mission means over the merged pixels, then each observer's fleet and path.
     where, count, wet_fraction = raster.whole_lake(side)
-    lake = torch.zeros(m, channels, size, device=dev)
+    lake = torch.zeros(m, size, channels, device=dev).transpose(1, 2)
     for ch, values in zip((0, 1, 5), maps, strict=False):
         lake[:, ch].index_add_(1, where, values)
     lake /= count.clamp_min(1)
@@ -177,7 +182,9 @@ def render_window(
         wet = (count > 0).float()
         near[:, -1] = budget[mission].float().clamp(0, 1)[:, None] * (near[:, 4] > 0)
         far[:, -1] = budget[mission].float().clamp(0, 1)[:, None] * wet
-    frame = torch.cat((near[..., :size], far), 1)
+    frame = torch.empty(o, size, 2 * channels, device=dev).transpose(1, 2)
+    frame[:, :channels] = near[..., :size]
+    frame[:, channels:] = far
     shape = (m, n) if agent is None else (m,)
     return frame.reshape(*shape, 2 * channels, side, side)
 

@@ -78,7 +78,7 @@ def decoupled(k: torch.Tensor, real: torch.Tensor) -> torch.Tensor:
     The real block then factorises exactly as it would unpadded, so a GP's posterior and fit do
     not depend on how much padding its batch needs (the number of GPs and missions beside it).
     """
-    return k * (real[:, :, None] & real[:, None, :]).to(k.dtype)
+    return k.masked_fill(~(real[:, :, None] & real[:, None, :]), 0.0)
 
 
 def safe_cholesky(k: torch.Tensor, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -97,6 +97,8 @@ def safe_cholesky(k: torch.Tensor, scale: torch.Tensor) -> tuple[torch.Tensor, t
         chol = torch.where(bad[:, None, None], retry, chol)
         info = torch.where(bad, info_r, info)
     ok = info == 0
+    if ok.all():  # the usual case; a factor reported complete is finite (a non-finite entry fails a pivot)
+        return chol, ok
     chol = torch.where(ok[:, None, None], chol, eye)
     return torch.nan_to_num(chol), ok
 
