@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large figures swap bench bench-lakes compare-gp resolution report docs clean
+.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large placement figures swap bench bench-lakes compare-gp resolution report docs clean
 
 install: $(STAMP)
 
@@ -43,6 +43,9 @@ oracle: install  ## each cell's sample budget placed evenly over the lake or the
 
 oracle-large: install  ## the same for the 150x121 cells (3 vehicles), beside make reproduce-large -> results/oracle_150x121/
 	$(PY) -m lgpmarl.studies.oracle --map 150x121 --agents 3 --episodes 300 --grid results/grid_150x121 --out results/oracle_150x121
+
+placement: install  ## where the samples go on algae: each planner's share on the blooms, their rim and clear water, beside the even survey and the bloom placement -> results/placement/
+	$(PY) -m lgpmarl.studies.placement --agents 1 2 3 --episodes 300 --out results/placement
 
 figures: install  ## the uncertainty table, local vs global GP on D-DQL samples, mu vs sigma -> results/figures/
 	$(PY) -m lgpmarl.studies.figures --grid results/grid --out results/figures

@@ -14,8 +14,10 @@ from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from lgpmarl.allocator import release_free_heap
+from lgpmarl.defaults import KernelConfig
 from lgpmarl.env import IPPEnv
 from lgpmarl.keys import MU_KEY, POSITION_KEY, SIGMA_KEY
+from lgpmarl.lake import Lake
 from lgpmarl.metrics import (
     CHECKPOINTS,
     METRIC_KEYS,
@@ -388,9 +390,40 @@ def evaluate(cfg) -> dict:
     """Evaluate every planner (and every checkpoint) of an ``EvalConfig``; write ``cfg.out``.
 
     Checkpoints are loaded before any rollout, so a missing or incompatible one fails at once.
-    Every planner of the table runs with the same local-GP settings: the first checkpoint's (the
-    defaults without one), so the table compares planners, not models; ``cfg.fusion``, when set,
-    replaces their fusion of the means (a policy then flies on maps of a model it was not trained on).
+    Every planner of the table runs with the same local-GP settings (``fleet_planners``).
+    """
+    flight = fleet_planners(cfg)
+    results = []
+    for label, (policy, env) in flight.planners.items():
+        print(f"evaluating {label} on {cfg.episodes} {cfg.benchmark.name} ({cfg.benchmark.scenario}) missions with {cfg.agents} agent(s)")
+        results.append(evaluate_policy(env, policy, label, cfg.episodes, flight.base_seed))
+    title = f"{cfg.benchmark.name} ({cfg.benchmark.scenario} scenario), {cfg.agents} agent(s), {cfg.episodes} missions"
+    if flight.kernel is not None and flight.kernel.fusion != "paper":
+        title += f", the local GPs' means fused '{flight.kernel.fusion}'"
+    summ = write_outputs(results, Path(cfg.out), flight.local_env.max_steps, flight.lake.to("cpu"), title,
+                         flight.lake.cell_m)
+    print((Path(cfg.out) / "table.md").read_text())
+    return summ
+
+
+@dataclass
+class Flight:
+    """What ``evaluate`` flies: the lake, each planner's label -> (policy, env), the held-out missions' base seed."""
+
+    lake: Lake
+    planners: dict[str, tuple]
+    base_seed: int
+    kernel: KernelConfig | None
+    local_env: IPPEnv
+
+
+def fleet_planners(cfg) -> Flight:
+    """The planners of an ``EvalConfig`` (its checkpoints' policies first), each with the env it flies.
+
+    Every planner runs with the same local-GP settings: the first checkpoint's (the defaults without
+    one), so a table compares planners, not models; ``cfg.fusion``, when set, replaces their fusion
+    of the means (a policy then flies on maps of a model it was not trained on). EG-PSO flies on the
+    global GP's env.
     """
     import dataclasses
     import warnings
@@ -444,13 +477,4 @@ def evaluate(cfg) -> dict:
             settings = dataclasses.asdict(cfg.rhp) if p == "rhp" else {}
             policies[PLANNER_LABELS[p]] = (make_planner(p, env, seed=cfg.seed, **settings), env)
 
-    results = []
-    for label, (policy, env) in policies.items():
-        print(f"evaluating {label} on {cfg.episodes} {cfg.benchmark.name} ({cfg.benchmark.scenario}) missions with {cfg.agents} agent(s)")
-        results.append(evaluate_policy(env, policy, label, cfg.episodes, base_seed))
-    title = f"{cfg.benchmark.name} ({cfg.benchmark.scenario} scenario), {cfg.agents} agent(s), {cfg.episodes} missions"
-    if kernel is not None and kernel.fusion != "paper":
-        title += f", the local GPs' means fused '{kernel.fusion}'"
-    summ = write_outputs(results, Path(cfg.out), local_env.max_steps, lake.to("cpu"), title, lake.cell_m)
-    print((Path(cfg.out) / "table.md").read_text())
-    return summ
+    return Flight(lake, policies, base_seed, kernel, local_env)
