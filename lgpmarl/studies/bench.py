@@ -11,7 +11,9 @@ Measures, in one run so the ratios are fair on a shared machine:
   3b. the closed-form solver against GPyTorch exact inference (gp.backend) on the same samples;
   4. local vs global GP: accumulated update time against the number of samples;
   5. the training loop (collection + learning) in frames per second at the default config, and
-     the projected hours of `experiment=paper`;
+     the projected hours of `experiment=paper`; the learner alone, milliseconds per gradient step
+     (sampling, loss with its renders, backward, step, target and priorities) of the default and
+     the window configs;
   6. replay memory: bytes per per-agent transition and resident memory at 500 000 transitions;
   7. collected bytes per mission-step (what the Collector carries) and the peak resident memory
      of a training run and of a 300-mission evaluation of all four planners.
@@ -182,6 +184,158 @@ def paired_training_fps(baseline: Path, repeats: int = 3) -> tuple[dict, dict]:
     return mean(runs[ROOT]), mean(runs[baseline])
 
 
+#: One learner's gradient steps timed part by part, in the checkout it runs in (``learner_ms``): the
+#: training objects as train.py builds them, a replay filled by one collected batch of real missions.
+LEARNER_SCRIPT = r"""
+import json, sys, time
+import torch
+from hydra import compose, initialize_config_dir
+from lgpmarl import build, config, dqn, runtime
+config.register()
+with initialize_config_dir(config_dir=sys.argv[1], version_base=None):
+    cfg = config.validate(compose("config", overrides=sys.argv[3:]))
+runtime.apply_threads(cfg.threads)
+torch.manual_seed(0)
+lake = build.mission_grid(cfg.benchmark, torch.device("cpu"))
+env = build.config_env(cfg, lake, num_envs=cfg.algo.num_envs, seed=0)
+renderer = dqn.make_renderer(lake, cfg.observation)
+net = dqn.make_qnet(renderer, cfg.model)
+policy = dqn.make_fleet_policy(renderer, net, dqn.make_exploration(cfg.algo, 10**6, 0))
+replay = dqn.make_replay(env, cfg.algo, cfg.observation, 0)
+loss_module = dqn.make_loss(lake, cfg.observation, net, cfg.algo)
+target, optim = dqn.make_target_updater(loss_module, cfg.algo), dqn.make_optimizer(loss_module, cfg.algo)
+with torch.no_grad():
+    replay.extend(env.rollout(env.max_steps, policy, break_when_any_done=False))
+parts = dict.fromkeys(("sample", "loss", "backward", "clip and step", "target and priority"), 0.0)
+def update():
+    t = [time.perf_counter()]
+    batch = replay.sample(); t.append(time.perf_counter())
+    loss = loss_module(batch)["loss"]; t.append(time.perf_counter())
+    optim.zero_grad(); loss.backward(); t.append(time.perf_counter())
+    torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.algo.grad_clip); optim.step(); t.append(time.perf_counter())
+    target.step(); replay.update_priority(batch); t.append(time.perf_counter())
+    return [b - a for a, b in zip(t, t[1:])]
+for _ in range(10):
+    update()
+n = int(sys.argv[2])
+for _ in range(n):
+    for key, dt in zip(parts, update()):
+        parts[key] += 1000 * dt / n
+print(json.dumps({"ms_per_update": sum(parts.values()), "parts_ms": parts}))
+"""
+
+#: The learner rows' configs (train.py overrides), each timed at two threads.
+LEARNER_CONFIGS = {"default": [], "window": ["observation=window", "model=window"]}
+
+
+def learner_ms(overrides: list[str], root: Path = ROOT, updates: int = 60) -> dict:
+    """Milliseconds per gradient step of the config ``overrides`` (3 vehicles, algae) in checkout ``root``."""
+    import os
+
+    cmd = [sys.executable, "-c", LEARNER_SCRIPT, str(root / "conf"), str(updates), "agents=3", "threads=2", *overrides]
+    run = subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=root,
+                         env={**os.environ, "PYTHONPATH": str(root)})
+    return json.loads(run.stdout.strip().splitlines()[-1])
+
+
+def paired_learner_ms(baseline: Path | None, repeats: int = 3) -> dict:
+    """``learner_ms`` of every ``LEARNER_CONFIGS`` entry, this checkout and ``baseline`` alternated ``repeats`` times."""
+    out = {}
+    for name, overrides in LEARNER_CONFIGS.items():
+        runs: dict[str, list[dict]] = {"this": [], "baseline": []}
+        for _ in range(repeats):
+            runs["this"].append(learner_ms(overrides))
+            if baseline is not None:
+                runs["baseline"].append(learner_ms(overrides, baseline))
+        row = {}
+        for who, done in runs.items():
+            if done:
+                ms = sorted(r["ms_per_update"] for r in done)
+                row[who] = {"median_ms": ms[len(ms) // 2], "runs_ms": [r["ms_per_update"] for r in done],
+                            "parts_ms": done[0]["parts_ms"]}
+        if baseline is not None:
+            row["speedup"] = row["baseline"]["median_ms"] / row["this"]["median_ms"]
+        out[name] = row
+        print(f"learner {name}:", json.dumps(row))
+    return out
+
+
+def learner_meta(baseline: Path | None) -> dict:
+    """The learner rows' date and the baseline checkout's commit (None without one)."""
+    commit = None
+    if baseline is not None:
+        run = subprocess.run(["git", "-C", str(baseline), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+        commit = run.stdout.strip() or None
+    return {"date": str(date.today()), "baseline_root": str(baseline) if baseline else None, "baseline_commit": commit}
+
+
+def renderer_ab(baseline: Path, overrides: list[str], pairs: int = 120) -> dict:
+    """The learner's gradient step and the acting policy's step with this checkout's frame renderers
+    against ``baseline``'s (its ``lgpmarl/observation.py`` loaded beside), alternated step by step in
+    one process: the ratio of a change to the renderers that the machine's drift cannot blur."""
+    import importlib.util
+    import statistics
+
+    from hydra import compose, initialize_config_dir
+
+    from lgpmarl import build, config, dqn
+    from lgpmarl import observation as ours
+
+    spec = importlib.util.spec_from_file_location("baseline_observation", baseline / "lgpmarl" / "observation.py")
+    theirs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(theirs)
+    config.register()
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        cfg = config.validate(compose("config", overrides=["agents=3", *overrides]))
+    torch.manual_seed(0)
+    lake = build.mission_grid(cfg.benchmark, torch.device("cpu"))
+    env = build.config_env(cfg, lake, num_envs=cfg.algo.num_envs, seed=0)
+    renderer = dqn.make_renderer(lake, cfg.observation)
+    net = dqn.make_qnet(renderer, cfg.model)
+    policy = dqn.make_fleet_policy(renderer, net, dqn.make_exploration(cfg.algo, 10**6, 0))
+    replay = dqn.make_replay(env, cfg.algo, cfg.observation, 0)
+    loss_module = dqn.make_loss(lake, cfg.observation, net, cfg.algo)
+    target, optim = dqn.make_target_updater(loss_module, cfg.algo), dqn.make_optimizer(loss_module, cfg.algo)
+    with torch.no_grad():
+        data = env.rollout(env.max_steps, policy, break_when_any_done=False)
+    replay.extend(data)
+    renderers = {"this": (ours.render, ours.render_window), "baseline": (theirs.render, theirs.render_window)}
+
+    def update() -> None:
+        batch = replay.sample()
+        loss = loss_module(batch)["loss"]
+        optim.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.algo.grad_clip)
+        optim.step()
+        target.step()
+        replay.update_priority(batch)
+
+    def act() -> None:
+        with torch.no_grad():
+            policy(data[:, 0].clone())
+
+    timed = {(who, what): [] for who in renderers for what in ("update", "act")}
+    try:
+        for i in range(pairs + 5):
+            for who in (("this", "baseline") if i % 2 == 0 else ("baseline", "this")):
+                ours.render, ours.render_window = renderers[who]
+                for what, step in (("update", update), ("act", act)):
+                    t0 = time.perf_counter()
+                    step()
+                    if i >= 5:  # warm-up
+                        timed[who, what].append(1000 * (time.perf_counter() - t0))
+    finally:
+        ours.render, ours.render_window = renderers["this"]
+    out = {}
+    for what in ("update", "act"):
+        ratios = [b / a for a, b in zip(timed["this", what], timed["baseline", what], strict=True)]
+        out[what] = {"this_ms": statistics.median(timed["this", what]),
+                     "baseline_ms": statistics.median(timed["baseline", what]),
+                     "speedup": statistics.median(ratios), "quartiles": statistics.quantiles(ratios, n=4)[::2]}
+    return out
+
+
 def replay_memory(capacity: int = 500_000) -> dict:
     """Fill a FleetReplay with ``capacity`` transitions (copies of one real batch) and measure RSS."""
     from lgpmarl.config import AlgoConfig, ObservationConfig
@@ -253,9 +407,20 @@ def main() -> None:
     p.add_argument("--baseline", type=Path, help="another checkout: its training and memory rows too")
     p.add_argument("--accuracy-only", action="store_true",
                    help="rerun the accuracy rows alone into the existing --out (the timing rows kept as they are)")
+    p.add_argument("--learner-only", action="store_true",
+                   help="rerun the learner rows alone (paired with --baseline when given) into the existing --out")
     p.add_argument("--out", type=Path, default=ROOT / "bench" / "results.json")
     a = p.parse_args()
     torch.manual_seed(0)
+    if a.learner_only:
+        results = json.loads(a.out.read_text())
+        results["learner"] = paired_learner_ms(a.baseline) | learner_meta(a.baseline)
+        if a.baseline:
+            results["learner"]["renderer_ab"] = {name: renderer_ab(a.baseline, overrides)
+                                                 for name, overrides in LEARNER_CONFIGS.items()}
+            print("renderers, alternated step by step:", json.dumps(results["learner"]["renderer_ab"]))
+        a.out.write_text(json.dumps(results, indent=2, default=str))
+        return
     if a.accuracy_only:
         results = json.loads(a.out.read_text())
         results["accuracy"] = accuracy()
@@ -297,6 +462,7 @@ def main() -> None:
             else:
                 results[f"training_{dev.type}"] = training_fps(dev.type)
             print(f"training {dev.type}:", results[f"training_{dev.type}"])
+    results["learner"] = paired_learner_ms(a.baseline) | learner_meta(a.baseline)
     results["replay"] = replay_memory()
     print("replay:", results["replay"])
     results["collected_bytes_per_mission_step"] = collected_bytes_per_mission_step()

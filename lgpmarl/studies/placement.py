@@ -33,7 +33,13 @@ from lgpmarl.keys import POSITION_KEY
 from lgpmarl.lake import Lake
 from lgpmarl.runtime import apply_threads
 from lgpmarl.studies import policies
-from lgpmarl.studies.oracle import RIM_M, SUPPORT, farthest_point_cells, held_out_fields, placed_nsor
+from lgpmarl.studies.oracle import (
+    RIM_M,
+    SUPPORT,
+    farthest_point_cells,
+    held_out_fields,
+    placed_nsor,
+)
 from lgpmarl.studies.reproduce import cell_benchmark, cell_policies
 
 ZONES = ("bloom", "rim", "clear")

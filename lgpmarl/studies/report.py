@@ -118,6 +118,13 @@ def resolution_table(folder: str, part: str = "grids") -> str:
     return lakes if part == "lakes" else grids.split("\n", 2)[2].rstrip() + "\n"  # without its own title
 
 
+def placement_table(folder: str) -> str:
+    """``make placement``'s tables: each planner's share of samples on the blooms, their rim and clear water."""
+    from lgpmarl.studies.placement import table
+
+    return table(_json(folder))
+
+
 def swap_table(folder: str) -> str:
     from lgpmarl.studies.swap import markdown
 
@@ -186,11 +193,30 @@ def bench_table(path: str = "bench/results.json") -> str:
          f"{replay['transitions']:,} transitions".replace(",", " "),
          f"{replay['bytes_per_transition']:.0f} B / {replay['resident_increase_gb']:.2f} GB", ""),
     ]
+    learner = r.get("learner", {})
+    for name in ("default", "window"):
+        if name in learner:
+            against = f"; last column: {learner['baseline_commit']}" if learner.get("baseline_commit") else ""
+            rows.append((f"learner, one gradient step (batch 64, its renders included), {name} config, 3 agents "
+                         f"(median of alternated runs, {learner['date']}{against})",
+                         _learner_ms(learner[name].get("this")), _learner_ms(learner[name].get("baseline"))))
+    for name, ab in learner.get("renderer_ab", {}).items():
+        rows.append((f"speed-up of this checkout's frame renderers over the last column's, {name} config, alternated "
+                     "step by step in one process (median ratio, quartiles): learner step; acting policy step (48 frames)",
+                     "; ".join(f"{ab[k]['speedup']:.2f}x ({ab[k]['quartiles'][0]:.2f}-{ab[k]['quartiles'][1]:.2f})"
+                               for k in ("update", "act")), ""))
     head = [f"`make bench` of {r['date']} ({r['machine']['cores']} cores, torch {r['machine']['torch']}, "
             f"GPU: {r['machine']['cuda'] or 'none'}).", "",
             "| what | this checkout | " + (f"baseline ({Path(base['root']).name})" if base else "baseline") + " |",
             "|---|---|---|"]
     return "\n".join(head + [f"| {a} | {b} | {c} |" for a, b, c in rows]) + "\n"
+
+
+def _learner_ms(row: dict | None) -> str:
+    """A learner row's median and its runs, or nothing."""
+    if not row:
+        return ""
+    return f"{row['median_ms']:.1f} ms (" + " / ".join(f"{v:.1f}" for v in row["runs_ms"]) + ")"
 
 
 def accuracy_table(path: str = "bench/results.json") -> str:
@@ -207,7 +233,7 @@ def accuracy_table(path: str = "bench/results.json") -> str:
 
 RENDERERS: dict[str, Callable[..., str]] = {
     "headline": headline, "grid": grid_table, "oracle": oracle_table, "resolution": resolution_table,
-    "swap": swap_table, "uncertainty": uncertainty_table, "lakes": lakes_table, "tables": tables,
+    "swap": swap_table, "placement": placement_table, "uncertainty": uncertainty_table, "lakes": lakes_table, "tables": tables,
     "bench": bench_table, "spread": spread_table, "transfer": transfer_table, "accuracy": accuracy_table,
 }
 
