@@ -23,7 +23,7 @@ import torch
 
 from lgpmarl import gis
 from lgpmarl.config import BenchmarkConfig, ConfigError, GPConfig
-from lgpmarl.defaults import REFERENCE_CELL_M, REFERENCE_WATER_M2
+from lgpmarl.defaults import REFERENCE_CELL_M, REFERENCE_WATER_M2, RHPSettings
 from lgpmarl.env import IPPEnv
 from lgpmarl.gp import KernelConfig
 from lgpmarl.lake import (
@@ -264,14 +264,16 @@ def config_env(cfg: Any, lake: Lake, *, num_envs: int, seed: int, model: str = "
     if trail is None:
         obs = get("observation")
         trail = (obs["trail"] if isinstance(obs, dict) else obs.trail) if obs else 0
+    rew = get("reward") or {}
+    rew = rew if isinstance(rew, dict) else dataclasses.asdict(rew)
     if reward is None:
-        rew = get("reward")
-        reward = (rew["kind"] if isinstance(rew, dict) else rew.kind) if rew else "mu"
+        reward = rew.get("kind", "mu")
+    interest = (rew.get("beta", RHPSettings.beta), rew.get("threshold", RHPSettings.threshold))
     check_fleet(int(get("agents")), lake)
     return IPPEnv(bench.name, scenario=bench.scenario, agents=int(get("agents")), num_envs=num_envs, reward=reward,
                   lake=lake, max_steps=mission_steps(bench), model=model,
                   kernel=kernel if model == "local" else None, trail=int(trail),
-                  field_cell_m=bench.field_cell_m * lake.scale,
+                  field_cell_m=bench.field_cell_m * lake.scale, interest=interest,
                   device=lake.device if device is None else device, seed=seed)
 
 

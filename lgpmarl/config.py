@@ -42,6 +42,7 @@ def _check(ok: bool, key: str, value: Any, expected: str) -> None:
 
 
 _KERNEL = KernelConfig()
+_RHP = RHPSettings()
 
 
 def _check_device(device: str) -> None:
@@ -114,10 +115,14 @@ class BenchmarkConfig:
 class RewardConfig:
     """What a vehicle is rewarded for: the change it makes to the model around it."""
 
-    kind: str = "mu"  # "mu": change of the model mean; "sigma": change of its uncertainty
+    kind: str = "mu"  # "mu" / "sigma": change of the model mean / uncertainty (the paper's); "interest": drop of sigma^2 where mu + beta sigma >= threshold; "error": drop of the squared error against the truth
+    beta: float = _RHP.beta  # interest: the weight of sigma in the test for a cell of interest
+    threshold: float = _RHP.threshold  # interest: mu + beta sigma at or above it makes a cell of interest (the fields span [0, 1])
 
     def __post_init__(self) -> None:
         _check(self.kind in REWARDS, "reward.kind", self.kind, _one_of(REWARDS))
+        _check(self.beta >= 0, "reward.beta", self.beta, ">= 0")
+        _check(0 <= self.threshold <= 1, "reward.threshold", self.threshold, "in [0, 1]")
 
 
 @dataclass
@@ -321,7 +326,6 @@ def validate(cfg: DictConfig, schema: type = TrainConfig) -> Any:
 
 
 PLANNERS = ("dqn", *BASELINES)
-_RHP = RHPSettings()
 
 
 @dataclass

@@ -12,8 +12,10 @@ from dataclasses import dataclass
 #: Ground truths and how they are drawn (``lgpmarl.fields``).
 BENCHMARKS = ("wqp", "algae")
 SCENARIOS = ("paper", "open")
-#: What the reward measures: the change of the model's mean or of its uncertainty.
-REWARDS = ("mu", "sigma")
+#: What the reward measures around a vehicle: the change of the model's mean (the paper's), of its
+#: uncertainty (the paper's), the drop of sigma^2 over the cells of interest (mu + beta sigma >= threshold,
+#: the RHP's acquisition), or the drop of the model's squared error against the ground truth (training only).
+REWARDS = ("mu", "sigma", "interest", "error")
 #: The env's model of the field: the local GPs (the method) or one GP per mission (EG-PSO's).
 MODELS = ("local", "global")
 #: What an agent sees (``lgpmarl.observation``).

@@ -15,13 +15,13 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from lgpmarl.defaults import BENCHMARKS, MODELS, REFERENCE_CELL_M, REWARDS, SCENARIOS
+from lgpmarl.defaults import BENCHMARKS, MODELS, REFERENCE_CELL_M, REWARDS, SCENARIOS, RHPSettings
 from lgpmarl.fields import make_fields
 from lgpmarl.gp import GlobalGP, KernelConfig, LocalGPs, global_kernel
 from lgpmarl.gp.local import lake_kernel, lake_radius
 from lgpmarl.keys import BUDGET_KEY, GAP_KEY, MU_KEY, NSOR_KEY, SIGMA_KEY, STEP_KEY
 from lgpmarl.lake import Lake, make_lake
-from lgpmarl.metrics import nsor
+from lgpmarl.metrics import cells_of_interest, nsor
 from lgpmarl.navigation import (
     N_ACTIONS,
     check_movable,
@@ -43,7 +43,12 @@ class IPPEnv(EnvBase):
             tables) or "open" (blooms and peaks anywhere); see ``lgpmarl.fields``.
         agents: fleet size N (>= 1); agent i deploys in zone i mod Z, distinct cells per zone.
         num_envs: number of missions B stepped at once.
-        reward: "mu" (change of the mean) or "sigma" (change of the uncertainty).
+        reward: what a vehicle is rewarded for around it (``defaults.REWARDS``): "mu", the absolute
+            change of the mean, or "sigma", of the uncertainty (the paper's two); "interest", the drop
+            of sigma^2 over the cells of interest of the model before the step (mu + beta sigma >=
+            threshold, ``interest``); "error", the drop of the model's squared error against the
+            ground truth (the truth enters the reward only: the policy still sees the model).
+        interest: (beta, threshold) of the "interest" reward.
         lake: the map (default: the 58x38 Ypacarai map).
         max_steps: steps per mission (the paper's 29 km budget / 580 m per move = 50).
         max_collisions: end a mission after more than this many rejected moves (None: never).
@@ -78,6 +83,7 @@ class IPPEnv(EnvBase):
         seed: int = 0,
         scenario: str = "paper",
         field_cell_m: float = REFERENCE_CELL_M,
+        interest: tuple[float, float] = (RHPSettings.beta, RHPSettings.threshold),
     ):
         if benchmark not in BENCHMARKS:
             raise ValueError(f"benchmark must be one of {BENCHMARKS}, got {benchmark!r}")
@@ -102,6 +108,7 @@ class IPPEnv(EnvBase):
             raise ValueError(f"agents must be <= {max_agents(self.lake)} (one per cell of each deployment zone), got {agents}")
         check_movable(self.lake)
         self.benchmark, self.scenario, self.n_agents, self.reward_kind = benchmark, scenario, agents, reward
+        self.interest = (float(interest[0]), float(interest[1]))
         self.max_steps, self.max_collisions = max_steps, max_collisions
         self.model_kind, self.trail, self.field_cell_m = model, trail, float(field_cell_m)
         b = num_envs
@@ -231,8 +238,7 @@ class IPPEnv(EnvBase):
         distances = self.lake.distances_to(new_pos)  # (B, N, n_water), for the gap and the reward
         self.gap = torch.minimum(self.gap, distances.amin(1))
         self.model.observe(new_pos, self._sample(new_pos))
-        delta = (self.model.mu - old_mu) if self.reward_kind == "mu" else (self.model.sigma - old_sigma)
-        reward = self.compute_reward(delta.abs(), new_pos, valid, distances)
+        reward = self.compute_reward(self._gain(old_mu, old_sigma), new_pos, valid, distances)
 
         truncated = (self.steps >= self.max_steps)[:, None]
         terminated = torch.zeros_like(truncated)
@@ -245,15 +251,26 @@ class IPPEnv(EnvBase):
         out.update({"done": terminated.clone(), "terminated": terminated, "truncated": truncated})
         return out
 
+    def _gain(self, old_mu: torch.Tensor, old_sigma: torch.Tensor) -> torch.Tensor:
+        """(B, n_water) what the last update gained at each cell, as ``reward`` measures it."""
+        mu, sigma = self.model.mu, self.model.sigma
+        if self.reward_kind == "mu":
+            return (mu - old_mu).abs()
+        if self.reward_kind == "sigma":
+            return (sigma - old_sigma).abs()
+        if self.reward_kind == "interest":  # the cells of interest as the vehicles saw them when they moved
+            return (old_sigma.square() - sigma.square()) * cells_of_interest(old_mu, old_sigma, *self.interest)
+        return (old_mu - self.truth).square() - (mu - self.truth).square()  # "error"
+
     def compute_reward(self, delta: torch.Tensor, positions: torch.Tensor, valid: torch.Tensor,
                        distances: torch.Tensor | None = None) -> torch.Tensor:
-        """r_j = sum_{x in I_j} |delta(x)| / rho(x) - #(other agents within one move); -1 on a collision.
+        """r_j = sum_{x in I_j} delta(x) / rho(x) - #(other agents within one move); -1 on a collision.
 
         The sum counts cells in the paper's pixels (times the cell's area in them), so a reward is
         the same on a finer grid of the same lake.
 
         Args:
-            delta: (B, n_water) absolute change of the model map.
+            delta: (B, n_water) the gain at each cell (the paper's: the absolute change of a model map).
             positions: (B, N, 2) positions after the move.
             valid: (B, N) executed moves.
             distances: ``lake.distances_to(positions)`` when the caller has it.

@@ -32,6 +32,13 @@ def nsor(truth: torch.Tensor, mu: torch.Tensor) -> torch.Tensor:
     return sor(truth, mu) / truth.sum(-1).clamp_min(1e-12)
 
 
+def cells_of_interest(mu: torch.Tensor, sigma: torch.Tensor, beta: float, threshold: float) -> torch.Tensor:
+    """(B, n_water) float weights of the cells of interest, ``mu + beta sigma >= threshold``: 1 there, 0
+    elsewhere; a mission with none left weighs every cell 1 (the RHP's acquisition, ``reward=interest``)."""
+    interest = (mu + beta * sigma >= threshold).float()
+    return torch.where(interest.any(-1, keepdim=True), interest, 1.0)
+
+
 def peak_window(lake: Lake) -> int:
     """The peak neighbourhood's side in ``lake``'s cells: the paper's 5 x 5 px (1.45 km), odd."""
     return 2 * max(1, round(PEAK_WINDOW // 2 * lake.ref_cells)) + 1

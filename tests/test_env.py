@@ -2,7 +2,7 @@
 
 import pytest
 import torch
-from torchrl.envs.utils import check_env_specs
+from torchrl.envs.utils import check_env_specs, step_mdp
 
 from lgpmarl.build import make_env
 from lgpmarl.consensus import random_fleet_policy
@@ -181,3 +181,36 @@ def test_cuda_rollout_safe():
     td = env.rollout(env.max_steps, random_fleet_policy(), break_when_any_done=False)
     assert td.device.type == "cuda"
     assert td["next", "agents", "collisions"].sum() == 0
+
+
+def test_interest_and_error_rewards_measure_their_gains():
+    """reward=interest: the drop of sigma^2 on the cells of interest before the step; reward=error: the
+    drop of the squared error against the truth; both summed over the influence area as mu's."""
+    from lgpmarl.metrics import cells_of_interest
+
+    for kind in ("interest", "error"):
+        env = make_env("algae", agents=2, num_envs=3, reward=kind, max_steps=6, seed=3)
+        td = env.reset()
+        policy = random_fleet_policy(seed=1)
+        for _ in range(4):
+            old_mu, old_sigma = env.model.mu.clone(), env.model.sigma.clone()
+            td = env.step(policy(td))
+            mu, sigma = env.model.mu, env.model.sigma
+            if kind == "interest":
+                want = (old_sigma.square() - sigma.square()) * cells_of_interest(old_mu, old_sigma, 1.0, 0.4)
+            else:
+                want = (old_mu - env.truth).square() - (mu - env.truth).square()
+            pos = td["next", "agents", "position"]
+            expect = env.compute_reward(want, pos, torch.ones(pos.shape[:2], dtype=torch.bool))
+            got = td["next", "agents", "reward"][..., 0]
+            moved = got != -1.0
+            assert torch.allclose(got[moved], expect[moved], atol=1e-6)
+            td = step_mdp(td)
+
+
+def test_the_cells_of_interest_fall_back_to_every_cell():
+    from lgpmarl.metrics import cells_of_interest
+
+    mu = torch.tensor([[0.0, 0.5, 0.1], [0.0, 0.0, 0.0]])
+    sigma = torch.tensor([[0.0, 0.0, 0.35], [0.1, 0.1, 0.1]])
+    assert cells_of_interest(mu, sigma, 1.0, 0.4).tolist() == [[0.0, 1.0, 1.0], [1.0, 1.0, 1.0]]

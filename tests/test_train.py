@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from runs import ROOT, train
+from runs import ROOT, smoke, train
 
 from lgpmarl import checkpoint, runtime
 from lgpmarl.build import make_env
@@ -178,13 +178,22 @@ def test_policy_needs_the_track_it_draws(smoke_run):
 @pytest.mark.parametrize("override, key", [
     ("agents=0", "agents"), ("algo.lr=-1", "algo.lr"), ("reward=foo", "reward"),
     ("algo.gamma=2", "algo.gamma"), ("algo.typo=1", "typo"), ("benchmark.scenario=calm", "benchmark.scenario"),
-    ("gp.backend=sklearn", "gp.backend"), ("threads=-1", "threads"),
+    ("gp.backend=sklearn", "gp.backend"), ("threads=-1", "threads"), ("reward.threshold=2", "reward.threshold"),
 ])
 def test_bad_config_fails_at_start_up(tmp_path, override, key):
     proc = train("experiment=smoke", override, f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path, check=False)
     assert proc.returncode != 0
     assert key in proc.stderr, proc.stderr[-2000:]
     assert not (tmp_path / "run").exists()  # no run folder left behind
+
+
+@pytest.mark.parametrize("reward", ["interest", "error"])
+def test_the_reward_levers_train_and_their_checkpoint_records_them(tmp_path, reward):
+    run = smoke(tmp_path, reward, f"reward={reward}", "reward.threshold=0.5")
+    saved = checkpoint.load(run / "checkpoints" / "last.pt")
+    assert saved["config"]["reward"] == {"kind": reward, "beta": 1.0, "threshold": 0.5}
+    rows = (run / "csv" / "scalars.csv").read_text()
+    assert "train/reward" in rows
 
 
 def test_threads_key_sets_the_process_threads():

@@ -51,6 +51,7 @@ from lgpmarl.defaults import ACQUISITIONS, MAX_HORIZON, RHPSettings
 from lgpmarl.gp.local import LocalGPs
 from lgpmarl.keys import GAP_KEY, MU_KEY, POSITION_KEY, SIGMA_KEY
 from lgpmarl.lake import DIRECTIONS
+from lgpmarl.metrics import cells_of_interest
 from lgpmarl.navigation import on_water
 from lgpmarl.planners import N_ACTIONS, Planner
 
@@ -223,8 +224,7 @@ class RecedingHorizon(Planner):
         sigma2, sampled = sigma.square(), td.get(GAP_KEY) == 0
         weight = None
         if self.acquisition == "interest":
-            interest = (mu + self.beta * sigma >= self.threshold).float()
-            weight = torch.where(interest.any(1, keepdim=True), interest, 1.0)
+            weight = cells_of_interest(mu, sigma, self.beta, self.threshold)
         ls = self._lengthscales(m)
         values = torch.empty(m, n, N_ACTIONS, device=pos.device)
         for i in range(n):  # sequential by design: vehicle i plans on the paths of vehicles 0..i-1
