@@ -184,13 +184,16 @@ def paired_training_fps(baseline: Path, repeats: int = 3) -> tuple[dict, dict]:
     return mean(runs[ROOT]), mean(runs[baseline])
 
 
-#: One learner's gradient steps timed part by part, in the checkout it runs in (``learner_ms``): the
-#: training objects as train.py builds them, a replay filled by one collected batch of real missions.
+#: A learner's gradient steps, timed in the checkout the script runs in (``learner_ms``, ``renderer_ab``):
+#: the training objects as train.py builds them, a replay filled by one collected batch of real missions.
+#: Its step repeats train.py's loop body on purpose: it must also run in a baseline checkout of before.
+#: argv: conf dir, mode ("time:<steps>" or "ab:<baseline checkout>:<pairs>"), train.py overrides.
 LEARNER_SCRIPT = r"""
-import json, sys, time
+import importlib.util, json, statistics, sys, time
 import torch
 from hydra import compose, initialize_config_dir
 from lgpmarl import build, config, dqn, runtime
+from lgpmarl import observation as ours
 config.register()
 with initialize_config_dir(config_dir=sys.argv[1], version_base=None):
     cfg = config.validate(compose("config", overrides=sys.argv[3:]))
@@ -205,8 +208,9 @@ replay = dqn.make_replay(env, cfg.algo, cfg.observation, 0)
 loss_module = dqn.make_loss(lake, cfg.observation, net, cfg.algo)
 target, optim = dqn.make_target_updater(loss_module, cfg.algo), dqn.make_optimizer(loss_module, cfg.algo)
 with torch.no_grad():
-    replay.extend(env.rollout(env.max_steps, policy, break_when_any_done=False))
-parts = dict.fromkeys(("sample", "loss", "backward", "clip and step", "target and priority"), 0.0)
+    data = env.rollout(env.max_steps, policy, break_when_any_done=False)
+replay.extend(data)
+PARTS = ("sample", "loss", "backward", "clip and step", "target and priority")
 def update():
     t = [time.perf_counter()]
     batch = replay.sample(); t.append(time.perf_counter())
@@ -215,27 +219,64 @@ def update():
     torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.algo.grad_clip); optim.step(); t.append(time.perf_counter())
     target.step(); replay.update_priority(batch); t.append(time.perf_counter())
     return [b - a for a, b in zip(t, t[1:])]
-for _ in range(10):
-    update()
-n = int(sys.argv[2])
-for _ in range(n):
-    for key, dt in zip(parts, update()):
-        parts[key] += 1000 * dt / n
-print(json.dumps({"ms_per_update": sum(parts.values()), "parts_ms": parts}))
+def act():  # the acting policy on one env step's state (every vehicle of every mission)
+    t = time.perf_counter()
+    with torch.no_grad():
+        policy(data[:, 0].clone())
+    return time.perf_counter() - t
+mode, *args = sys.argv[2].split(":", 1)
+if mode == "time":
+    n, parts = int(args[0]), dict.fromkeys(PARTS, 0.0)
+    for _ in range(10):
+        update()
+    for _ in range(n):
+        for key, dt in zip(parts, update()):
+            parts[key] += 1000 * dt / n
+    print(json.dumps({"ms_per_update": sum(parts.values()), "parts_ms": parts}))
+else:  # "ab": this checkout's frame renderers against a baseline checkout's, alternated step by step
+    baseline, pairs = args[0].rsplit(":", 1)
+    spec = importlib.util.spec_from_file_location("baseline_observation", baseline + "/lgpmarl/observation.py")
+    theirs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(theirs)
+    renderers = {"this": (ours.render, ours.render_window), "baseline": (theirs.render, theirs.render_window)}
+    timed = {(who, what): [] for who in renderers for what in ("update", "act")}
+    for i in range(int(pairs) + 5):
+        for who in (("this", "baseline") if i % 2 == 0 else ("baseline", "this")):
+            ours.render, ours.render_window = renderers[who]
+            for what, dt in (("update", sum(update())), ("act", act())):
+                if i >= 5:  # warm-up
+                    timed[who, what].append(1000 * dt)
+    out = {}
+    for what in ("update", "act"):
+        ratios = [b / a for a, b in zip(timed["this", what], timed["baseline", what])]
+        out[what] = {"this_ms": statistics.median(timed["this", what]), "baseline_ms": statistics.median(timed["baseline", what]),
+                     "speedup": statistics.median(ratios), "quartiles": statistics.quantiles(ratios, n=4)[::2]}
+    print(json.dumps(out))
 """
 
 #: The learner rows' configs (train.py overrides), each timed at two threads.
 LEARNER_CONFIGS = {"default": [], "window": ["observation=window", "model=window"]}
 
 
-def learner_ms(overrides: list[str], root: Path = ROOT, updates: int = 60) -> dict:
-    """Milliseconds per gradient step of the config ``overrides`` (3 vehicles, algae) in checkout ``root``."""
+def _learner_script(root: Path, mode: str, overrides: list[str]) -> dict:
     import os
 
-    cmd = [sys.executable, "-c", LEARNER_SCRIPT, str(root / "conf"), str(updates), "agents=3", "threads=2", *overrides]
+    cmd = [sys.executable, "-c", LEARNER_SCRIPT, str(root / "conf"), mode, "agents=3", "threads=2", *overrides]
     run = subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=root,
                          env={**os.environ, "PYTHONPATH": str(root)})
     return json.loads(run.stdout.strip().splitlines()[-1])
+
+
+def learner_ms(overrides: list[str], root: Path = ROOT, updates: int = 60) -> dict:
+    """Milliseconds per gradient step of the config ``overrides`` (3 vehicles, algae) in checkout ``root``."""
+    return _learner_script(root, f"time:{updates}", overrides)
+
+
+def renderer_ab(baseline: Path, overrides: list[str], pairs: int = 120) -> dict:
+    """The learner's gradient step and the acting policy's step with this checkout's frame renderers
+    against ``baseline``'s (its ``lgpmarl/observation.py`` loaded beside), alternated step by step in
+    one process: the ratio of a change to the renderers that the machine's drift cannot blur."""
+    return _learner_script(ROOT, f"ab:{baseline.resolve()}:{pairs}", overrides)
 
 
 def paired_learner_ms(baseline: Path | None, repeats: int = 3) -> dict:
@@ -267,73 +308,6 @@ def learner_meta(baseline: Path | None) -> dict:
         run = subprocess.run(["git", "-C", str(baseline), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
         commit = run.stdout.strip() or None
     return {"date": str(date.today()), "baseline_root": str(baseline) if baseline else None, "baseline_commit": commit}
-
-
-def renderer_ab(baseline: Path, overrides: list[str], pairs: int = 120) -> dict:
-    """The learner's gradient step and the acting policy's step with this checkout's frame renderers
-    against ``baseline``'s (its ``lgpmarl/observation.py`` loaded beside), alternated step by step in
-    one process: the ratio of a change to the renderers that the machine's drift cannot blur."""
-    import importlib.util
-    import statistics
-
-    from hydra import compose, initialize_config_dir
-
-    from lgpmarl import build, config, dqn
-    from lgpmarl import observation as ours
-
-    spec = importlib.util.spec_from_file_location("baseline_observation", baseline / "lgpmarl" / "observation.py")
-    theirs = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(theirs)
-    config.register()
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
-        cfg = config.validate(compose("config", overrides=["agents=3", *overrides]))
-    torch.manual_seed(0)
-    lake = build.mission_grid(cfg.benchmark, torch.device("cpu"))
-    env = build.config_env(cfg, lake, num_envs=cfg.algo.num_envs, seed=0)
-    renderer = dqn.make_renderer(lake, cfg.observation)
-    net = dqn.make_qnet(renderer, cfg.model)
-    policy = dqn.make_fleet_policy(renderer, net, dqn.make_exploration(cfg.algo, 10**6, 0))
-    replay = dqn.make_replay(env, cfg.algo, cfg.observation, 0)
-    loss_module = dqn.make_loss(lake, cfg.observation, net, cfg.algo)
-    target, optim = dqn.make_target_updater(loss_module, cfg.algo), dqn.make_optimizer(loss_module, cfg.algo)
-    with torch.no_grad():
-        data = env.rollout(env.max_steps, policy, break_when_any_done=False)
-    replay.extend(data)
-    renderers = {"this": (ours.render, ours.render_window), "baseline": (theirs.render, theirs.render_window)}
-
-    def update() -> None:
-        batch = replay.sample()
-        loss = loss_module(batch)["loss"]
-        optim.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.algo.grad_clip)
-        optim.step()
-        target.step()
-        replay.update_priority(batch)
-
-    def act() -> None:
-        with torch.no_grad():
-            policy(data[:, 0].clone())
-
-    timed = {(who, what): [] for who in renderers for what in ("update", "act")}
-    try:
-        for i in range(pairs + 5):
-            for who in (("this", "baseline") if i % 2 == 0 else ("baseline", "this")):
-                ours.render, ours.render_window = renderers[who]
-                for what, step in (("update", update), ("act", act)):
-                    t0 = time.perf_counter()
-                    step()
-                    if i >= 5:  # warm-up
-                        timed[who, what].append(1000 * (time.perf_counter() - t0))
-    finally:
-        ours.render, ours.render_window = renderers["this"]
-    out = {}
-    for what in ("update", "act"):
-        ratios = [b / a for a, b in zip(timed["this", what], timed["baseline", what], strict=True)]
-        out[what] = {"this_ms": statistics.median(timed["this", what]),
-                     "baseline_ms": statistics.median(timed["baseline", what]),
-                     "speedup": statistics.median(ratios), "quartiles": statistics.quantiles(ratios, n=4)[::2]}
-    return out
 
 
 def replay_memory(capacity: int = 500_000) -> dict:
