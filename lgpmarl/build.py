@@ -168,6 +168,9 @@ def mission_grid(bench: BenchmarkConfig | dict, device: torch.device | str = "cp
         print(f"map {bench.map} ({source.source}): {before} of {src_txt} -> mission grid {describe(grid)} of "
               f"{cell_m:g} m; {dropped} water cells dropped (cut off from the main water body, or with no move of "
               f"{step} cells onto water)")
+    if verbose and bench.scenario == "paper" and str(bench.map) not in SHIPPED_CELL_M:
+        print("benchmark.scenario=paper places the paper lake's blooms and peaks by this map's frame, wherever its "
+              "water is; benchmark.scenario=open draws them anywhere on the water (the scenario for a lake of your own)")
     side = zone_side(bench.zone_m * factor, cell_m)
     zones = bench.zones
     if zones is None and not resampled and str(bench.map) in SHIPPED_ZONES:

@@ -118,6 +118,13 @@ def test_a_channel_narrower_than_a_cell_keeps_its_pond():
     assert coarse[25, 15]  # the pond's centre (row 255, col 150 in metres)
 
 
+def test_the_scenario_note_is_for_a_lake_of_your_own(capsys):
+    """The paper's lake flies its own scenario silently; the open one names nothing either."""
+    mission_grid({"map": "58x38"}, verbose=True)
+    mission_grid({"map": "58x38", "scenario": "open"}, verbose=True)
+    assert "benchmark.scenario" not in capsys.readouterr().out
+
+
 def test_fine_mask_to_mission_grid(tmp_path, capsys):
     """benchmark.map_cell_m resamples a 1 m mask onto the mission grid, printing before and after."""
     path = tmp_path / "lake_1m.csv"
@@ -127,6 +134,7 @@ def test_fine_mask_to_mission_grid(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "300x200 cells (" in out and "mission grid 30x20 cells (" in out and "2 islands" in out
     assert "deployment zones chosen on water" in out
+    assert "benchmark.scenario=open draws them anywhere on the water" in out  # the default is the paper lake's
     assert lake.shape == (30, 20) and lake.step == 2 and lake.cell_m == 10.0
     assert lake.zones.shape == (3, 9, 2)
     assert lake.nav[lake.zones[..., 0], lake.zones[..., 1]].all()
