@@ -56,6 +56,8 @@ def test_an_entry_names_what_differs_from_its_preset(shipped):
     ablation = {**cfg, "threads": 1, "device": "cuda", "algo": {**cfg["algo"], "n_steps": 5},
                 "observation": {**cfg["observation"], "budget": True}}
     assert policies.changes([cfg, ablation]) == [{}, {"algo.n_steps": 5, "observation.budget": True}]
+    older = {**cfg, "reward": {"kind": cfg["reward"]["kind"]}}  # trained before reward.beta / threshold existed
+    assert policies.changes([older]) == [{}]
     unknown = {**cfg, "experiment": {**cfg["experiment"], "name": "mine"}}  # not a preset: compared with the default
     assert set(policies.changes([unknown])[0]) == {  # every setting of experiment=smoke but logger's
         "experiment.name", "experiment.episodes", "experiment.eval_every", "experiment.eval_episodes",

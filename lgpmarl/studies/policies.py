@@ -75,15 +75,15 @@ def preset_overrides(cfg: dict) -> list[str]:
 def changes(configs: list[dict]) -> list[dict[str, Any]]:
     """For each (migrated) training config, the settings where it differs from what ``preset_overrides``
     composes with today's conf/: ``{"algo.n_steps": 5}`` for an ablation, ``{}`` for a grid policy.
-    Run settings (``RUN_KEYS``) are left out; a key today's conf/ lacks is listed with its value."""
+    Run settings (``RUN_KEYS``) are left out; a key today's conf/ lacks is listed with its value, and one
+    the config lacks (added since, and ``checkpoint.migrate``'s business) is not a change."""
     config.register()
     out = []
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
         for cfg in configs:
             preset = _flat(OmegaConf.to_container(compose("config", overrides=preset_overrides(cfg)), resolve=True))
             trained = _flat(cfg)
-            out.append({key: trained.get(key) for key in sorted(set(preset) | set(trained))
-                        if trained.get(key) != preset.get(key)
+            out.append({key: value for key, value in sorted(trained.items()) if value != preset.get(key)
                         and not any(key == k or key.startswith(k + ".") for k in RUN_KEYS)})
     return out
 
