@@ -86,8 +86,8 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     renderer = dqn.make_renderer(lake, cfg.observation)
     net = dqn.make_qnet(renderer, cfg.model, device)
     exploration = dqn.make_exploration(cfg.algo, total_frames, cfg.seed)
-    policy = dqn.make_fleet_policy(renderer, net, exploration)
-    greedy = dqn.make_fleet_policy(renderer, net)
+    policy = dqn.make_fleet_policy(renderer, net, exploration, cfg.consensus.prefer_new)
+    greedy = dqn.make_fleet_policy(renderer, net, prefer_new=cfg.consensus.prefer_new)
     replay = dqn.make_replay(train_env, cfg.algo, cfg.observation, cfg.seed)
     loss_module = dqn.make_loss(lake, cfg.observation, net, cfg.algo)
     target = dqn.make_target_updater(loss_module, cfg.algo)
@@ -117,7 +117,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     def save(name: str, with_buffer: bool = False) -> None:
         checkpoint.save(ckpt_dir / name, state.state_dict(with_buffer))
 
-    session_episodes = 0
+    session_episodes, final_se = 0, float("nan")
     t_start = time.perf_counter()
     for data in collector:
         t_collected = time.perf_counter()
@@ -170,7 +170,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
             fig = mission_figure(first.fields[0], mu, sigma, paths(first.td), eval_env.lake.nav,
                                  f"{counters['episodes']} missions: nSoR {result['nsor']:.3f}")
             logger.log_figure("eval/mission", fig, counters["frames"], name=f"{counters['episodes']:06d}_missions")
-            counters["final_nsor"] = result["nsor"]
+            counters["final_nsor"], final_se = result["nsor"], result["nsor_se"]
             if result["nsor"] < counters["best_nsor"]:
                 counters["best_nsor"] = result["nsor"]
                 save("best.pt")
@@ -193,11 +193,13 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     progress.close()
     logger.close()
     print(f"run dir: {run_dir}\n"
-          f"eval nSoR after {counters['episodes']} missions: {counters['final_nsor']:.3f} "
-          f"(best {counters['best_nsor']:.3f}, kept in checkpoints/best.pt)\n"
+          f"eval nSoR after {counters['episodes']} missions: {counters['final_nsor']:.3f} +- {final_se:.3f} "
+          f"(standard error over its {cfg.experiment.eval_episodes} validation missions); best "
+          f"{counters['best_nsor']:.3f}, kept in checkpoints/best.pt: the lowest of every evaluation on those same "
+          f"missions, so lower than on missions it was not picked on (evaluate.py flies held-out ones)\n"
           f"evaluate it: python evaluate.py benchmark={cfg.benchmark.name} "
           f"benchmark.scenario={cfg.benchmark.scenario} agents={cfg.agents} " + own_lake(cfg) +
-          f"planners=[dqn,lmpp,rwpp,pso] checkpoint={run_dir}")
+          f"planners=[dqn,lmpp,rwpp,pso,rhp] checkpoint={run_dir}")
     return counters["best_nsor"]
 
 

@@ -11,7 +11,7 @@ import os
 import pickle
 import re
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +52,22 @@ def resolve(path: str | Path, name: str = "last.pt") -> Path:
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}")
     return path
+
+
+#: What a run directory stands for when its policy is flown (evaluate.py, plan.py): the checkpoint of
+#: its best in-training evaluation, the one its last line names; a resume reads ``last.pt``.
+POLICY_FILE = "best.pt"
+
+
+def policy_file(path: str | Path) -> Path:
+    """The checkpoint a policy path names: a file as it is, a run directory's ``best.pt`` (its ``last.pt``
+    when it has none, as a run stopped before its first evaluation)."""
+    path = Path(path)
+    if path.is_dir():
+        for name in (POLICY_FILE, "last.pt"):
+            with suppress(CheckpointError):
+                return resolve(path, name)
+    return resolve(path)
 
 
 #: What the stand-ins of ``LEGACY_GLOBALS`` say of anything but what an old checkpoint held.

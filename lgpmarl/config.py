@@ -270,6 +270,13 @@ class ExperimentConfig:
 
 
 @dataclass
+class ConsensusConfig:
+    """How the fleet turns its action values into moves (``lgpmarl.consensus``), in training and when flown."""
+
+    prefer_new: bool = False  # a vehicle takes a move onto a cell its mission has not sampled whenever it has one (the paper's: off)
+
+
+@dataclass
 class TrainConfig:
     agents: int = 3  # fleet size N
     seed: int = 0  # seed of the training missions, networks and exploration
@@ -284,6 +291,7 @@ class TrainConfig:
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     algo: AlgoConfig = field(default_factory=AlgoConfig)
+    consensus: ConsensusConfig = field(default_factory=ConsensusConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
 
@@ -364,6 +372,7 @@ class EvalConfig:
     out: str = "results/${benchmark.name}_n${agents}"  # output folder
     fusion: str | None = None  # the local GPs' fusion of the means for every planner (null: the first checkpoint's)
     fit: str | None = None  # the local GPs' fit (gp.optimizer) for every planner (null: the first checkpoint's, else scoring)
+    prefer_new: bool | None = None  # dqn: its consensus prefers moves onto cells not sampled yet (null: as each checkpoint was trained)
     benchmark: BenchmarkConfig = field(default_factory=BenchmarkConfig)  # the same group as training's
     reward: RewardConfig = field(default_factory=RewardConfig)  # reward in the rollouts (not in the metrics)
     rhp: RHPConfig = field(default_factory=RHPConfig)  # the receding-horizon planner's settings

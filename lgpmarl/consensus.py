@@ -12,19 +12,25 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import Transform
 from torchrl.envs.utils import ExplorationType, exploration_type
 
-from lgpmarl.keys import ACTION_KEY, MASK_KEY, POSITION_KEY, VALUE_KEY
+from lgpmarl.keys import ACTION_KEY, GAP_KEY, MASK_KEY, POSITION_KEY, VALUE_KEY
 from lgpmarl.navigation import MOVES, move_targets
 
 
 def safe_consensus(values: torch.Tensor, positions: torch.Tensor, water_mask: torch.Tensor,
-                   moves: torch.Tensor = MOVES) -> torch.Tensor:
+                   moves: torch.Tensor = MOVES, new: torch.Tensor | None = None) -> torch.Tensor:
     """Censored joint action (B, N) from action values (B, N, 8); ``moves`` are the lake's (``lake.moves``).
 
     Agents decide in descending order of their max value; each takes its best move that stays on
     water and whose target no earlier agent claimed, then claims that target. Vectorised over
     missions; the loop over agents is the sequential part the method demands. An agent with no
     admissible move keeps its best water move (the environment rejects it and counts it).
+
+    ``new`` (B, N, 8), when given, marks the moves onto a cell the mission has not sampled yet: they
+    rank above every other move (``prefer_new``), so an agent revisits only when it has no new cell
+    within reach, and agents with a new cell in reach decide first.
     """
+    if new is not None:
+        values = prefer_new(values, new)
     b, n, _ = values.shape
     order = values.amax(-1).argsort(dim=1, descending=True)  # (B, N)
     targets = move_targets(positions, moves)  # (B, N, 8, 2)
@@ -47,23 +53,53 @@ def safe_consensus(values: torch.Tensor, positions: torch.Tensor, water_mask: to
     return action
 
 
+def prefer_new(values: torch.Tensor, new: torch.Tensor) -> torch.Tensor:
+    """``values`` (B, N, 8) lifted by more than their whole range where ``new``: the order within each
+    kind of move is kept, and every new move outranks every other."""
+    span = (values.amax() - values.amin()).clamp_min(0) + 1
+    return values + new.to(values.dtype) * span
+
+
+def new_targets(positions: torch.Tensor, gap: torch.Tensor, moves: torch.Tensor, cell_index: torch.Tensor
+                ) -> torch.Tensor:
+    """(B, N, 8) bool: the move leads onto a water cell the mission has not sampled yet.
+
+    ``gap`` (B, n_water) is each water cell's distance to the mission's nearest sample (0 where sampled);
+    ``cell_index`` (H, W) the lake's water-cell index (-1 on land, and so never new).
+    """
+    h, w = cell_index.shape
+    targets = move_targets(positions, moves)
+    index = cell_index[targets[..., 0].clamp(0, h - 1), targets[..., 1].clamp(0, w - 1)]
+    inside = (targets[..., 0] >= 0) & (targets[..., 0] < h) & (targets[..., 1] >= 0) & (targets[..., 1] < w)
+    far = torch.gather(gap, 1, index.clamp_min(0).flatten(1)).view_as(index) > 0.5  # cells are 1 apart
+    return inside & (index >= 0) & far
+
+
 class SafeConsensus(Transform):
     """Write ``("agents", "action")`` from ``("agents", "action_value")`` by safe consensus.
 
     Reads the values, the fleet's positions and the per-agent water masks from the tensordict;
-    ``moves`` are the lake's (``lake.moves``; the default is the paper's grid).
+    ``moves`` are the lake's (``lake.moves``; the default is the paper's grid). With a ``cell_index``
+    (the lake's), it also reads the sample gap and prefers the moves onto cells the mission has not
+    sampled (``safe_consensus``'s ``new``; the setting ``consensus.prefer_new``).
     """
 
-    def __init__(self, moves: torch.Tensor = MOVES):
-        super().__init__(in_keys=[VALUE_KEY, POSITION_KEY, MASK_KEY], out_keys=[ACTION_KEY])
+    def __init__(self, moves: torch.Tensor = MOVES, cell_index: torch.Tensor | None = None):
+        keys = [VALUE_KEY, POSITION_KEY, MASK_KEY] + ([GAP_KEY] if cell_index is not None else [])
+        super().__init__(in_keys=keys, out_keys=[ACTION_KEY])
         self.moves = moves.cpu()
+        self.cell_index = cell_index
 
     def _call(self, tensordict: TensorDictBase) -> TensorDictBase:
         values = tensordict.get(VALUE_KEY)
         lead = values.shape[:-2]
         flat = lambda t: t.reshape(-1, *t.shape[len(lead):])  # noqa: E731  (missions, N, ...)
-        action = safe_consensus(flat(values), flat(tensordict.get(POSITION_KEY)), flat(tensordict.get(MASK_KEY)),
-                                self.moves)
+        positions = flat(tensordict.get(POSITION_KEY))
+        new = None
+        if self.cell_index is not None:
+            index = self.cell_index.to(values.device)
+            new = new_targets(positions, flat(tensordict.get(GAP_KEY)), self.moves.to(values.device), index)
+        action = safe_consensus(flat(values), positions, flat(tensordict.get(MASK_KEY)), self.moves, new)
         tensordict.set(ACTION_KEY, action.reshape(*lead, -1))
         return tensordict
 

@@ -39,15 +39,18 @@ def make_qnet(renderer: Renderer, cfg: ModelConfig, device: torch.device | str =
     return DuelingQNet(renderer.shape, N_ACTIONS, cfg).to(device)
 
 
-def make_fleet_policy(renderer: Renderer, net: DuelingQNet,
-                      exploration: RandomValues | None = None) -> TensorDictSequential:
+def make_fleet_policy(renderer: Renderer, net: DuelingQNet, exploration: RandomValues | None = None,
+                      prefer_new: bool = False) -> TensorDictSequential:
     """Renderer -> Q-network on every agent -> (exploration values) -> SafeConsensus: writes ("agents", "action").
 
     The frames are intermediate: only the action values and the action leave the policy, so the
-    Collector and rollouts carry the compact state.
+    Collector and rollouts carry the compact state. ``prefer_new``: the consensus ranks moves onto
+    cells the mission has not sampled above the others (``consensus.prefer_new``).
     """
     q = TensorDictModule(net, in_keys=[FRAME_KEY], out_keys=[VALUE_KEY])
-    modules = [renderer, q] + ([exploration] if exploration is not None else []) + [SafeConsensus(renderer.lake.moves)]
+    lake = renderer.lake
+    consensus = SafeConsensus(lake.moves, lake.cell_index if prefer_new else None)
+    modules = [renderer, q] + ([exploration] if exploration is not None else []) + [consensus]
     return TensorDictSequential(*modules, selected_out_keys=[VALUE_KEY, ACTION_KEY])
 
 
@@ -128,15 +131,15 @@ def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int)
 
 
 def load_policy(path, env: IPPEnv) -> tuple[TensorDictSequential, dict]:
-    """Greedy fleet policy from a checkpoint (file or run dir) for ``env``, any fleet size.
+    """Greedy fleet policy from a checkpoint (file, or run dir: its ``best.pt``) for ``env``, any fleet size.
 
     Returns the policy and the checkpoint's config; see ``policy_from_state``.
     """
-    return policy_from_state(checkpoint.load(path, map_location=env.device), env, path)
+    return policy_from_state(checkpoint.load(checkpoint.policy_file(path), map_location=env.device), env, path)
 
 
-def policy_from_state(state: dict, env: IPPEnv, path="checkpoint", map_name: str | None = None
-                      ) -> tuple[TensorDictSequential, dict]:
+def policy_from_state(state: dict, env: IPPEnv, path="checkpoint", map_name: str | None = None,
+                      prefer_new: bool | None = None) -> tuple[TensorDictSequential, dict]:
     """Greedy fleet policy from a loaded checkpoint ``state`` for ``env`` (see ``fleet_policy``).
 
     ``env`` must keep a long enough track for the trail the policy draws. Returns the policy and
@@ -147,16 +150,17 @@ def policy_from_state(state: dict, env: IPPEnv, path="checkpoint", map_name: str
     if env.trail < trail:
         raise checkpoint.CheckpointError(f"checkpoint {path} draws a trail of {trail} steps; the environment "
                                          f"keeps {env.trail}: build it with trail >= {trail}")
-    return fleet_policy(state, env.lake, env.device, path, map_name), cfg
+    return fleet_policy(state, env.lake, env.device, path, map_name, prefer_new), cfg
 
 
-def fleet_policy(state: dict, lake: Lake, device: torch.device, path="checkpoint", map_name: str | None = None
-                 ) -> TensorDictSequential:
+def fleet_policy(state: dict, lake: Lake, device: torch.device, path="checkpoint", map_name: str | None = None,
+                 prefer_new: bool | None = None) -> TensorDictSequential:
     """Greedy fleet policy from a loaded checkpoint ``state`` on ``lake`` (``path`` and ``map_name`` name them in errors).
 
     The policy renders the observations it was trained on (``config["observation"]``) from the
     mission state; the network is egocentric and shared, so a policy trained with N agents runs
-    with any other N, on a map of the trained size.
+    with any other N, on a map of the trained size. Its consensus is the one it was trained with
+    (``config["consensus"]``), unless ``prefer_new`` says otherwise.
     """
     cfg = state["config"]
     renderer = make_renderer(lake, ObservationConfig(**cfg["observation"]))
@@ -171,7 +175,9 @@ def fleet_policy(state: dict, lake: Lake, device: torch.device, path="checkpoint
             f"frames {renderer.shape}): retrain on this map ({str(err).splitlines()[0]})"
         ) from None
     net.eval()
-    return make_fleet_policy(renderer, net)
+    if prefer_new is None:
+        prefer_new = cfg.get("consensus", {}).get("prefer_new", False)
+    return make_fleet_policy(renderer, net, prefer_new=prefer_new)
 
 
 @functools.cache

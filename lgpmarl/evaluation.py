@@ -77,14 +77,18 @@ def summarise_missions(env: IPPEnv, policy, seed: int, episodes: int) -> tuple[d
     """``summarise`` of the ``episodes`` missions of mission seeds ``seed, seed + 1, ...`` (``in_batches``),
     and the first mission. Only one batch's rollout is held at once: on a large lake a rollout of 50
     missions is ~0.4 GB."""
-    totals, first = {"nsor": 0.0, "return": 0.0, "collisions": 0.0}, None
+    totals, first, squares = {"nsor": 0.0, "return": 0.0, "collisions": 0.0}, None, 0.0
     for missions, take in in_batches(env, policy, seed, episodes):
         part = summarise(missions.td[:take])
         totals = {k: v + part[k] * (1 if k == "collisions" else take) for k, v in totals.items()}
+        squares += missions.td.get(("next", "nsor"))[:take, -1].double().square().sum().item()
         if first is None:
             first = Missions(missions.td[:1].clone(), missions.fields[:1].clone(), missions.truth[:1].clone())
         del missions
-    return {k: v if k == "collisions" else v / episodes for k, v in totals.items()}, first
+    out = {k: v if k == "collisions" else v / episodes for k, v in totals.items()}
+    variance = max(squares / episodes - out["nsor"] ** 2, 0.0) * episodes / max(episodes - 1, 1)
+    out["nsor_se"] = math.sqrt(variance / episodes)  # the mean's standard error over these missions
+    return out, first
 
 
 def rollout(env: IPPEnv, policy, seed: int) -> TensorDictBase:
@@ -429,7 +433,7 @@ def fleet_planners(cfg) -> Flight:
     import warnings
 
     from lgpmarl import build
-    from lgpmarl.checkpoint import load
+    from lgpmarl.checkpoint import load, policy_file
     from lgpmarl.config import GPConfig
     from lgpmarl.dqn import policy_from_state
     from lgpmarl.planners import make_planner
@@ -441,7 +445,7 @@ def fleet_planners(cfg) -> Flight:
     build.check_fleet(cfg.agents, lake)
     base_seed = TEST_SEED + SEED_STRIDE * cfg.seed
 
-    states = {path: load(path, map_location=device) for path in (cfg.checkpoints if "dqn" in cfg.planners else [])}
+    states = {path: load(policy_file(path), map_location=device) for path in (cfg.checkpoints if "dqn" in cfg.planners else [])}
     # Resolved settings, so an older checkpoint that lacks a key later given a default compares equal.
     kernels = [build.kernel_config(s["config"]["gp"], lake) if s["config"].get("gp") else None for s in states.values()]
     if len(set(kernels)) > 1:
@@ -468,7 +472,8 @@ def fleet_planners(cfg) -> Flight:
     for path, state in states.items():
         for diff in trained_differences(state["config"], cfg):
             warnings.warn(f"checkpoint {path} was trained on {diff}", stacklevel=2)
-        policy, _ = policy_from_state(state, local_env, path, map_name=cfg.benchmark.map)
+        policy, _ = policy_from_state(state, local_env, path, map_name=cfg.benchmark.map,
+                                      prefer_new=cfg.prefer_new)
         label = policy_label(names[path] if len(states) > 1 else None)
         policies[label] = (policy, local_env)
     for p in cfg.planners:

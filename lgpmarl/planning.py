@@ -66,13 +66,13 @@ class PolicyState:
 
 
 def load_planner(path: str | Path, device: torch.device | str = "cpu") -> PolicyState:
-    """The greedy fleet policy of a checkpoint (a file, a run dir or a shipped policy's name) on its own map."""
+    """The greedy fleet policy of a checkpoint (a file, a run dir's ``best.pt`` or a shipped policy's name) on its own map."""
     from lgpmarl.checkpoint import POLICY_DIR
     from lgpmarl.dqn import fleet_policy
 
     shipped = POLICY_DIR / f"{path}.pt"
     path = shipped if not Path(path).exists() and shipped.is_file() else path
-    state = checkpoint.load(path, map_location=device)
+    state = checkpoint.load(checkpoint.policy_file(path), map_location=device)
     cfg = state["config"]
     bench = cfg.get("benchmark", {})
     from lgpmarl.build import mission_grid

@@ -167,3 +167,18 @@ def test_an_old_buffer_checkpoint_resumes_as_the_fresh_one(resumed):
     assert a["counters"] == b["counters"]
     for key, value in a["net"].items():
         assert torch.equal(value, b["net"][key]), key
+
+
+def test_a_run_directory_flies_its_best_checkpoint(tmp_path):
+    """evaluate.py and plan.py read a run dir's best.pt (the run's last line names it); resume reads last.pt."""
+    from lgpmarl.checkpoint import policy_file, resolve
+
+    ckpts = tmp_path / "checkpoints"
+    ckpts.mkdir()
+    (ckpts / "last.pt").write_bytes(b"x")
+    assert policy_file(tmp_path) == ckpts / "last.pt"  # stopped before its first evaluation
+    (ckpts / "best.pt").write_bytes(b"x")
+    assert policy_file(tmp_path) == ckpts / "best.pt" and resolve(tmp_path) == ckpts / "last.pt"
+    assert policy_file(ckpts / "last.pt") == ckpts / "last.pt"
+    with pytest.raises(checkpoint.CheckpointError, match="no checkpoint"):
+        policy_file(tmp_path / "nothing")

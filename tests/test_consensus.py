@@ -6,7 +6,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from lgpmarl.consensus import RandomValues, SafeConsensus, safe_consensus
+from lgpmarl.consensus import RandomValues, SafeConsensus, new_targets, safe_consensus
 from lgpmarl.env import IPPEnv
 from lgpmarl.lake import make_lake
 from lgpmarl.navigation import MOVES
@@ -41,6 +41,44 @@ def test_transform_writes_action_for_any_leading_shape():
     assert out["agents", "action"].shape == (4, 2, 3)
     targets = td["agents", "position"] + MOVES[out["agents", "action"]]
     assert ((targets[..., :, None, :] == targets[..., None, :, :]).all(-1).sum((-1, -2)) == 3).all()
+
+
+def test_prefer_new_takes_an_unsampled_cell_whenever_one_is_in_reach():
+    """A new cell outranks any revisit, the order among new cells stays the values'; with none new, the values decide."""
+    pos = torch.tensor([[[20, 10]]])
+    values = torch.arange(8.0).view(1, 1, 8)  # the best move is 7, then 6, ...
+    mask = torch.ones(1, 1, 8, dtype=torch.bool)
+    new = torch.zeros(1, 1, 8, dtype=torch.bool)
+    new[0, 0, [1, 4]] = True
+    assert safe_consensus(values, pos, mask, new=new).item() == 4
+    mask[0, 0, 4] = False  # the best new move is onto land: the next new one
+    assert safe_consensus(values, pos, mask, new=new).item() == 1
+    assert safe_consensus(values, pos, mask, new=torch.zeros_like(new)).item() == 7
+
+
+def test_prefer_new_lets_the_agent_with_a_new_cell_decide_first():
+    pos = torch.tensor([[[20, 10], [20, 14]]])  # both want (20, 12): agent 1 more, but only agent 0 has it new
+    values = torch.zeros(1, 2, 8)
+    values[0, 0, 2], values[0, 1, 6] = 1.0, 2.0
+    mask = torch.ones(1, 2, 8, dtype=torch.bool)
+    new = torch.zeros(1, 2, 8, dtype=torch.bool)
+    new[0, 0, 2] = True
+    assert safe_consensus(values, pos, mask, new=new)[0, 0].item() == 2
+
+
+def test_new_targets_are_water_cells_without_a_sample(lake):
+    """From the sample gap: a sampled cell (gap 0) and land are not new, an unsampled water cell is."""
+    start = lake.zones[0, 4]
+    targets = start + lake.moves  # (8, 2)
+    gap = torch.full((1, lake.n_water), 3.0)
+    sampled = next(i for i, t in enumerate(targets.tolist()) if lake.nav[t[0], t[1]])
+    gap[0, lake.cell_index[targets[sampled, 0], targets[sampled, 1]]] = 0.0
+    new = new_targets(start.view(1, 1, 2), gap, lake.moves, lake.cell_index)[0, 0]
+    water = lake.nav[targets[:, 0], targets[:, 1]]
+    assert not new[sampled] and (new == (water & (torch.arange(8) != sampled))).all()
+    corner = torch.tensor([[[0, 0]]])  # moves off the map are never new
+    off = ((corner[0, 0] + lake.moves) < 0).any(-1)
+    assert off.any() and not new_targets(corner, gap, lake.moves, lake.cell_index)[0, 0, off].any()
 
 
 def test_exploration_coin_is_per_fleet():

@@ -322,3 +322,23 @@ def test_a_saved_replay_is_plain_and_loads_the_same_priorities_and_samples(tmp_p
     loaded.generator.set_state(replay.generator.get_state())
     assert torch.equal(joined(loaded)["action"], joined(replay)["action"])
     assert torch.equal(loaded.sample()["index"], replay.sample()["index"])
+
+
+def test_prefer_new_consensus_revisits_only_when_no_new_cell_is_in_reach():
+    """An untrained network's fleet, with and without ``consensus.prefer_new``: the same env and missions."""
+    from lgpmarl.keys import POSITION_KEY
+
+    def revisits(prefer_new: bool) -> tuple[int, int]:
+        env = make_env("algae", agents=3, num_envs=4, max_steps=20, seed=0)
+        torch.manual_seed(0)
+        renderer = make_renderer(env.lake, CENTRED)
+        policy = make_fleet_policy(renderer, make_qnet(renderer, LEAN), prefer_new=prefer_new)
+        td = env.rollout(20, policy, break_when_any_done=False)
+        cells = torch.cat([td.get(POSITION_KEY)[:, :1], td.get(("next", *POSITION_KEY))], 1)  # (B, T+1, N, 2)
+        flat = (cells[..., 0] * env.lake.shape[1] + cells[..., 1]).flatten(1)  # every sample of a mission
+        distinct = sum(int(row.unique().numel()) for row in flat)
+        return flat.numel() - distinct, flat.numel()
+
+    stale, total = revisits(False)
+    fresh, _ = revisits(True)
+    assert fresh < stale and fresh <= 0.05 * total, (fresh, stale, total)  # boxed in by samples, a vehicle may revisit

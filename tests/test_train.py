@@ -15,7 +15,7 @@ from runs import ROOT, smoke, train
 
 from lgpmarl import checkpoint, runtime
 from lgpmarl.build import make_env
-from lgpmarl.dqn import load_policy
+from lgpmarl.dqn import load_policy, policy_from_state
 from lgpmarl.evaluation import rollout, summarise
 
 
@@ -194,6 +194,18 @@ def test_the_reward_levers_train_and_their_checkpoint_records_them(tmp_path, rew
     assert saved["config"]["reward"] == {"kind": reward, "beta": 1.0, "threshold": 0.5}
     rows = (run / "csv" / "scalars.csv").read_text()
     assert "train/reward" in rows
+
+
+def test_the_prefer_new_lever_trains_and_flies_as_it_was_trained(tmp_path):
+    """consensus.prefer_new is recorded in the checkpoint; load_policy and evaluate.py's prefer_new honour it."""
+    from lgpmarl.consensus import SafeConsensus
+
+    run = smoke(tmp_path, "fresh", "consensus.prefer_new=true")
+    assert checkpoint.load(run)["config"]["consensus"] == {"prefer_new": True}
+    env = make_env("algae", agents=3, num_envs=2, max_steps=4, seed=0, trail=10)
+    consensus = lambda policy: next(m for m in policy.module if isinstance(m, SafeConsensus))  # noqa: E731
+    assert consensus(load_policy(run, env)[0]).cell_index is not None
+    assert consensus(policy_from_state(checkpoint.load(run), env, prefer_new=False)[0]).cell_index is None
 
 
 def test_threads_key_sets_the_process_threads():
