@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large placement figures swap bench bench-lakes compare-gp resolution report docs clean
+.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large placement levers figures swap bench bench-lakes compare-gp resolution report docs clean
 
 install: $(STAMP)
 
@@ -46,6 +46,9 @@ oracle-large: install  ## the same for the 150x121 cells (3 vehicles), beside ma
 
 placement: install  ## where the samples go on algae: each planner's share on the blooms, their rim and clear water, beside the even survey and the bloom placement -> results/placement/
 	$(PY) -m lgpmarl.studies.placement --agents 1 2 3 --episodes 300 --out results/placement
+
+levers: install  ## the levers of 'seek the blooms' on the quick protocol: policies/levers/ beside the baselines and the oracle, two evaluation seeds -> results/levers/quick_algae_n3/
+	$(PY) -m lgpmarl.studies.levers --policies policies/levers --agents 3 --seeds 0 1 --episodes 300 --fly-prefer-new --out results/levers/quick_algae_n3
 
 figures: install  ## the uncertainty table, local vs global GP on D-DQL samples, mu vs sigma -> results/figures/
 	$(PY) -m lgpmarl.studies.figures --grid results/grid --out results/figures

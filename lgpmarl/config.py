@@ -372,7 +372,7 @@ class EvalConfig:
     out: str = "results/${benchmark.name}_n${agents}"  # output folder
     fusion: str | None = None  # the local GPs' fusion of the means for every planner (null: the first checkpoint's)
     fit: str | None = None  # the local GPs' fit (gp.optimizer) for every planner (null: the first checkpoint's, else scoring)
-    prefer_new: bool | None = None  # dqn: its consensus prefers moves onto cells not sampled yet (null: as each checkpoint was trained)
+    prefer_new: bool | None = None  # every planner's consensus prefers moves onto cells not sampled yet (true) or not (false); null: each policy as it was trained, the baselines not
     benchmark: BenchmarkConfig = field(default_factory=BenchmarkConfig)  # the same group as training's
     reward: RewardConfig = field(default_factory=RewardConfig)  # reward in the rollouts (not in the metrics)
     rhp: RHPConfig = field(default_factory=RHPConfig)  # the receding-horizon planner's settings

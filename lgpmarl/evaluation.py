@@ -390,13 +390,14 @@ def trained_differences(trained: dict, cfg) -> list[str]:
     return [f"{'benchmark' if k == 'name' else k} {theirs[k]!r} (evaluated on {ours[k]!r})" for k in ours if theirs[k] is not None and theirs[k] != ours[k]]
 
 
-def evaluate(cfg) -> dict:
+def evaluate(cfg, flight: Flight | None = None) -> dict:
     """Evaluate every planner (and every checkpoint) of an ``EvalConfig``; write ``cfg.out``.
 
     Checkpoints are loaded before any rollout, so a missing or incompatible one fails at once.
-    Every planner of the table runs with the same local-GP settings (``fleet_planners``).
+    Every planner of the table runs with the same local-GP settings (``fleet_planners``); a caller
+    that adds planners of its own passes the ``flight`` it built from ``cfg``.
     """
-    flight = fleet_planners(cfg)
+    flight = flight or fleet_planners(cfg)
     results = []
     for label, (policy, env) in flight.planners.items():
         print(f"evaluating {label} on {cfg.episodes} {cfg.benchmark.name} ({cfg.benchmark.scenario}) missions with {cfg.agents} agent(s)")
@@ -427,7 +428,8 @@ def fleet_planners(cfg) -> Flight:
     Every planner runs with the same local-GP settings: the first checkpoint's (the defaults without
     one), so a table compares planners, not models; ``cfg.fusion``, when set, replaces their fusion
     of the means (a policy then flies on maps of a model it was not trained on). EG-PSO flies on the
-    global GP's env.
+    global GP's env. ``cfg.prefer_new``, when set, is every planner's consensus (``consensus.prefer_new``);
+    unset, each policy flies the consensus it was trained with and the baselines the paper's.
     """
     import dataclasses
     import warnings
@@ -480,6 +482,7 @@ def fleet_planners(cfg) -> Flight:
         if p != "dqn":
             env = env_for("global") if p == "pso" else local_env
             settings = dataclasses.asdict(cfg.rhp) if p == "rhp" else {}
-            policies[PLANNER_LABELS[p]] = (make_planner(p, env, seed=cfg.seed, **settings), env)
+            policies[PLANNER_LABELS[p]] = (make_planner(p, env, seed=cfg.seed, prefer_new=bool(cfg.prefer_new),
+                                                        **settings), env)
 
     return Flight(lake, policies, base_seed, kernel, local_env)

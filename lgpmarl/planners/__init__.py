@@ -115,12 +115,13 @@ class Planner(TensorDictModuleBase):
         return tensordict
 
 
-def make_planner(name: str, env, seed: int = 0, **kwargs) -> TensorDictSequential:
+def make_planner(name: str, env, seed: int = 0, prefer_new: bool = False, **kwargs) -> TensorDictSequential:
     """Baseline ``name`` ("lmpp", "rwpp", "pso" or "rhp") for ``env`` -> SafeConsensus, as one policy.
 
     ``kwargs`` go to the planner (e.g. ``sidesteps`` of the lawn mower, ``coefficients`` of the
     PSO, ``horizon`` of the receding-horizon planner). The PSO is meant for ``IPPEnv(..., model="global")``;
-    the receding-horizon planner plans on whichever model ``env`` has (``env.model``).
+    the receding-horizon planner plans on whichever model ``env`` has (``env.model``). ``prefer_new``:
+    the consensus of ``consensus.prefer_new`` (moves onto cells not sampled yet first).
     """
     from lgpmarl.planners.lawnmower import LawnMower
     from lgpmarl.planners.pso import EGPSO
@@ -132,7 +133,7 @@ def make_planner(name: str, env, seed: int = 0, **kwargs) -> TensorDictSequentia
     if key not in planners:
         raise ValueError(f"unknown planner {name!r}; expected one of {sorted(planners)}")
     planner = planners[key](env, seed=seed, **kwargs)
-    return TensorDictSequential(planner, SafeConsensus(env.lake.moves))
+    return TensorDictSequential(planner, SafeConsensus(env.lake.moves, env.lake.cell_index if prefer_new else None))
 
 
 PLANNERS = BASELINES

@@ -125,6 +125,13 @@ def placement_table(folder: str) -> str:
     return table(_json(folder))
 
 
+def levers_table(folder: str) -> str:
+    """``lgpmarl.studies.levers``'s table: the policies of one protocol, each lever beside the baselines and the oracle."""
+    from lgpmarl.studies.levers import table
+
+    return table(_json(folder))
+
+
 def swap_table(folder: str) -> str:
     from lgpmarl.studies.swap import markdown
 
@@ -233,7 +240,7 @@ def accuracy_table(path: str = "bench/results.json") -> str:
 
 RENDERERS: dict[str, Callable[..., str]] = {
     "headline": headline, "grid": grid_table, "oracle": oracle_table, "resolution": resolution_table,
-    "swap": swap_table, "placement": placement_table, "uncertainty": uncertainty_table, "lakes": lakes_table, "tables": tables,
+    "swap": swap_table, "placement": placement_table, "levers": levers_table, "uncertainty": uncertainty_table, "lakes": lakes_table, "tables": tables,
     "bench": bench_table, "spread": spread_table, "transfer": transfer_table, "accuracy": accuracy_table,
 }
 

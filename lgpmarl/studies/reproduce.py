@@ -65,10 +65,11 @@ def cell_benchmark(entries: dict[str, dict], bench: str, scenario: str,
     return BenchmarkConfig(name=bench, scenario=scenario, map=map_name, max_steps=steps)
 
 
-def verdict(summ: dict, labels: list[str]) -> dict:
+def verdict(summ: dict, labels: list[str], baselines: tuple[str, ...] = BASELINES) -> dict:
     """Per D-DQL label: its nSoR at each point, the best baseline's, the margin and whether it wins.
 
-    It wins a point when its mean is lower than every baseline's with Wilcoxon p < 0.05 each.
+    It wins a point when its mean is lower than every baseline's (of ``baselines`` flown) with
+    Wilcoxon p < 0.05 each.
     """
     planners, paired = summ["planners"], summ["paired"]
     out = {}
@@ -76,7 +77,7 @@ def verdict(summ: dict, labels: list[str]) -> dict:
         row = {"nsor": {}, "best_baseline": {}, "margin": {}, "wins": {}}
         for point in CHECKPOINTS:
             ours = planners[label][point]["nsor"]["mean"]
-            base = {b: planners[b][point]["nsor"]["mean"] for b in BASELINES if b in planners}
+            base = {b: planners[b][point]["nsor"]["mean"] for b in baselines if b in planners}
             best = min(base.values())
             tests = [paired[label][b][point] for b in base]
             row["nsor"][point] = ours
