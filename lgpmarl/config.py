@@ -273,7 +273,7 @@ class ExperimentConfig:
 class ConsensusConfig:
     """How the fleet turns its action values into moves (``lgpmarl.consensus``), in training and when flown."""
 
-    prefer_new: bool = False  # a vehicle takes a move onto a cell its mission has not sampled whenever it has one (the paper's: off)
+    prefer_new: bool = True  # a vehicle takes a move onto a cell its mission has not sampled whenever it has one (false: the paper's consensus)
 
 
 @dataclass

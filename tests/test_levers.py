@@ -13,9 +13,11 @@ pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def test_a_lever_is_its_reward_and_its_changes():
-    assert levers.lever({"reward": "interest", "changes": {}}) == "reward=interest"
-    assert levers.lever({"reward": "mu", "changes": {"algo.n_steps": 5, "algo.lr": 1e-4}}) == \
-        "reward=mu algo.lr=0.0001 algo.n_steps=5"
+    assert levers.lever({"reward": "interest", "changes": {}, "prefer_new": True}) == "reward=interest (prefer_new)"
+    assert levers.lever({"reward": "mu", "changes": {"algo.n_steps": 5, "algo.lr": 1e-4, "consensus.prefer_new": False},
+                         "prefer_new": False}) == "reward=mu algo.lr=0.0001 algo.n_steps=5 (paper consensus)"
+    assert levers.lever({"reward": "mu", "changes": {}, "prefer_new": False}, flown_new=True) == \
+        "reward=mu (paper consensus, flown with prefer_new)"
 
 
 def test_two_policies_on_two_seeds_end_to_end(tmp_path):
@@ -31,8 +33,8 @@ def test_two_policies_on_two_seeds_end_to_end(tmp_path):
     cell = results["algae_n3"]
     flown = [f"{name} flown with prefer_new" for name in ("algae_paper_n3_mu_s0", "algae_paper_n3_sigma_s0")]
     assert list(cell["policies"]) == ["algae_paper_n3_mu_s0", "algae_paper_n3_sigma_s0", *flown]  # by lever
-    assert cell["policies"]["algae_paper_n3_sigma_s0"]["lever"] == "reward=sigma gp.optimizer=adam"
-    assert cell["policies"][flown[1]]["lever"] == "reward=sigma gp.optimizer=adam (flown with prefer_new)"
+    assert cell["policies"]["algae_paper_n3_sigma_s0"]["lever"] == "reward=sigma gp.optimizer=adam (paper consensus)"
+    assert cell["policies"][flown[1]]["lever"] == "reward=sigma gp.optimizer=adam (paper consensus, flown with prefer_new)"
     rows = cell["policies"]
     assert all(rows[f]["nsor"] != rows[f.split()[0]]["nsor"] for f in flown)  # flown otherwise, other paths
     for row in [*cell["policies"].values(), *cell["baselines"].values()]:
@@ -42,7 +44,7 @@ def test_two_policies_on_two_seeds_end_to_end(tmp_path):
     assert set(cell["oracle"]) == {"even survey", "on the blooms"}  # from results/oracle
     assert json.loads((out / "summary.json").read_text()) == results
     text = (out / "table.md").read_text()
-    assert "| D-DQL `algae_paper_n3_sigma_s0` | reward=sigma gp.optimizer=adam | 0 |" in text and "| RHP + prefer_new |" in text and "| oracle: on the blooms" in text
+    assert "| D-DQL `algae_paper_n3_sigma_s0` | reward=sigma gp.optimizer=adam (paper consensus) | 0 |" in text and "| RHP + prefer_new |" in text and "| oracle: on the blooms" in text
     assert (out / "seed1" / "summary.json").is_file()
 
 

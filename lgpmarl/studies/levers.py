@@ -21,6 +21,7 @@ import json
 import time
 from pathlib import Path
 
+from lgpmarl import checkpoint
 from lgpmarl.config import BenchmarkConfig, EvalConfig
 from lgpmarl.evaluation import evaluate, fleet_planners, policy_label
 from lgpmarl.runtime import apply_threads
@@ -36,13 +37,17 @@ ORACLE = {"lake/local": "even survey", "truth/local": "on the blooms"}
 
 
 def lever(entry: dict, flown_new: bool = False) -> str:
-    """A policy's lever: its reward, what it changes from its preset, and how it is flown."""
-    changed = [f"{k}={v}" for k, v in sorted(entry.get("changes", {}).items())]
-    return " ".join([f"reward={entry['reward']}", *changed] + (["(flown with prefer_new)"] if flown_new else []))
+    """A policy's lever: its reward, what else it changes from its preset, and its consensus (trained with,
+    or flown with, ``prefer_new``; else the paper's). ``entry["prefer_new"]``: as ``trained_prefer_new``."""
+    changed = [f"{k}={v}" for k, v in sorted(entry.get("changes", {}).items()) if k != "consensus.prefer_new"]
+    consensus = ("paper consensus, flown with prefer_new" if flown_new else
+                 "prefer_new" if entry.get("prefer_new") else "paper consensus")
+    return " ".join([f"reward={entry['reward']}", *changed]) + f" ({consensus})"
 
 
-def trained_prefer_new(entry: dict) -> bool:
-    return bool(entry.get("changes", {}).get("consensus.prefer_new", False))
+def trained_prefer_new(folder: Path, entry: dict) -> bool:
+    """Whether the policy was trained (and so flies) with ``consensus.prefer_new``: its checkpoint's config says."""
+    return bool(checkpoint.load(folder / entry["file"])["config"].get("consensus", {}).get("prefer_new", False))
 
 
 def flight(cfg: EvalConfig, entries: dict[str, dict], folder: Path, fly_new: bool):
@@ -53,7 +58,7 @@ def flight(cfg: EvalConfig, entries: dict[str, dict], folder: Path, fly_new: boo
     planned = list(out.planners.items())
     dqn = {policy_label(e["file"]): pair for e, (_, pair) in zip(entries.values(), planned, strict=False)}
     baselines = dict(planned[len(entries):])
-    without = {name: e for name, e in entries.items() if not trained_prefer_new(e)}
+    without = {name: e for name, e in entries.items() if not e["prefer_new"]}
     if fly_new:
         same_model = {"fit": out.kernel.optimizer, "fusion": out.kernel.fusion} if out.kernel else {}
         extra = fleet_planners(dataclasses.replace(
@@ -67,11 +72,14 @@ def flight(cfg: EvalConfig, entries: dict[str, dict], folder: Path, fly_new: boo
     return out
 
 
-def cell_entries(folder: Path, bench: str, scenario: str, agents: int, map_name: str) -> dict[str, dict]:
-    """name -> index entry of every policy of the cell in ``folder``, by lever then training seed."""
+def cell_entries(folder: Path, bench: str, scenario: str, agents: int, map_name: str,
+                 reward: str | None = None) -> dict[str, dict]:
+    """name -> index entry of every policy of the cell in ``folder`` (of one ``reward``), by lever then training seed."""
     index = policies.read_index(folder)
-    found = policies.find(folder, benchmark=bench, scenario=scenario, agents=agents, map=map_name)
-    return {name: index[name] for name in sorted(found, key=lambda n: (lever(index[n]), index[n]["seed"]))}
+    cell = {"benchmark": bench, "scenario": scenario, "agents": agents, "map": map_name}
+    found = policies.find(folder, **cell, **({"reward": reward} if reward else {}))
+    entries = {name: {**index[name], "prefer_new": trained_prefer_new(folder, index[name])} for name in found}
+    return dict(sorted(entries.items(), key=lambda item: (lever(item[1]), item[1]["seed"])))
 
 
 def oracle_references(path: Path, cell: str) -> dict[str, float]:
@@ -140,6 +148,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--scenario", default="paper", choices=["paper", "open"])
     p.add_argument("--agents", type=int, default=3)
     p.add_argument("--map", default=BenchmarkConfig.map)
+    p.add_argument("--reward", default=None, help="only the policies of this reward (default: every one)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="held-out mission streams")
     p.add_argument("--baselines", nargs="+", default=["lmpp", "rwpp", "pso", "rhp"], choices=["lmpp", "rwpp", "pso", "rhp"])
     p.add_argument("--fly-prefer-new", action="store_true",
@@ -154,7 +163,7 @@ def main(argv: list[str] | None = None) -> dict:
     if a.episodes < 1 or a.agents < 1:
         p.error("--episodes and --agents must be >= 1")
     apply_threads(a.threads)
-    entries = cell_entries(a.policies, a.benchmark, a.scenario, a.agents, a.map)
+    entries = cell_entries(a.policies, a.benchmark, a.scenario, a.agents, a.map, a.reward)
     if not entries:
         p.error(f"no {a.benchmark} ({a.scenario}) policy of {a.agents} vehicle(s) on {a.map} in {a.policies}")
     bench = cell_benchmark(entries, a.benchmark, a.scenario, a.map)
