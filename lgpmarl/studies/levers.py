@@ -153,6 +153,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--baselines", nargs="+", default=["lmpp", "rwpp", "pso", "rhp"], choices=["lmpp", "rwpp", "pso", "rhp"])
     p.add_argument("--fly-prefer-new", action="store_true",
                    help="also fly each policy trained without consensus.prefer_new with it (rows of their own)")
+    p.add_argument("--reuse", action="store_true",
+                   help="summarise the per-seed evaluations already in --out (seed<s>/summary.json) instead of flying them again")
     p.add_argument("--episodes", type=int, default=300)
     p.add_argument("--num-envs", type=int, default=50)
     p.add_argument("--oracle", type=Path, default=Path("results/oracle/summary.json"))
@@ -173,12 +175,18 @@ def main(argv: list[str] | None = None) -> dict:
         cfg = EvalConfig(benchmark=bench, agents=a.agents, planners=["dqn", *a.baselines],
                          checkpoint=[str(a.policies / e["file"]) for e in entries.values()], episodes=a.episodes,
                          num_envs=a.num_envs, seed=seed, device=a.device, out=str(a.out / f"seed{seed}"))
-        per_seed[seed] = evaluate(cfg, flight(cfg, entries, a.policies, a.fly_prefer_new))
+        done = a.out / f"seed{seed}" / "summary.json"
+        per_seed[seed] = json.loads(done.read_text()) if a.reuse and done.is_file() else \
+            evaluate(cfg, flight(cfg, entries, a.policies, a.fly_prefer_new))
     cell = f"{a.benchmark}_n{a.agents}"
     summary = summarise(entries, per_seed, oracle_references(a.oracle, cell))
     summary = json.loads(json.dumps(summary))  # the seeds as the summary file holds them (strings)
     summary["settings"] = {"map": a.map, "scenario": a.scenario, "episodes": a.episodes,
                            "seconds": round(time.perf_counter() - t0), "peak_resident_gb": peak_gb()}
+    before = a.out / "summary.json"
+    if a.reuse and before.is_file():  # the cost of the evaluations, not of summarising them again
+        earlier = json.loads(before.read_text()).get(cell, {}).get("settings", {})
+        summary["settings"].update({k: earlier[k] for k in ("seconds", "peak_resident_gb") if k in earlier})
     results = {cell: summary}
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "summary.json").write_text(json.dumps(results, indent=2))
