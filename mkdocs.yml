@@ -27,6 +27,7 @@ nav:
       - The paper's grid: results/grid.md
       - How far the algae margins can go: results/oracle.md
       - Where the samples go: results/placement.md
+      - "Seek the blooms: the levers": results/levers.md
       - The open scenario: results/open.md
       - The figures that need policies: results/figures.md
       - Path or model?: results/swap.md

@@ -125,7 +125,7 @@ def table(results: dict) -> str:
         s = r["settings"]
         lines += [f"### {cell.replace('_n', ', N = ')} ({s['map']}, {s['episodes']} missions per evaluation seed, "
                   f"seeds {', '.join(map(str, seeds))})", "",
-                  "| planner | lever | training seed | missions | final nSoR per evaluation seed | mean | "
+                  "| planner | lever | training seed | missions trained (its best.pt) | final nSoR per evaluation seed | mean | "
                   "mean sigma at the end | beats every baseline (p < 0.05, each seed) |",
                   "|---|---|---|---|---|---|---|---|"]
         for name, p in r["policies"].items():
