@@ -77,17 +77,17 @@ def summarise_missions(env: IPPEnv, policy, seed: int, episodes: int) -> tuple[d
     """``summarise`` of the ``episodes`` missions of mission seeds ``seed, seed + 1, ...`` (``in_batches``),
     and the first mission. Only one batch's rollout is held at once: on a large lake a rollout of 50
     missions is ~0.4 GB."""
-    totals, first, squares = {"nsor": 0.0, "return": 0.0, "collisions": 0.0}, None, 0.0
+    totals, first, finals = {"nsor": 0.0, "return": 0.0, "collisions": 0.0}, None, []
     for missions, take in in_batches(env, policy, seed, episodes):
         part = summarise(missions.td[:take])
         totals = {k: v + part[k] * (1 if k == "collisions" else take) for k, v in totals.items()}
-        squares += missions.td.get(("next", "nsor"))[:take, -1].double().square().sum().item()
+        finals.append(missions.td.get(("next", "nsor"))[:take, -1].double().cpu())
         if first is None:
             first = Missions(missions.td[:1].clone(), missions.fields[:1].clone(), missions.truth[:1].clone())
         del missions
     out = {k: v if k == "collisions" else v / episodes for k, v in totals.items()}
-    variance = max(squares / episodes - out["nsor"] ** 2, 0.0) * episodes / max(episodes - 1, 1)
-    out["nsor_se"] = math.sqrt(variance / episodes)  # the mean's standard error over these missions
+    finals = torch.cat(finals)
+    out["nsor_se"] = float(finals.std() / math.sqrt(episodes)) if episodes > 1 else 0.0  # the mean's standard error
     return out, first
 
 
@@ -277,8 +277,9 @@ def table_markdown(results: list[PlannerResult], title: str = "") -> str:
 
 
 def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake, title: str = "",
-                  cell_m: float | None = None, step: int | None = None) -> dict:
-    """Write the CSVs (every step; the end), summary.json, table.md, the Wilcoxon tests, the figures and mission.gif to ``out``."""
+                  cell_m: float | None = None, step: int | None = None, pictures: bool = True) -> dict:
+    """Write the CSVs (every step; the end), summary.json, table.md, the Wilcoxon tests, the figures and
+    mission.gif to ``out`` (without ``pictures``: only the error curves of the figures, and no gif)."""
     from lgpmarl import plots
 
     out.mkdir(parents=True, exist_ok=True)
@@ -298,10 +299,11 @@ def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake,
     (out / "table.md").write_text(table)
     plots.error_vs_distance(results, out / "error_vs_distance.png", max_steps, title=title, cell_m=cell_m,
                             step=lake.step if step is None else step)
-    plots.final_error_boxes(results, out / "final_error_box.png", title=title)
-    plots.paths_per_planner(results, lake, out / "paths.png", title)
-    plots.local_gp_panels(results[0].example, lake, out / "local_gp.png", title)
-    plots.mission_animation(results, lake, out / "mission.gif", title)
+    if pictures:
+        plots.final_error_boxes(results, out / "final_error_box.png", title=title)
+        plots.paths_per_planner(results, lake, out / "paths.png", title)
+        plots.local_gp_panels(results[0].example, lake, out / "local_gp.png", title)
+        plots.mission_animation(results, lake, out / "mission.gif", title)
     return summ
 
 
@@ -390,12 +392,13 @@ def trained_differences(trained: dict, cfg) -> list[str]:
     return [f"{'benchmark' if k == 'name' else k} {theirs[k]!r} (evaluated on {ours[k]!r})" for k in ours if theirs[k] is not None and theirs[k] != ours[k]]
 
 
-def evaluate(cfg, flight: Flight | None = None) -> dict:
+def evaluate(cfg, flight: Flight | None = None, pictures: bool = True) -> dict:
     """Evaluate every planner (and every checkpoint) of an ``EvalConfig``; write ``cfg.out``.
 
     Checkpoints are loaded before any rollout, so a missing or incompatible one fails at once.
     Every planner of the table runs with the same local-GP settings (``fleet_planners``); a caller
-    that adds planners of its own passes the ``flight`` it built from ``cfg``.
+    that adds planners of its own passes the ``flight`` it built from ``cfg``. A study that needs the
+    numbers only skips the pictures (``write_outputs``).
     """
     flight = flight or fleet_planners(cfg)
     results = []
@@ -406,7 +409,7 @@ def evaluate(cfg, flight: Flight | None = None) -> dict:
     if flight.kernel is not None and flight.kernel.fusion != "paper":
         title += f", the local GPs' means fused '{flight.kernel.fusion}'"
     summ = write_outputs(results, Path(cfg.out), flight.local_env.max_steps, flight.lake.to("cpu"), title,
-                         flight.lake.cell_m)
+                         flight.lake.cell_m, pictures=pictures)
     print((Path(cfg.out) / "table.md").read_text())
     return summ
 

@@ -76,6 +76,8 @@ def test_an_evaluation_in_batches_summarises_the_same_missions():
     one = run_missions(whole, greedy, TEST_SEED)
     result, first = summarise_missions(small, greedy, TEST_SEED, 5)
     expected = summarise(one.td)
+    final = one.td.get(("next", "nsor"))[:, -1].double()
+    assert result.pop("nsor_se") == pytest.approx(float(final.std() / 5 ** 0.5), rel=1e-6)
     assert result.keys() == expected.keys()
     for k, v in expected.items():
         assert result[k] == pytest.approx(v, rel=1e-5, abs=1e-6), k

@@ -236,7 +236,7 @@ def test_unknown_group_option_lists_only_real_options(tmp_path):
     proc = train("reward=foo", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path, check=False)
     assert "Could not find 'reward/foo'" in proc.stderr
     listed = proc.stderr.split("Available options in 'reward':")[1].split("Config search path")[0]
-    assert listed.split() == ["mu", "sigma"]
+    assert listed.split() == ["error", "interest", "mu", "sigma"]
 
 
 def test_policy_runs_other_fleet_sizes(smoke_run):

@@ -177,7 +177,7 @@ def main(argv: list[str] | None = None) -> dict:
                          num_envs=a.num_envs, seed=seed, device=a.device, out=str(a.out / f"seed{seed}"))
         done = a.out / f"seed{seed}" / "summary.json"
         per_seed[seed] = json.loads(done.read_text()) if a.reuse and done.is_file() else \
-            evaluate(cfg, flight(cfg, entries, a.policies, a.fly_prefer_new))
+            evaluate(cfg, flight(cfg, entries, a.policies, a.fly_prefer_new), pictures=False)
     cell = f"{a.benchmark}_n{a.agents}"
     summary = summarise(entries, per_seed, oracle_references(a.oracle, cell))
     summary = json.loads(json.dumps(summary))  # the seeds as the summary file holds them (strings)
