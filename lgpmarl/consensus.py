@@ -13,6 +13,7 @@ from torchrl.envs import Transform
 from torchrl.envs.utils import ExplorationType, exploration_type
 
 from lgpmarl.keys import ACTION_KEY, GAP_KEY, MASK_KEY, POSITION_KEY, VALUE_KEY
+from lgpmarl.lake import clip_cells
 from lgpmarl.navigation import MOVES, move_targets
 
 
@@ -67,10 +68,8 @@ def new_targets(positions: torch.Tensor, gap: torch.Tensor, moves: torch.Tensor,
     ``gap`` (B, n_water) is each water cell's distance to the mission's nearest sample (0 where sampled);
     ``cell_index`` (H, W) the lake's water-cell index (-1 on land, and so never new).
     """
-    h, w = cell_index.shape
-    targets = move_targets(positions, moves)
-    index = cell_index[targets[..., 0].clamp(0, h - 1), targets[..., 1].clamp(0, w - 1)]
-    inside = (targets[..., 0] >= 0) & (targets[..., 0] < h) & (targets[..., 1] >= 0) & (targets[..., 1] < w)
+    targets, inside = clip_cells(move_targets(positions, moves), cell_index.shape)
+    index = cell_index[targets[..., 0], targets[..., 1]]
     far = torch.gather(gap, 1, index.clamp_min(0).flatten(1)).view_as(index) > 0.5  # cells are 1 apart
     return inside & (index >= 0) & far
 

@@ -49,6 +49,13 @@ def zone_side(zone_m: float, cell_m: float) -> int:
     return side if side % 2 else side + 1
 
 
+def clip_cells(cells: torch.Tensor, shape: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Integer ``cells`` (..., 2) clamped into a map of ``shape`` (safe to index with), and which were inside it."""
+    h, w = shape
+    inside = (cells[..., 0] >= 0) & (cells[..., 0] < h) & (cells[..., 1] >= 0) & (cells[..., 1] < w)
+    return torch.stack((cells[..., 0].clamp(0, h - 1), cells[..., 1].clamp(0, w - 1)), -1), inside
+
+
 def read_map(source: str | Path = "58x38", water: int | None = None) -> np.ndarray:
     """A navigation map as booleans (True on water): a shipped map's name or a file (see ``maps``)."""
     if str(source) in MAPS:

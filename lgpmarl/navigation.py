@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import torch
 
-from lgpmarl.lake import DIRECTIONS, Lake, MapError
+from lgpmarl.lake import DIRECTIONS, Lake, MapError, clip_cells
 
 #: The 8 moves (d_row, d_col) on the paper's grid (2 px): 0 south, then counter-clockwise as in the paper.
 #: A lake at another resolution has its own, ``lake.moves``.
@@ -39,10 +39,8 @@ def move_lengths(action: torch.Tensor, moves: torch.Tensor = MOVES) -> torch.Ten
 
 def on_water(lake: Lake, cells: torch.Tensor) -> torch.Tensor:
     """Bool mask of ``cells`` (..., 2) inside the map and on water."""
-    h, w = lake.shape
-    inside = (cells[..., 0] >= 0) & (cells[..., 0] < h) & (cells[..., 1] >= 0) & (cells[..., 1] < w)
-    r, c = cells[..., 0].clamp(0, h - 1), cells[..., 1].clamp(0, w - 1)
-    return inside & lake.nav[r, c]
+    cell, inside = clip_cells(cells, lake.shape)
+    return inside & lake.nav[cell[..., 0], cell[..., 1]]
 
 
 def check_movable(lake: Lake) -> None:

@@ -7,7 +7,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from lgpmarl.lake import Lake
+from lgpmarl.lake import Lake, clip_cells
 
 MAX_BLOOMS = 5
 PARTICLES = (81, 99)  # particles per bloom, inclusive range
@@ -42,10 +42,7 @@ def shore_push(nav: torch.Tensor) -> torch.Tensor:
 
 def _alive(pos: torch.Tensor, alive: torch.Tensor, nav: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Cells of the particles and their alive mask after dropping those off the water."""
-    h, w = nav.shape
-    cell = pos.round().long()
-    inside = (cell[..., 0] >= 0) & (cell[..., 0] < h) & (cell[..., 1] >= 0) & (cell[..., 1] < w)
-    cell = torch.stack((cell[..., 0].clamp(0, h - 1), cell[..., 1].clamp(0, w - 1)), -1)
+    cell, inside = clip_cells(pos.round().long(), nav.shape)
     return cell, alive & inside & nav[cell[..., 0], cell[..., 1]]
 
 

@@ -11,7 +11,7 @@ import torch
 
 from lgpmarl.fields.algae import smooth
 from lgpmarl.fields.shekel import normalise_over_water
-from lgpmarl.lake import Lake
+from lgpmarl.lake import Lake, clip_cells
 
 BLOOM_PARTICLES = 100
 BLOOM_VARIANCES = (7.0, 3.0)  # px^2, first and second bloom
@@ -37,10 +37,7 @@ def shore_correction(nav: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 def _cells(pos: torch.Tensor, nav: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Truncated cells of particles (..., 2) and whether they lie on water inside the map."""
-    h, w = nav.shape
-    cell = pos.trunc().long()
-    inside = (cell[..., 0] >= 0) & (cell[..., 0] < h) & (cell[..., 1] >= 0) & (cell[..., 1] < w)
-    cell = torch.stack((cell[..., 0].clamp(0, h - 1), cell[..., 1].clamp(0, w - 1)), -1)
+    cell, inside = clip_cells(pos.trunc().long(), nav.shape)
     return cell, inside & nav[cell[..., 0], cell[..., 1]]
 
 
