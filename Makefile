@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large placement levers figures swap bench bench-lakes compare-gp resolution report docs clean
+.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large placement levers levers-large figures swap bench bench-lakes compare-gp resolution report docs clean
 
 install: $(STAMP)
 
@@ -47,10 +47,15 @@ oracle-large: install  ## the same for the 150x121 cells (3 vehicles), beside ma
 placement: install  ## where the samples go on algae: each planner's share on the blooms, their rim and clear water, beside the even survey and the bloom placement -> results/placement/
 	$(PY) -m lgpmarl.studies.placement --agents 1 2 3 --episodes 300 --out results/placement
 
-levers: install  ## the levers of 'seek the blooms': the quick protocol's policies/levers/, then the grid's 1- and 2-vehicle algae policies flown with the new consensus, beside the baselines and the oracle, two evaluation seeds -> results/levers/
-	$(PY) -m lgpmarl.studies.levers --policies policies/levers --agents 3 --seeds 0 1 --episodes 300 --fly-prefer-new --out results/levers/quick_algae_n3
+levers: install  ## the levers of 'seek the blooms': the quick protocol's policies/levers/ (1, 2, 3 vehicles), then the grid's 1- and 2-vehicle algae policies flown with the new consensus, beside the baselines and the oracle, two evaluation seeds -> results/levers/
+	for n in 3 1 2; do $(PY) -m lgpmarl.studies.levers --policies policies/levers --agents $$n --seeds 0 1 --episodes 300 \
+		--fly-prefer-new --out results/levers/quick_algae_n$$n || exit 1; done
 	for n in 1 2; do $(PY) -m lgpmarl.studies.levers --policies policies --reward mu --agents $$n --seeds 0 1 --episodes 300 \
 		--fly-prefer-new --out results/levers/grid_algae_n$$n || exit 1; done
+
+levers-large: install  ## the quick protocol's 150x121 policies (policies/levers/) beside the baselines and the oracle, two evaluation seeds -> results/levers/quick_algae_n3_150x121/
+	$(PY) -m lgpmarl.studies.levers --policies policies/levers --map 150x121 --agents 3 --seeds 0 1 --episodes 300 --num-envs 20 \
+		--fly-prefer-new --oracle results/oracle_150x121/summary.json --out results/levers/quick_algae_n3_150x121
 
 figures: install  ## the uncertainty table, local vs global GP on D-DQL samples, mu vs sigma -> results/figures/
 	$(PY) -m lgpmarl.studies.figures --grid results/grid --out results/figures

@@ -18,6 +18,9 @@ def test_a_lever_is_its_reward_and_its_changes():
                          "prefer_new": False}) == "reward=mu algo.lr=0.0001 algo.n_steps=5 (paper consensus)"
     assert levers.lever({"reward": "mu", "changes": {}, "prefer_new": False}, flown_new=True) == \
         "reward=mu (paper consensus, flown with prefer_new)"
+    window = {"benchmark.map": "150x121", "model.name": "window", "model.convs": [[16, 3, 2]], "observation.view": "window"}
+    assert levers.lever({"reward": "mu", "changes": window, "prefer_new": True}) == \
+        "reward=mu model=window observation.view=window (prefer_new)"
 
 
 def test_two_policies_on_two_seeds_end_to_end(tmp_path):

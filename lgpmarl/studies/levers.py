@@ -36,10 +36,18 @@ NEW_BASELINE = " + prefer_new"
 ORACLE = {"lake/local": "even survey", "truth/local": "on the blooms"}
 
 
+#: Settings that say which cell a policy flies (its table says them), not what it changes.
+CELL_SETTINGS = ("consensus.prefer_new", "benchmark.map")
+
+
 def lever(entry: dict, flown_new: bool = False) -> str:
     """A policy's lever: its reward, what else it changes from its preset, and its consensus (trained with,
-    or flown with, ``prefer_new``; else the paper's). ``entry["prefer_new"]``: as ``trained_prefer_new``."""
-    changed = [f"{k}={v}" for k, v in sorted(entry.get("changes", {}).items()) if k != "consensus.prefer_new"]
+    or flown with, ``prefer_new``; else the paper's). A changed model is named by its preset
+    (``model=window``, not its layers). ``entry["prefer_new"]``: as ``trained_prefer_new``."""
+    changes = dict(entry.get("changes", {}))
+    if "model.name" in changes:
+        changes = {k: v for k, v in changes.items() if not k.startswith("model.")} | {"model": changes["model.name"]}
+    changed = [f"{k}={v}" for k, v in sorted(changes.items()) if k not in CELL_SETTINGS]
     consensus = ("paper consensus, flown with prefer_new" if flown_new else
                  "prefer_new" if entry.get("prefer_new") else "paper consensus")
     return " ".join([f"reward={entry['reward']}", *changed]) + f" ({consensus})"
