@@ -153,6 +153,12 @@ def policy_from_state(state: dict, env: IPPEnv, path="checkpoint", map_name: str
     return fleet_policy(state, env.lake, env.device, path, map_name, prefer_new), cfg
 
 
+def trained_prefer_new(config: dict) -> bool:
+    """Whether a checkpoint's ``config`` trained (and so flies) ``consensus.prefer_new``; a checkpoint
+    from before the setting was trained with the paper's consensus."""
+    return bool(config.get("consensus", {}).get("prefer_new", False))
+
+
 def fleet_policy(state: dict, lake: Lake, device: torch.device, path="checkpoint", map_name: str | None = None,
                  prefer_new: bool | None = None) -> TensorDictSequential:
     """Greedy fleet policy from a loaded checkpoint ``state`` on ``lake`` (``path`` and ``map_name`` name them in errors).
@@ -176,7 +182,7 @@ def fleet_policy(state: dict, lake: Lake, device: torch.device, path="checkpoint
         ) from None
     net.eval()
     if prefer_new is None:
-        prefer_new = cfg.get("consensus", {}).get("prefer_new", False)
+        prefer_new = trained_prefer_new(cfg)
     return make_fleet_policy(renderer, net, prefer_new=prefer_new)
 
 

@@ -21,7 +21,7 @@ import json
 import time
 from pathlib import Path
 
-from lgpmarl import checkpoint
+from lgpmarl import checkpoint, dqn
 from lgpmarl.config import BenchmarkConfig, EvalConfig
 from lgpmarl.evaluation import evaluate, fleet_planners, policy_label
 from lgpmarl.runtime import apply_threads
@@ -55,7 +55,7 @@ def lever(entry: dict, flown_new: bool = False) -> str:
 
 def trained_prefer_new(folder: Path, entry: dict) -> bool:
     """Whether the policy was trained (and so flies) with ``consensus.prefer_new``: its checkpoint's config says."""
-    return bool(checkpoint.load(folder / entry["file"])["config"].get("consensus", {}).get("prefer_new", False))
+    return dqn.trained_prefer_new(checkpoint.load(folder / entry["file"])["config"])
 
 
 def flight(cfg: EvalConfig, entries: dict[str, dict], folder: Path, fly_new: bool):
