@@ -36,6 +36,8 @@ def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.nd
 
 
 def _polyline_distance(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """(P,) distance of each point to the polyline through ``vertices`` (one vertex: to that point)."""
+    vertices = vertices if len(vertices) > 1 else np.repeat(vertices, 2, axis=0)
     return np.min([_segment_distance(points, a, b) for a, b in zip(vertices[:-1], vertices[1:], strict=True)], axis=0)
 
 
@@ -86,9 +88,7 @@ def _draw(kind: str, rng: np.random.Generator, shape: tuple[int, int], roughness
     points = np.stack([(rows.ravel() + 0.5) / unit, (cols.ravel() + 0.5) / unit], axis=1)
     skeleton, widths = _skeleton(kind, rng, extent)
     # How far inside the nearest skeleton piece's water each cell lies, in its half-widths (> 0: water).
-    depth = np.max([1 - (_polyline_distance(points, piece) if len(piece) > 1 else
-                         np.linalg.norm(points - piece[0], axis=1)) / width
-                    for piece, width in zip(skeleton, widths, strict=True)], axis=0).reshape(h, w)
+    depth = np.max([1 - _polyline_distance(points, piece) / width for piece, width in zip(skeleton, widths, strict=True)], axis=0).reshape(h, w)
     depth = depth + roughness * _smooth_noise(rng, shape, rng.uniform(1.5, 4.0) * unit / 38)
     if kind == "islands":  # land around cells deep inside the water, so water surrounds it
         deep = np.argwhere(depth > 0.55)
