@@ -46,5 +46,6 @@ nav:
       - 8-step targets on WQP: ablations/nstep8-wqp.md
       - A shorter horizon: ablations/horizon.md
       - The fusion of the means: ablations/fusion.md
+      - Half the gradient steps: ablations/train-every.md
   - Performance: performance.md
   - Changelog: changelog.md

@@ -153,12 +153,12 @@ def gp_scaling(missions: int, steps: int) -> dict:
                               "sor_ratio_local_over_global_from_40", "final_nsor")}
 
 
-def training_fps(device: str, episodes: int = 48, root: Path = ROOT) -> dict:
-    """Frames/s of train.py at the default config (learning on from the start), via the real CLI."""
+def training_fps(device: str, episodes: int = 48, root: Path = ROOT, overrides: list[str] = ()) -> dict:
+    """Frames/s of train.py at the default config plus ``overrides`` (learning on from the 16th mission), via the real CLI."""
     out = ROOT / "bench" / "train_run"
     cmd = [sys.executable, str(root / "train.py"), "logger=csv", "logger.progress=false", f"device={device}",
            f"experiment.episodes={episodes}", f"experiment.eval_every={episodes}", "experiment.eval_episodes=4",
-           "algo.learning_starts=16", f"hydra.run.dir={out}"]
+           "algo.learning_starts=16", f"hydra.run.dir={out}", *overrides]
     subprocess.run(["rm", "-rf", str(out)], check=True)
     subprocess.run(cmd, check=True, capture_output=True, cwd=root)
     rows = [line.split(",") for line in (out / "csv" / "scalars.csv").read_text().splitlines()[1:]]
@@ -166,9 +166,11 @@ def training_fps(device: str, episodes: int = 48, root: Path = ROOT) -> dict:
     updates = [float(v) for _, k, v in rows if k == "train/updates"]
     learning = fps[1:] if len(fps) > 1 else fps  # the first batch collects without learning
     rate = sum(learning) / len(learning)
+    collect, train = ([float(v) for _, k, v in rows if k == key][1:] for key in ("time/collect_s", "time/train_s"))
     paper_frames = 10_000 * 50
     return {"frames_per_s": rate, "updates": updates[-1], "seconds_per_1000_missions": 1000 * 50 / rate,
-            "projected_paper_hours": paper_frames / rate / 3600}
+            "projected_paper_hours": paper_frames / rate / 3600,
+            "learner_share": sum(train) / (sum(train) + sum(collect)) if train else 0.0}
 
 
 def paired_training_fps(baseline: Path, repeats: int = 3) -> tuple[dict, dict]:

@@ -152,6 +152,13 @@ def transfer_table(folder: str) -> str:
     return table(summ["lakes"], Path(summ["policy"]).stem, summ["episodes"], summ["seed"])
 
 
+def train_every_table(path: str) -> str:
+    """``studies.train_every``'s tables: frames/s per ``train_every`` (its ``fps`` file) or the held-out verdict (a folder)."""
+    from lgpmarl.studies.train_every import table
+
+    return table(_json(path))
+
+
 def lakes_table(path: str = "bench/lakes/results.json") -> str:
     from lgpmarl.studies.lakes import table
 
@@ -242,6 +249,7 @@ RENDERERS: dict[str, Callable[..., str]] = {
     "headline": headline, "grid": grid_table, "oracle": oracle_table, "resolution": resolution_table,
     "swap": swap_table, "placement": placement_table, "levers": levers_table, "uncertainty": uncertainty_table, "lakes": lakes_table, "tables": tables,
     "bench": bench_table, "spread": spread_table, "transfer": transfer_table, "accuracy": accuracy_table,
+    "train_every": train_every_table,
 }
 
 
