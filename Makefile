@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large placement levers levers-large figures swap bench bench-lakes compare-gp resolution report docs clean
+.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large placement levers levers-large figures swap bench bench-lakes bench-train-every compare-gp resolution report docs clean
 
 install: $(STAMP)
 
@@ -75,6 +75,9 @@ docs: install  ## the documentation site -> site/ (fails on any warning)
 
 bench-lakes: install  ## large lakes: env cost and memory against water cells, training frames/s 150x121 vs 58x38 -> bench/lakes/
 	$(PY) -m lgpmarl.studies.lakes --eval-missions 300
+
+bench-train-every: install  ## training frames/s at one gradient step per 10 and per 20 mission-steps, default and window configs, alternated -> bench/train_every/fps.json
+	$(PY) -m lgpmarl.studies.train_every fps --out bench/train_every/fps.json
 
 compare-gp: install  ## local vs global GP (and kNN, tree) on the same samples, paper scenario -> bench/gp_compare_paper/
 	$(PY) -m lgpmarl.studies.gp_compare --fit adam --out bench/gp_compare_paper
