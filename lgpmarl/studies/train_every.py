@@ -68,20 +68,21 @@ def verdict(folders: list[Path], tag: str) -> dict:
     for folder in folders:
         final = read_final(folder / "final.csv")
         by_name = {policy_name(label): label for label in final if policy_name(label)}
-        pairs = []
-        for label in final:
+        pairs, news, olds = [], [], []
+        for name, label in by_name.items():
             other = twin(label, tag)
             if other is None:
                 continue
             if other not in by_name:
                 raise ValueError(f"{folder}: {label} has no twin {other} among {sorted(by_name)}")
             new, old = final[label], final[by_name[other]]
-            pairs.append({"policy": policy_name(label), "twin": other, "nsor": float(new.mean()),
+            news.append(new)
+            olds.append(old)
+            pairs.append({"policy": name, "twin": other, "nsor": float(new.mean()),
                           "twin_nsor": float(old.mean()), "p_value": float(wilcoxon(new, old).pvalue)})
         if not pairs:
             raise ValueError(f"{folder}: no policy named with _{tag}")
-        new = np.mean([final[by_name[p["policy"]]] for p in pairs], 0)
-        old = np.mean([final[by_name[p["twin"]]] for p in pairs], 0)
+        new, old = np.mean(news, 0), np.mean(olds, 0)
         d = new - old
         half = 1.96 * d.std(ddof=1) / math.sqrt(d.size)
         seeds[folder.name] = {"missions": int(d.size), "pairs": pairs, "pooled": {
