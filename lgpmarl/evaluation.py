@@ -157,12 +157,13 @@ def write_step_csv(results: list[PlannerResult], path: Path, max_steps: int) -> 
                                 *(f"{r.metrics[k][i, t]:.6g}" for k in METRIC_KEYS)])
 
 
-def write_final_csv(results: list[PlannerResult], path: Path) -> None:
+def write_final_csv(results: list[PlannerResult], path: Path, append: bool = False) -> None:
     """Each mission's metrics at the end of its budget, per planner: the small file that ships with a result
-    (``metrics.csv``, every step, stays out of the repository)."""
-    with open(path, "w", newline="") as fh:
+    (``metrics.csv``, every step, stays out of the repository). ``append``: add the planners' lines to the file."""
+    with open(path, "a" if append else "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["planner", "mission", *METRIC_KEYS])
+        if not append:
+            w.writerow(["planner", "mission", *METRIC_KEYS])
         for r in results:
             for i in range(r.metrics["nsor"].shape[0]):
                 w.writerow([r.label, i, *(f"{r.metrics[k][i, -1]:.6g}" for k in METRIC_KEYS)])
@@ -244,9 +245,9 @@ def paired_test(paired: dict, a: str, b: str) -> dict:
     return paired.get(a, {}).get(b) or paired[b][a]
 
 
-def best_against_others(results: list[PlannerResult], paired: dict, metric: str = "nsor") -> dict:
-    """The best planner at 100 % of the budget against each other one, read from ``paired_tests``' output."""
-    finals = {r.label: r.at(metric, "100%") for r in results}
+def best_against_others(finals: dict[str, np.ndarray], paired: dict, metric: str = "nsor") -> dict:
+    """The best planner at 100 % of the budget against each other one, read from ``paired_tests``' output.
+    ``finals``: planner -> (M,) final ``metric``."""
     best = min(finals, key=lambda k: finals[k].mean())
     tests = {}
     for label in finals:
@@ -257,13 +258,14 @@ def best_against_others(results: list[PlannerResult], paired: dict, metric: str 
     return {"metric": f"{metric} at 100%", "best": best, "against": tests}
 
 
-def table_markdown(results: list[PlannerResult], title: str = "") -> str:
-    """The paper's comparison layout: nSoR at 33/66/100 % of the budget plus peak error and sigma."""
+def table_markdown(planners: dict, title: str = "") -> str:
+    """The paper's comparison layout: nSoR at 33/66/100 % of the budget plus peak error and sigma, from
+    ``summary``'s means and standard deviations."""
     cols = [("nsor", "33%"), ("nsor", "66%"), ("nsor", "100%"), ("peak_error_mean", "100%"),
             ("peak_error_max", "100%"), ("sigma_mean", "100%")]
     heads = ["nSoR 33 %", "nSoR 66 %", "nSoR 100 %", "peak err. mean", "peak err. max", "mean sigma"]
-    means = {r.label: [r.at(k, p).mean() for k, p in cols] for r in results}
-    stds = {r.label: [r.at(k, p).std() for k, p in cols] for r in results}
+    means = {label: [entry[p][k]["mean"] for k, p in cols] for label, entry in planners.items()}
+    stds = {label: [entry[p][k]["std"] for k, p in cols] for label, entry in planners.items()}
     best = [min(means[label][j] for label in means) for j in range(len(cols))]
     lines = ([f"**{title}**", ""] if title else []) + ["| planner | " + " | ".join(heads) + " |",
                                                        "|---|" + "---|" * len(heads)]
@@ -276,6 +278,18 @@ def table_markdown(results: list[PlannerResult], title: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
+def results_markdown(summ: dict, title: str = "") -> str:
+    """An evaluation folder's ``table.md``: the comparison table, the best planner's Wilcoxon tests and where
+    the final error lies."""
+    table = table_markdown(summ["planners"], title)
+    tests = summ["wilcoxon"]
+    if tests["against"]:  # one planner: nothing to test
+        table += f"\nWilcoxon signed-rank, final nSoR, best = {tests['best']}:\n\n"
+        for label, t in tests["against"].items():
+            table += f"- vs {label}: p = {t['p_value']:.3g}\n"
+    return table + "\n" + error_bands_markdown(summ["planners"])
+
+
 def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake, title: str = "",
                   cell_m: float | None = None, step: int | None = None, pictures: bool = True) -> dict:
     """Write the CSVs (every step; the end), summary.json, table.md, the Wilcoxon tests, the figures and
@@ -286,17 +300,11 @@ def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake,
     write_step_csv(results, out / "metrics.csv", max_steps)
     write_final_csv(results, out / "final.csv")
     paired = paired_tests(results)
-    summ = {"planners": summary(results), "wilcoxon": best_against_others(results, paired), "paired": paired,
+    finals = {r.label: r.at("nsor", "100%") for r in results}
+    summ = {"planners": summary(results), "wilcoxon": best_against_others(finals, paired), "paired": paired,
             "lake": {"water_cells": int(lake.n_water), "cell_m": cell_m}}
     (out / "summary.json").write_text(json.dumps(summ, indent=2))
-    table = table_markdown(results, title)
-    tests = summ["wilcoxon"]
-    if tests["against"]:  # one planner: nothing to test
-        table += f"\nWilcoxon signed-rank, final nSoR, best = {tests['best']}:\n\n"
-        for label, t in tests["against"].items():
-            table += f"- vs {label}: p = {t['p_value']:.3g}\n"
-    table += "\n" + error_bands_markdown(summ["planners"])
-    (out / "table.md").write_text(table)
+    (out / "table.md").write_text(results_markdown(summ, title))
     plots.error_vs_distance(results, out / "error_vs_distance.png", max_steps, title=title, cell_m=cell_m,
                             step=lake.step if step is None else step)
     if pictures:
@@ -304,6 +312,41 @@ def write_outputs(results: list[PlannerResult], out: Path, max_steps: int, lake,
         plots.paths_per_planner(results, lake, out / "paths.png", title)
         plots.local_gp_panels(results[0].example, lake, out / "local_gp.png", title)
         plots.mission_animation(results, lake, out / "mission.gif", title)
+    return summ
+
+
+def join_outputs(results: list[PlannerResult], out: Path, title: str = "") -> dict:
+    """Join planners flown later, on the same missions, to an evaluation folder ``write_outputs`` wrote.
+
+    Their rows join ``summary.json`` and ``final.csv``; their Wilcoxon tests are taken among themselves at
+    every budget point and against each earlier planner at 100 % of the budget (the earlier flight's
+    per-step file stays out of the repository, so only its ends pair; they are stored from the joined
+    planner to the earlier one); the best planner's tests and ``table.md`` are taken again over all of
+    them. The figures stay the earlier flight's.
+    """
+    from scipy.stats import wilcoxon
+
+    summ = json.loads((out / "summary.json").read_text())
+    earlier = read_final(out / "final.csv")
+    missions = {len(v) for v in earlier.values()} | {len(r.at("nsor", "100%")) for r in results}
+    if clash := [r.label for r in results if r.label in earlier]:
+        raise ValueError(f"{out}: already holds {', '.join(clash)}")
+    if len(missions) != 1:
+        raise ValueError(f"{out}: joined planners flew other missions ({sorted(missions)} missions)")
+    paired = summ["paired"]
+    paired.update(paired_tests(results))
+    for r in results:
+        ours = r.at("nsor", "100%").astype(np.float64)
+        for label, theirs in earlier.items():
+            diff = ours - theirs
+            p = float("nan") if np.allclose(diff, 0) else float(wilcoxon(diff).pvalue)
+            paired.setdefault(r.label, {})[label] = {"100%": {"p_value": p, "mean_difference": float(diff.mean())}}
+    summ["planners"].update(summary(results))
+    finals = earlier | {r.label: r.at("nsor", "100%") for r in results}
+    summ["wilcoxon"] = best_against_others(finals, paired)
+    write_final_csv(results, out / "final.csv", append=True)
+    (out / "summary.json").write_text(json.dumps(summ, indent=2))
+    (out / "table.md").write_text(results_markdown(summ, title))
     return summ
 
 
@@ -405,9 +448,7 @@ def evaluate(cfg, flight: Flight | None = None, pictures: bool = True) -> dict:
     for label, (policy, env) in flight.planners.items():
         print(f"evaluating {label} on {cfg.episodes} {cfg.benchmark.name} ({cfg.benchmark.scenario}) missions with {cfg.agents} agent(s)")
         results.append(evaluate_policy(env, policy, label, cfg.episodes, flight.base_seed))
-    title = f"{cfg.benchmark.name} ({cfg.benchmark.scenario} scenario), {cfg.agents} agent(s), {cfg.episodes} missions"
-    if flight.kernel is not None and flight.kernel.fusion != "paper":
-        title += f", the local GPs' means fused '{flight.kernel.fusion}'"
+    title = flight_title(cfg, flight)
     summ = write_outputs(results, Path(cfg.out), flight.local_env.max_steps, flight.lake.to("cpu"), title,
                          flight.lake.cell_m, pictures=pictures)
     print((Path(cfg.out) / "table.md").read_text())
@@ -423,6 +464,14 @@ class Flight:
     base_seed: int
     kernel: KernelConfig | None
     local_env: IPPEnv
+
+
+def flight_title(cfg, flight: Flight) -> str:
+    """The title of an evaluation's table and figures."""
+    title = f"{cfg.benchmark.name} ({cfg.benchmark.scenario} scenario), {cfg.agents} agent(s), {cfg.episodes} missions"
+    if flight.kernel is not None and flight.kernel.fusion != "paper":
+        title += f", the local GPs' means fused '{flight.kernel.fusion}'"
+    return title
 
 
 def fleet_planners(cfg) -> Flight:

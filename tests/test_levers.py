@@ -55,3 +55,45 @@ def test_an_empty_cell_is_refused(tmp_path):
     (tmp_path / "index.json").write_text("{}")
     with pytest.raises(SystemExit):
         levers.main(["--policies", str(tmp_path), "--out", str(tmp_path / "out")])
+
+
+def test_a_policy_joined_later_scores_as_if_flown_with_the_rest(tmp_path):
+    """``--add`` flies only the missing policy on the same missions: its row, its tests against the baselines
+    at 100 % and the best planner's tests come out as in one flight of everything."""
+    folder = tmp_path / "levers"
+    folder.mkdir()
+    names = ("algae_paper_n3_mu_s0", "algae_paper_n3_sigma_s0")
+    shutil.copy(policies.POLICY_DIR / f"{names[0]}.pt", folder / f"{names[0]}.pt")
+    policies.reindex(folder)
+    run = ["--policies", str(folder), "--episodes", "4", "--num-envs", "2", "--seeds", "0", "--baselines", "lmpp",
+           "--threads", "1"]
+    levers.main([*run, "--out", str(tmp_path / "joined")])
+    shutil.copy(policies.POLICY_DIR / f"{names[1]}.pt", folder / f"{names[1]}.pt")
+    policies.reindex(folder)
+    joined = levers.main([*run, "--add", "--out", str(tmp_path / "joined")])["algae_n3"]
+    whole = levers.main([*run, "--out", str(tmp_path / "whole")])["algae_n3"]
+    assert list(joined["policies"]) == list(whole["policies"]) == list(names)
+    for name in names:
+        for key in ("nsor", "sigma_mean", "wins"):
+            assert joined["policies"][name][key] == pytest.approx(whole["policies"][name][key], rel=1e-5)
+    assert joined["baselines"] == whole["baselines"]
+    seed0 = {k: json.loads((tmp_path / k / "seed0" / "summary.json").read_text()) for k in ("joined", "whole")}
+    label = f"D-DQL ({names[1]}.pt)"
+    for other in (f"D-DQL ({names[0]}.pt)", "LMPP"):
+        ours, theirs = seed0["joined"]["paired"][label][other]["100%"], evaluation_pair(seed0["whole"], label, other)
+        assert ours["p_value"] == pytest.approx(theirs["p_value"], rel=1e-4)
+        assert ours["mean_difference"] == pytest.approx(theirs["mean_difference"], abs=1e-5)
+    assert seed0["joined"]["wilcoxon"]["best"] == seed0["whole"]["wilcoxon"]["best"]
+    lines = (tmp_path / "joined" / "seed0" / "final.csv").read_text().splitlines()
+    assert len(lines) == 1 + 3 * 4 and sum(line.startswith(label) for line in lines) == 4
+    assert f"| {label} |" in (tmp_path / "joined" / "seed0" / "table.md").read_text()
+    again = levers.main([*run, "--add", "--out", str(tmp_path / "joined")])["algae_n3"]  # nothing left to fly
+    assert again["policies"] == joined["policies"]
+
+
+def evaluation_pair(summ: dict, a: str, b: str) -> dict:
+    """The 100 % test of ``a`` against ``b`` (a - b) from one flight's tests, whichever order it stored them in."""
+    if b in summ["paired"].get(a, {}):
+        return summ["paired"][a][b]["100%"]
+    t = summ["paired"][b][a]["100%"]
+    return {"p_value": t["p_value"], "mean_difference": -t["mean_difference"]}

@@ -23,7 +23,14 @@ from pathlib import Path
 
 from lgpmarl import checkpoint, dqn
 from lgpmarl.config import BenchmarkConfig, EvalConfig
-from lgpmarl.evaluation import evaluate, fleet_planners, policy_label
+from lgpmarl.evaluation import (
+    evaluate,
+    evaluate_policy,
+    fleet_planners,
+    flight_title,
+    join_outputs,
+    policy_label,
+)
 from lgpmarl.runtime import apply_threads
 from lgpmarl.studies import policies
 from lgpmarl.studies.reproduce import BASELINES, cell_benchmark, peak_gb, verdict
@@ -67,7 +74,7 @@ def flight(cfg: EvalConfig, entries: dict[str, dict], folder: Path, fly_new: boo
     dqn = {policy_label(e["file"]): pair for e, (_, pair) in zip(entries.values(), planned, strict=False)}
     baselines = dict(planned[len(entries):])
     without = {name: e for name, e in entries.items() if not e["prefer_new"]}
-    if fly_new:
+    if fly_new and (without or baselines):
         same_model = {"fit": out.kernel.optimizer, "fusion": out.kernel.fusion} if out.kernel else {}
         extra = fleet_planners(dataclasses.replace(
             cfg, prefer_new=True, checkpoint=[str(folder / e["file"]) for e in without.values()] or None,
@@ -78,6 +85,22 @@ def flight(cfg: EvalConfig, entries: dict[str, dict], folder: Path, fly_new: boo
         baselines.update({label + NEW_BASELINE: pair for label, pair in extra_planned[len(without):]})
     out.planners = {**dqn, **baselines}
     return out
+
+
+def join(cfg: EvalConfig, entries: dict[str, dict], folder: Path, fly_new: bool, earlier: dict) -> dict:
+    """Fly the policies of ``entries`` that the evaluation ``earlier`` (``cfg.out``'s summary) lacks, on its
+    missions, and join them to it (``evaluation.join_outputs``); its summary, with them."""
+    flown = set(earlier["planners"])
+    missing = {name: e for name, e in entries.items() if policy_label(e["file"]) not in flown}
+    if not missing:
+        return earlier
+    cfg = dataclasses.replace(cfg, planners=["dqn"], checkpoint=[str(folder / e["file"]) for e in missing.values()])
+    planned = flight(cfg, missing, folder, fly_new)
+    results = []
+    for label, (policy, env) in planned.planners.items():
+        print(f"evaluating {label} on {cfg.episodes} missions, to join {cfg.out}")
+        results.append(evaluate_policy(env, policy, label, cfg.episodes, planned.base_seed))
+    return join_outputs(results, Path(cfg.out), flight_title(cfg, planned))
 
 
 def cell_entries(folder: Path, bench: str, scenario: str, agents: int, map_name: str,
@@ -110,7 +133,7 @@ def summarise(entries: dict[str, dict], per_seed: dict[int, dict], oracle: dict[
         label = policy_label(entry["file"] + (FLOWN_NEW if flown_new else ""))
         if label not in first:
             continue
-        verdicts = {s: verdict(per_seed[s], [label], baseline_labels)[label] for s in seeds}
+        verdicts = {s: verdict(per_seed[s], [label], baseline_labels, points=(POINT,))[label] for s in seeds}
         nsor = {s: per_seed[s]["planners"][label][POINT]["nsor"]["mean"] for s in seeds}
         rows[name] = {"lever": lever(entry, flown_new), "seed": entry["seed"], "missions_trained": entry["missions_trained"],
                       "train_seconds": entry.get("train_seconds"), "nsor": nsor,
@@ -163,6 +186,9 @@ def main(argv: list[str] | None = None) -> dict:
                    help="also fly each policy trained without consensus.prefer_new with it (rows of their own)")
     p.add_argument("--reuse", action="store_true",
                    help="summarise the per-seed evaluations already in --out (seed<s>/summary.json) instead of flying them again")
+    p.add_argument("--add", action="store_true",
+                   help="fly only the cell's policies that --out's per-seed evaluations lack, on the same missions, and "
+                        "join them there (their tests against the earlier planners at 100 %% of the budget)")
     p.add_argument("--episodes", type=int, default=300)
     p.add_argument("--num-envs", type=int, default=50)
     p.add_argument("--oracle", type=Path, default=Path("results/oracle/summary.json"))
@@ -184,17 +210,26 @@ def main(argv: list[str] | None = None) -> dict:
                          checkpoint=[str(a.policies / e["file"]) for e in entries.values()], episodes=a.episodes,
                          num_envs=a.num_envs, seed=seed, device=a.device, out=str(a.out / f"seed{seed}"))
         done = a.out / f"seed{seed}" / "summary.json"
-        per_seed[seed] = json.loads(done.read_text()) if a.reuse and done.is_file() else \
-            evaluate(cfg, flight(cfg, entries, a.policies, a.fly_prefer_new), pictures=False)
+        if a.add and done.is_file():
+            per_seed[seed] = join(cfg, entries, a.policies, a.fly_prefer_new, json.loads(done.read_text()))
+        elif a.reuse and done.is_file():
+            per_seed[seed] = json.loads(done.read_text())
+        else:
+            per_seed[seed] = evaluate(cfg, flight(cfg, entries, a.policies, a.fly_prefer_new), pictures=False)
     cell = f"{a.benchmark}_n{a.agents}"
     summary = summarise(entries, per_seed, oracle_references(a.oracle, cell))
     summary = json.loads(json.dumps(summary))  # the seeds as the summary file holds them (strings)
     summary["settings"] = {"map": a.map, "scenario": a.scenario, "episodes": a.episodes,
                            "seconds": round(time.perf_counter() - t0), "peak_resident_gb": peak_gb()}
     before = a.out / "summary.json"
-    if a.reuse and before.is_file():  # the cost of the evaluations, not of summarising them again
+    if (a.reuse or a.add) and before.is_file():  # the cost of the evaluations, not of summarising them again
         earlier = json.loads(before.read_text()).get(cell, {}).get("settings", {})
-        summary["settings"].update({k: earlier[k] for k in ("seconds", "peak_resident_gb") if k in earlier})
+        if a.reuse:
+            summary["settings"].update({k: earlier[k] for k in ("seconds", "peak_resident_gb") if k in earlier})
+        else:  # the earlier flights' cost and this one's
+            summary["settings"]["seconds"] += earlier.get("seconds", 0)
+            summary["settings"]["peak_resident_gb"] = max(summary["settings"]["peak_resident_gb"],
+                                                          earlier.get("peak_resident_gb", 0))
     results = {cell: summary}
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "summary.json").write_text(json.dumps(results, indent=2))

@@ -65,8 +65,10 @@ def cell_benchmark(entries: dict[str, dict], bench: str, scenario: str,
     return BenchmarkConfig(name=bench, scenario=scenario, map=map_name, max_steps=steps)
 
 
-def verdict(summ: dict, labels: list[str], baselines: tuple[str, ...] = BASELINES) -> dict:
-    """Per D-DQL label: its nSoR at each point, the best baseline's, the margin and whether it wins.
+def verdict(summ: dict, labels: list[str], baselines: tuple[str, ...] = BASELINES,
+            points: tuple[str, ...] = tuple(CHECKPOINTS)) -> dict:
+    """Per D-DQL label: its nSoR at each budget point of ``points``, the best baseline's, the margin and
+    whether it wins.
 
     It wins a point when its mean is lower than every baseline's (of ``baselines`` flown) with
     Wilcoxon p < 0.05 each.
@@ -75,7 +77,7 @@ def verdict(summ: dict, labels: list[str], baselines: tuple[str, ...] = BASELINE
     out = {}
     for label in labels:
         row = {"nsor": {}, "best_baseline": {}, "margin": {}, "wins": {}}
-        for point in CHECKPOINTS:
+        for point in points:
             ours = planners[label][point]["nsor"]["mean"]
             base = {b: planners[b][point]["nsor"]["mean"] for b in baselines if b in planners}
             best = min(base.values())
