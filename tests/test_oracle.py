@@ -74,3 +74,24 @@ def test_a_large_map_takes_its_own_budget_and_grid(tmp_path) -> None:
     row = res["wqp_n1"]
     assert row["samples"] == 48 and row["map"] == "150x121" and row["water_cells"] == 6636
     assert "on the 150x121 map" in (tmp_path / "oracle" / "table.md").read_text()
+
+
+def test_local_gp_variants_are_rows_of_their_own(tmp_path) -> None:
+    """``--gp``: each variant's local GPs on the same placed samples, the default row as before."""
+    run = ["--benchmark", "algae", "--agents", "1", "--episodes", "2", "--max-steps", "6", "--grid", str(tmp_path / "none")]
+    plain = oracle.main([*run, "--models", "local", "--out", str(tmp_path / "plain")])
+    res = oracle.main([*run, "--models", "local", "--gp", "default", "spacing_m=1450,fusion=informed",
+                       "--out", str(tmp_path / "variants")])
+    assert list(res) == ["algae_n1", "algae_n1 gp.spacing_m=1450 gp.fusion=informed"]
+    assert res["algae_n1"] == plain["algae_n1"] and "lake/global" not in res["algae_n1"]
+    variant = res["algae_n1 gp.spacing_m=1450 gp.fusion=informed"]
+    assert variant["gp"] == {"spacing_m": 1450.0, "fusion": "informed"}
+    assert variant["lake/local"]["mean"] != plain["algae_n1"]["lake/local"]["mean"]  # other GPs, other maps
+    table = (tmp_path / "variants" / "table.md").read_text()
+    assert "| algae_n1 gp.spacing_m=1450 gp.fusion=informed | 7 |" in table and "lake/global" not in table
+
+
+@pytest.mark.parametrize("bad", ["spacing=1450", "spacing_m", "spacing_m=-5", "fusion=blend"])
+def test_a_bad_local_gp_variant_is_refused(tmp_path, bad) -> None:
+    with pytest.raises(SystemExit):
+        oracle.main(["--gp", bad, "--out", str(tmp_path / "oracle")])

@@ -34,12 +34,11 @@ from pathlib import Path
 import torch
 
 from lgpmarl import build
-from lgpmarl.config import BenchmarkConfig
+from lgpmarl.config import BenchmarkConfig, GPConfig
 from lgpmarl.defaults import OPTIMIZERS, REFERENCE_CELL_M
 from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED, policy_name
 from lgpmarl.fields import make_fields
 from lgpmarl.gp import GlobalGP, LocalGPs
-from lgpmarl.gp.local import lake_kernel
 from lgpmarl.lake import Lake
 from lgpmarl.metrics import nsor
 
@@ -87,20 +86,40 @@ def farthest_point_cells(lake: Lake, candidates: torch.Tensor, count: int) -> to
     return torch.stack(picks, 1)
 
 
-def make_model(name: str, lake: Lake, batch: int, fit: str):
-    """The ``local`` GPs with the fit ``fit`` (``gp.optimizer``), or the ``global`` GP (its own fit)."""
+def parse_variant(text: str) -> dict[str, object]:
+    """``gp`` settings (``GPConfig``'s keys, in metres) from ``KEY=VALUE[,KEY=VALUE...]``; ``default``: none."""
+    if text == "default":
+        return {}
+    names = {f.name: f.type for f in dataclasses.fields(GPConfig)}
+    out: dict[str, object] = {}
+    for item in text.split(","):
+        key, sep, value = item.partition("=")
+        key = key.removeprefix("gp.")
+        if not sep or key not in names:
+            raise ValueError(f"--gp {text!r}: expected KEY=VALUE with KEY one of {', '.join(names)}")
+        out[key] = value if names[key] == "str" else int(value) if names[key] == "int" else float(value)
+    return out
+
+
+def variant_name(settings: dict[str, object]) -> str:
+    return " ".join(f"gp.{k}={v:g}" if isinstance(v, float) else f"gp.{k}={v}" for k, v in settings.items())
+
+
+def make_model(name: str, lake: Lake, batch: int, fit: str, gp: dict[str, object] | None = None):
+    """The ``local`` GPs with the fit ``fit`` (``gp.optimizer``) and the ``gp`` settings (``GPConfig``'s, in
+    metres; none: the defaults), or the ``global`` GP (its own fit)."""
     if name == "global":
         return GlobalGP(lake, batch)
-    return LocalGPs(lake, batch, dataclasses.replace(lake_kernel(lake), optimizer=fit))
+    return LocalGPs(lake, batch, build.kernel_config(GPConfig(**{"optimizer": fit, **(gp or {})}), lake))
 
 
 def placed_nsor(model: str, lake: Lake, fields: torch.Tensor, cells: torch.Tensor, agents: int,
-                batch: int = 50, fit: str = SHIPPED_FIT) -> torch.Tensor:
+                batch: int = 50, fit: str = SHIPPED_FIT, gp: dict[str, object] | None = None) -> torch.Tensor:
     """(B,) final nSoR of ``model`` (see MODELS) fed the water cells ``cells`` (B, S) in rounds of ``agents``."""
     out = []
     for start in range(0, fields.shape[0], batch):
         f, c = fields[start:start + batch], cells[start:start + batch]
-        model_ = make_model(model, lake, f.shape[0], fit)
+        model_ = make_model(model, lake, f.shape[0], fit, gp)
         rc = lake.water[c]  # (b, S, 2)
         values = f[torch.arange(f.shape[0])[:, None], rc[..., 0], rc[..., 1]]
         for k in range(0, c.shape[1], agents):
@@ -126,7 +145,10 @@ def grid_reference(grid: dict, cell: str) -> dict:
 
 
 def run(benchmark: str, scenario: str, agents: list[int], episodes: int, seed: int, max_steps: int | None,
-        grid: dict, map_name: str = "58x38", fit: str = SHIPPED_FIT) -> dict:
+        grid: dict, map_name: str = "58x38", fit: str = SHIPPED_FIT, models: tuple[str, ...] = MODELS,
+        variants: tuple[dict[str, object], ...] = ({},)) -> dict:
+    """Per cell (and per local-GP variant of ``variants``, after the first: ``<cell> <variant>``), the final
+    nSoR of each placement in each of ``models``, beside the grid's numbers."""
     bench = BenchmarkConfig(name=benchmark, scenario=scenario, map=map_name, max_steps=max_steps)
     lake = build.mission_grid(bench)
     max_steps = build.mission_steps(bench)
@@ -138,20 +160,24 @@ def run(benchmark: str, scenario: str, agents: list[int], episodes: int, seed: i
     results = {}
     for n in agents:
         count = n * (max_steps + 1)
-        row = {"samples": count, "map": map_name, "water_cells": lake.n_water}
-        for place in PLACEMENTS:
-            cells = farthest_point_cells(lake, candidates[place], count)
-            for name in MODELS:
-                e = placed_nsor(name, lake, fields, cells, n, fit=fit)
-                row[f"{place}/{name}"] = {"mean": e.mean().item(), "std": e.std().item()}
-                print(f"{benchmark} N={n} {place:5s} {name:6s}: nSoR {e.mean():.3f} +- {e.std():.3f}", flush=True)
-        row.update(grid_reference(grid, f"{benchmark}_n{n}"))
-        results[f"{benchmark}_n{n}"] = row
+        cells = {place: farthest_point_cells(lake, candidates[place], count) for place in PLACEMENTS}
+        for gp in variants:
+            row = {"samples": count, "map": map_name, "water_cells": lake.n_water}
+            label = f"{benchmark}_n{n}" + (f" {variant_name(gp)}" if gp else "")
+            for place in PLACEMENTS:
+                for name in models:
+                    e = placed_nsor(name, lake, fields, cells[place], n, fit=fit, gp=gp if name == "local" else None)
+                    row[f"{place}/{name}"] = {"mean": e.mean().item(), "std": e.std().item()}
+                    print(f"{label} {place:5s} {name:6s}: nSoR {e.mean():.3f} +- {e.std():.3f}", flush=True)
+            if gp:
+                row["gp"] = gp
+            row.update(grid_reference(grid, f"{benchmark}_n{n}"))
+            results[label] = row
     return results
 
 
 def markdown(results: dict, episodes: int, seed: int, scenario: str) -> str:
-    cols = [f"{p}/{m}" for p in PLACEMENTS for m in MODELS]
+    cols = [f"{p}/{m}" for p in PLACEMENTS for m in MODELS if any(f"{p}/{m}" in row for row in results.values())]
     maps = {row.get("map", "58x38") for row in results.values()}
     where = "" if maps == {"58x38"} else f" on the {', '.join(sorted(maps))} map"
     lines = [f"Final nSoR, mean +- std over {episodes} held-out missions (evaluation seed {seed}), {scenario} "
@@ -161,7 +187,7 @@ def markdown(results: dict, episodes: int, seed: int, scenario: str) -> str:
              "| cell | samples | " + " | ".join(cols) + " | D-DQL | best baseline |",
              "|---|---|" + "---|" * (len(cols) + 2)]
     for cell, row in results.items():
-        vals = [f"{row[c]['mean']:.3f} +- {row[c]['std']:.3f}" for c in cols]
+        vals = [f"{row[c]['mean']:.3f} +- {row[c]['std']:.3f}" if c in row else "-" for c in cols]
         ddql = " / ".join(f"{v:.3f}" for v in row["D-DQL"]) if "D-DQL" in row else "-"
         base = f"{row['best baseline']:.3f} ({row['baseline']})" if "baseline" in row else "-"
         lines.append(f"| {cell} | {row['samples']} | " + " | ".join(vals) + f" | {ddql} | {base} |")
@@ -180,9 +206,19 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--grid", type=Path, default=Path("results/grid"), help="a grid folder to read D-DQL's numbers from")
     ap.add_argument("--fit", default=SHIPPED_FIT, choices=OPTIMIZERS,
                     help="the local GPs' fit (gp.optimizer; default: the shipped policies', as in the grid)")
+    ap.add_argument("--models", nargs="+", default=list(MODELS), choices=MODELS)
+    ap.add_argument("--gp", nargs="+", default=["default"], metavar="KEY=VALUE[,KEY=VALUE]",
+                    help="local-GP variants, each a row of its own: gp settings in metres (spacing_m=1450,"
+                         "fusion=informed), 'default' for none")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--out", type=Path, default=Path("results/oracle"))
     args = ap.parse_args(argv)
+    try:
+        variants = tuple(parse_variant(v) for v in args.gp)
+        for v in variants:
+            GPConfig(**v)
+    except (ValueError, TypeError) as err:
+        ap.error(str(err))
     if args.episodes < 2 or min(args.agents) < 1 or (args.max_steps is not None and args.max_steps < 1):
         ap.error("--episodes must be >= 2, --agents and --max-steps >= 1")
     if args.threads:
@@ -192,7 +228,7 @@ def main(argv: list[str] | None = None) -> dict:
     results = {}
     for b in args.benchmark:
         results.update(run(b, args.scenario, args.agents, args.episodes, args.seed, args.max_steps, grid, args.map,
-                           args.fit))
+                           args.fit, tuple(args.models), variants))
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "summary.json").write_text(json.dumps(results, indent=1))
     table = markdown(results, args.episodes, args.seed, args.scenario)
