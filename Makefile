@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large placement levers levers-large figures swap bench bench-lakes bench-train-every compare-gp resolution report docs clean
+.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large oracle-gp placement levers levers-large figures swap bench bench-lakes bench-train-every compare-gp resolution report docs clean
 
 install: $(STAMP)
 
@@ -43,6 +43,13 @@ oracle: install  ## each cell's sample budget placed evenly over the lake or the
 
 oracle-large: install  ## the same for the 150x121 cells (3 vehicles), beside make reproduce-large -> results/oracle_150x121/
 	$(PY) -m lgpmarl.studies.oracle --map 150x121 --agents 3 --episodes 300 --grid results/grid_150x121 --out results/oracle_150x121
+
+oracle-gp: install  ## the model lever: local-GP variants (spacing, lengthscale, fusion) on the same placed samples of the algae cells -> results/oracle_gp/, results/oracle_150x121_gp/
+	$(PY) -m lgpmarl.studies.oracle --benchmark algae --agents 1 2 3 --episodes 300 --models local \
+		--gp default spacing_m=1450 spacing_m=1160 --grid results/grid --out results/oracle_gp
+	$(PY) -m lgpmarl.studies.oracle --map 150x121 --benchmark algae --agents 3 --episodes 300 --models local \
+		--gp default spacing_m=1450 spacing_m=2900 lengthscale_max_m=1450,lengthscale_m=1450 fusion=informed \
+		spacing_m=1450,fusion=informed --grid results/grid_150x121 --out results/oracle_150x121_gp
 
 placement: install  ## where the samples go on algae: each planner's share on the blooms, their rim and clear water, beside the even survey and the bloom placement -> results/placement/
 	$(PY) -m lgpmarl.studies.placement --agents 1 2 3 --episodes 300 --out results/placement
