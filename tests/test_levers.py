@@ -97,3 +97,19 @@ def evaluation_pair(summ: dict, a: str, b: str) -> dict:
         return summ["paired"][a][b]["100%"]
     t = summ["paired"][b][a]["100%"]
     return {"p_value": t["p_value"], "mean_difference": -t["mean_difference"]}
+
+
+def test_policies_of_two_models_are_refused_in_one_table(tmp_path):
+    """Every planner of a table flies its first policy's local GPs: a policy of other GP settings would be
+    compared on a model it was not trained on, or its baselines on one they were not given."""
+    folder = tmp_path / "levers"
+    folder.mkdir()
+    from lgpmarl import checkpoint
+
+    shutil.copy(policies.POLICY_DIR / "algae_paper_n3_mu_s0.pt", folder / "a.pt")
+    state = checkpoint.load(folder / "a.pt")
+    state["config"]["gp"]["spacing_m"] = 1450.0
+    checkpoint.save(folder / "b.pt", state)
+    policies.reindex(folder)
+    with pytest.raises(SystemExit):
+        levers.main(["--policies", str(folder), "--episodes", "2", "--out", str(tmp_path / "out")])

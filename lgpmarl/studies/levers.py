@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from lgpmarl import checkpoint, dqn
-from lgpmarl.config import BenchmarkConfig, EvalConfig
+from lgpmarl.config import BenchmarkConfig, EvalConfig, GPConfig
 from lgpmarl.evaluation import (
     evaluate,
     evaluate_policy,
@@ -58,6 +58,12 @@ def lever(entry: dict, flown_new: bool = False) -> str:
     consensus = ("paper consensus, flown with prefer_new" if flown_new else
                  "prefer_new" if entry.get("prefer_new") else "paper consensus")
     return " ".join([f"reward={entry['reward']}", *changed]) + f" ({consensus})"
+
+
+def trained_model(folder: Path, entry: dict) -> GPConfig:
+    """The local-GP settings a policy was trained with (and so every planner of its table flies)."""
+    gp = checkpoint.load(folder / entry["file"])["config"].get("gp")
+    return GPConfig(**gp) if gp else GPConfig()
 
 
 def trained_prefer_new(folder: Path, entry: dict) -> bool:
@@ -202,6 +208,11 @@ def main(argv: list[str] | None = None) -> dict:
     entries = cell_entries(a.policies, a.benchmark, a.scenario, a.agents, a.map, a.reward)
     if not entries:
         p.error(f"no {a.benchmark} ({a.scenario}) policy of {a.agents} vehicle(s) on {a.map} in {a.policies}")
+    models = {dataclasses.astuple(trained_model(a.policies, e)) for e in entries.values()}
+    if len(models) > 1:  # a table's planners all fly its first policy's model: one table per model
+        p.error(f"the {a.benchmark} policies of {a.agents} vehicle(s) on {a.map} in {a.policies} were trained on "
+                f"{len(models)} local-GP settings ({', '.join(entries)}): a lever of the model needs a folder "
+                "of its own, so that its baselines fly the same model")
     bench = cell_benchmark(entries, a.benchmark, a.scenario, a.map)
     t0 = time.perf_counter()
     per_seed = {}
