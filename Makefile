@@ -60,9 +60,11 @@ levers: install  ## the levers of 'seek the blooms': the quick protocol's polici
 	for n in 1 2; do $(PY) -m lgpmarl.studies.levers --policies policies --reward mu --agents $$n --seeds 0 1 --episodes 300 \
 		--fly-prefer-new --out results/levers/grid_algae_n$$n || exit 1; done
 
-levers-large: install  ## the quick protocol's 150x121 policies (policies/levers/) beside the baselines and the oracle, two evaluation seeds -> results/levers/quick_algae_n3_150x121/
+levers-large: install  ## the quick protocol's 150x121 policies (policies/levers/, then the spacing lever's policies/levers/spacing/, each on its own model) beside the baselines and the oracle, two evaluation seeds -> results/levers/quick_algae_n3_150x121/, spacing_algae_n3_150x121/
 	$(PY) -m lgpmarl.studies.levers --policies policies/levers --map 150x121 --agents 3 --seeds 0 1 --episodes 300 --num-envs 20 \
 		--fly-prefer-new --oracle results/oracle_150x121/summary.json --out results/levers/quick_algae_n3_150x121
+	$(PY) -m lgpmarl.studies.levers --policies policies/levers/spacing --map 150x121 --agents 3 --seeds 0 1 --episodes 300 --num-envs 20 \
+		--fly-prefer-new --oracle results/oracle_150x121_gp/summary.json --out results/levers/spacing_algae_n3_150x121
 
 figures: install  ## the uncertainty table, local vs global GP on D-DQL samples, mu vs sigma -> results/figures/
 	$(PY) -m lgpmarl.studies.figures --grid results/grid --out results/figures

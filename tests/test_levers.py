@@ -113,3 +113,15 @@ def test_policies_of_two_models_are_refused_in_one_table(tmp_path):
     policies.reindex(folder)
     with pytest.raises(SystemExit):
         levers.main(["--policies", str(folder), "--episodes", "2", "--out", str(tmp_path / "out")])
+
+
+def test_the_oracle_references_are_the_model_the_table_flies(tmp_path):
+    from lgpmarl.config import GPConfig
+
+    refs = {"algae_n3": {"lake/local": {"mean": 0.25}, "truth/local": {"mean": 0.2}},
+            "algae_n3 gp.spacing_m=1450": {"lake/local": {"mean": 0.23}, "truth/local": {"mean": 0.12}}}
+    path = tmp_path / "summary.json"
+    path.write_text(json.dumps(refs))
+    assert levers.oracle_references(path, "algae_n3", GPConfig(optimizer="adam")) == {"even survey": 0.25, "on the blooms": 0.2}
+    assert levers.oracle_references(path, "algae_n3", GPConfig(spacing_m=1450.0)) == {"even survey": 0.23, "on the blooms": 0.12}
+    assert levers.oracle_references(path, "algae_n3", GPConfig(spacing_m=1160.0)) == {}  # not measured: none

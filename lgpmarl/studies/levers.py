@@ -33,6 +33,7 @@ from lgpmarl.evaluation import (
 )
 from lgpmarl.runtime import apply_threads
 from lgpmarl.studies import policies
+from lgpmarl.studies.oracle import variant_name
 from lgpmarl.studies.reproduce import BASELINES, cell_benchmark, peak_gb, verdict
 
 POINT = "100%"
@@ -119,10 +120,18 @@ def cell_entries(folder: Path, bench: str, scenario: str, agents: int, map_name:
     return dict(sorted(entries.items(), key=lambda item: (lever(item[1]), item[1]["seed"])))
 
 
-def oracle_references(path: Path, cell: str) -> dict[str, float]:
-    """The oracle's final nSoR for the cell (``results/oracle/summary.json``), or nothing when it has none."""
+def oracle_references(path: Path, cell: str, model: GPConfig | None = None) -> dict[str, float]:
+    """The oracle's final nSoR for the cell (``results/oracle/summary.json``), or nothing when it has none.
+
+    For policies trained on other local-GP settings than the defaults (``model``; the fit aside, the
+    oracle's own ``--fit``), the row of that variant (``oracle --gp``), so the references use the model the
+    table's planners fly."""
     if not path.is_file():
         return {}
+    if model is not None:
+        default = dataclasses.asdict(GPConfig())
+        changed = {k: v for k, v in dataclasses.asdict(model).items() if v != default[k] and k != "optimizer"}
+        cell = f"{cell} {variant_name(changed)}" if changed else cell
     row = json.loads(path.read_text()).get(cell, {})
     return {label: row[key]["mean"] for key, label in ORACLE.items() if key in row}
 
@@ -213,6 +222,7 @@ def main(argv: list[str] | None = None) -> dict:
         p.error(f"the {a.benchmark} policies of {a.agents} vehicle(s) on {a.map} in {a.policies} were trained on "
                 f"{len(models)} local-GP settings ({', '.join(entries)}): a lever of the model needs a folder "
                 "of its own, so that its baselines fly the same model")
+    first = next(iter(entries.values()))
     bench = cell_benchmark(entries, a.benchmark, a.scenario, a.map)
     t0 = time.perf_counter()
     per_seed = {}
@@ -228,7 +238,7 @@ def main(argv: list[str] | None = None) -> dict:
         else:
             per_seed[seed] = evaluate(cfg, flight(cfg, entries, a.policies, a.fly_prefer_new), pictures=False)
     cell = f"{a.benchmark}_n{a.agents}"
-    summary = summarise(entries, per_seed, oracle_references(a.oracle, cell))
+    summary = summarise(entries, per_seed, oracle_references(a.oracle, cell, trained_model(a.policies, first)))
     summary = json.loads(json.dumps(summary))  # the seeds as the summary file holds them (strings)
     summary["settings"] = {"map": a.map, "scenario": a.scenario, "episodes": a.episodes,
                            "seconds": round(time.perf_counter() - t0), "peak_resident_gb": peak_gb()}
