@@ -55,7 +55,7 @@ def lever(entry: dict, flown_new: bool = False) -> str:
     changes = dict(entry.get("changes", {}))
     if "model.name" in changes:
         changes = {k: v for k, v in changes.items() if not k.startswith("model.")} | {"model": changes["model.name"]}
-    changed = [f"{k}={v}" for k, v in sorted(changes.items()) if k not in CELL_SETTINGS]
+    changed = [f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in sorted(changes.items()) if k not in CELL_SETTINGS]
     consensus = ("paper consensus, flown with prefer_new" if flown_new else
                  "prefer_new" if entry.get("prefer_new") else "paper consensus")
     return " ".join([f"reward={entry['reward']}", *changed]) + f" ({consensus})"
