@@ -2,6 +2,7 @@
 
     python -m lgpmarl.studies.levers --policies policies/levers --agents 3 --seeds 0 1 --episodes 300 \
         --fly-prefer-new --out results/levers/quick_algae_n3
+    ... --add    # later: fly only the policies shipped since, on the same missions, and join them
 
 Every policy of ``--policies`` trained on the cell (benchmark, scenario, fleet size, map) is flown
 with the baselines on the held-out missions of each evaluation seed: one ``evaluate`` per seed, so
