@@ -224,19 +224,25 @@ def paired_tests(results: list[PlannerResult], metric: str = "nsor") -> dict:
 
     ``out[a][b][point]`` = {"p_value", "mean_difference" (a - b; negative: a is lower)}.
     """
-    from scipy.stats import wilcoxon
-
     out: dict = {}
     for i, a in enumerate(results):
         for b in results[i + 1:]:
             for point in CHECKPOINTS:
-                # In float64: scipy keeps the input's precision, and in float32 a p-value below
-                # ~1e-45 (300 missions all one way) underflows to 0.
-                diff = a.at(metric, point).astype(np.float64) - b.at(metric, point)
-                p = float("nan") if np.allclose(diff, 0) else float(wilcoxon(diff).pvalue)
-                out.setdefault(a.label, {}).setdefault(b.label, {})[point] = {
-                    "p_value": p, "mean_difference": float(diff.mean())}
+                out.setdefault(a.label, {}).setdefault(b.label, {})[point] = paired_wilcoxon(
+                    a.at(metric, point), b.at(metric, point))
     return out
+
+
+def paired_wilcoxon(a: np.ndarray, b: np.ndarray) -> dict:
+    """The Wilcoxon signed-rank test of per-mission values ``a`` against ``b``: {"p_value", "mean_difference"
+    (a - b)}; the p-value is NaN when the two are the same on every mission."""
+    from scipy.stats import wilcoxon
+
+    # In float64: scipy keeps the input's precision, and in float32 a p-value below
+    # ~1e-45 (300 missions all one way) underflows to 0.
+    diff = a.astype(np.float64) - b
+    p = float("nan") if np.allclose(diff, 0) else float(wilcoxon(diff).pvalue)
+    return {"p_value": p, "mean_difference": float(diff.mean())}
 
 
 def paired_test(paired: dict, a: str, b: str) -> dict:
@@ -324,8 +330,6 @@ def join_outputs(results: list[PlannerResult], out: Path, title: str = "") -> di
     planner to the earlier one); the best planner's tests and ``table.md`` are taken again over all of
     them. The figures stay the earlier flight's.
     """
-    from scipy.stats import wilcoxon
-
     summ = json.loads((out / "summary.json").read_text())
     earlier = read_final(out / "final.csv")
     missions = {len(v) for v in earlier.values()} | {len(r.at("nsor", "100%")) for r in results}
@@ -336,11 +340,8 @@ def join_outputs(results: list[PlannerResult], out: Path, title: str = "") -> di
     paired = summ["paired"]
     paired.update(paired_tests(results))
     for r in results:
-        ours = r.at("nsor", "100%").astype(np.float64)
         for label, theirs in earlier.items():
-            diff = ours - theirs
-            p = float("nan") if np.allclose(diff, 0) else float(wilcoxon(diff).pvalue)
-            paired.setdefault(r.label, {})[label] = {"100%": {"p_value": p, "mean_difference": float(diff.mean())}}
+            paired.setdefault(r.label, {})[label] = {"100%": paired_wilcoxon(r.at("nsor", "100%"), theirs)}
     summ["planners"].update(summary(results))
     finals = earlier | {r.label: r.at("nsor", "100%") for r in results}
     summ["wilcoxon"] = best_against_others(finals, paired)
@@ -444,10 +445,7 @@ def evaluate(cfg, flight: Flight | None = None, pictures: bool = True) -> dict:
     numbers only skips the pictures (``write_outputs``).
     """
     flight = flight or fleet_planners(cfg)
-    results = []
-    for label, (policy, env) in flight.planners.items():
-        print(f"evaluating {label} on {cfg.episodes} {cfg.benchmark.name} ({cfg.benchmark.scenario}) missions with {cfg.agents} agent(s)")
-        results.append(evaluate_policy(env, policy, label, cfg.episodes, flight.base_seed))
+    results = fly(cfg, flight)
     title = flight_title(cfg, flight)
     summ = write_outputs(results, Path(cfg.out), flight.local_env.max_steps, flight.lake.to("cpu"), title,
                          flight.lake.cell_m, pictures=pictures)
@@ -464,6 +462,15 @@ class Flight:
     base_seed: int
     kernel: KernelConfig | None
     local_env: IPPEnv
+
+
+def fly(cfg, flight: Flight) -> list[PlannerResult]:
+    """Each planner of ``flight`` on the ``cfg.episodes`` held-out missions of its base seed."""
+    results = []
+    for label, (policy, env) in flight.planners.items():
+        print(f"evaluating {label} on {cfg.episodes} {cfg.benchmark.name} ({cfg.benchmark.scenario}) missions with {cfg.agents} agent(s)")
+        results.append(evaluate_policy(env, policy, label, cfg.episodes, flight.base_seed))
+    return results
 
 
 def flight_title(cfg, flight: Flight) -> str:

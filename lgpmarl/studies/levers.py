@@ -26,9 +26,9 @@ from lgpmarl import checkpoint, dqn
 from lgpmarl.config import BenchmarkConfig, EvalConfig, GPConfig
 from lgpmarl.evaluation import (
     evaluate,
-    evaluate_policy,
     fleet_planners,
     flight_title,
+    fly,
     join_outputs,
     policy_label,
 )
@@ -52,7 +52,7 @@ CELL_SETTINGS = ("consensus.prefer_new", "benchmark.map")
 def lever(entry: dict, flown_new: bool = False) -> str:
     """A policy's lever: its reward, what else it changes from its preset, and its consensus (trained with,
     or flown with, ``prefer_new``; else the paper's). A changed model is named by its preset
-    (``model=window``, not its layers). ``entry["prefer_new"]``: as ``trained_prefer_new``."""
+    (``model=window``, not its layers). ``entry["prefer_new"]``: as ``dqn.trained_prefer_new``."""
     changes = dict(entry.get("changes", {}))
     if "model.name" in changes:
         changes = {k: v for k, v in changes.items() if not k.startswith("model.")} | {"model": changes["model.name"]}
@@ -62,15 +62,10 @@ def lever(entry: dict, flown_new: bool = False) -> str:
     return " ".join([f"reward={entry['reward']}", *changed]) + f" ({consensus})"
 
 
-def trained_model(folder: Path, entry: dict) -> GPConfig:
-    """The local-GP settings a policy was trained with (and so every planner of its table flies)."""
-    gp = checkpoint.load(folder / entry["file"])["config"].get("gp")
-    return GPConfig(**gp) if gp else GPConfig()
-
-
-def trained_prefer_new(folder: Path, entry: dict) -> bool:
-    """Whether the policy was trained (and so flies) with ``consensus.prefer_new``: its checkpoint's config says."""
-    return dqn.trained_prefer_new(checkpoint.load(folder / entry["file"])["config"])
+def trained_model(config: dict) -> GPConfig:
+    """The local-GP settings a policy was trained with (its checkpoint's ``config``), which every planner of
+    its table flies."""
+    return GPConfig(**config["gp"]) if config.get("gp") else GPConfig()
 
 
 def flight(cfg: EvalConfig, entries: dict[str, dict], folder: Path, fly_new: bool):
@@ -104,11 +99,7 @@ def join(cfg: EvalConfig, entries: dict[str, dict], folder: Path, fly_new: bool,
         return earlier
     cfg = dataclasses.replace(cfg, planners=["dqn"], checkpoint=[str(folder / e["file"]) for e in missing.values()])
     planned = flight(cfg, missing, folder, fly_new)
-    results = []
-    for label, (policy, env) in planned.planners.items():
-        print(f"evaluating {label} on {cfg.episodes} missions, to join {cfg.out}")
-        results.append(evaluate_policy(env, policy, label, cfg.episodes, planned.base_seed))
-    return join_outputs(results, Path(cfg.out), flight_title(cfg, planned))
+    return join_outputs(fly(cfg, planned), Path(cfg.out), flight_title(cfg, planned))
 
 
 def cell_entries(folder: Path, bench: str, scenario: str, agents: int, map_name: str,
@@ -117,7 +108,9 @@ def cell_entries(folder: Path, bench: str, scenario: str, agents: int, map_name:
     index = policies.read_index(folder)
     cell = {"benchmark": bench, "scenario": scenario, "agents": agents, "map": map_name}
     found = policies.find(folder, **cell, **({"reward": reward} if reward else {}))
-    entries = {name: {**index[name], "prefer_new": trained_prefer_new(folder, index[name])} for name in found}
+    configs = {name: checkpoint.load(folder / index[name]["file"])["config"] for name in found}
+    entries = {name: {**index[name], "prefer_new": dqn.trained_prefer_new(config), "model": trained_model(config)}
+               for name, config in configs.items()}
     return dict(sorted(entries.items(), key=lambda item: (lever(item[1]), item[1]["seed"])))
 
 
@@ -218,12 +211,11 @@ def main(argv: list[str] | None = None) -> dict:
     entries = cell_entries(a.policies, a.benchmark, a.scenario, a.agents, a.map, a.reward)
     if not entries:
         p.error(f"no {a.benchmark} ({a.scenario}) policy of {a.agents} vehicle(s) on {a.map} in {a.policies}")
-    models = {dataclasses.astuple(trained_model(a.policies, e)) for e in entries.values()}
+    models = {dataclasses.astuple(e["model"]) for e in entries.values()}
     if len(models) > 1:  # a table's planners all fly its first policy's model: one table per model
         p.error(f"the {a.benchmark} policies of {a.agents} vehicle(s) on {a.map} in {a.policies} were trained on "
                 f"{len(models)} local-GP settings ({', '.join(entries)}): a lever of the model needs a folder "
                 "of its own, so that its baselines fly the same model")
-    first = next(iter(entries.values()))
     bench = cell_benchmark(entries, a.benchmark, a.scenario, a.map)
     t0 = time.perf_counter()
     per_seed = {}
@@ -239,7 +231,7 @@ def main(argv: list[str] | None = None) -> dict:
         else:
             per_seed[seed] = evaluate(cfg, flight(cfg, entries, a.policies, a.fly_prefer_new), pictures=False)
     cell = f"{a.benchmark}_n{a.agents}"
-    summary = summarise(entries, per_seed, oracle_references(a.oracle, cell, trained_model(a.policies, first)))
+    summary = summarise(entries, per_seed, oracle_references(a.oracle, cell, next(iter(entries.values()))["model"]))
     summary = json.loads(json.dumps(summary))  # the seeds as the summary file holds them (strings)
     summary["settings"] = {"map": a.map, "scenario": a.scenario, "episodes": a.episodes,
                            "seconds": round(time.perf_counter() - t0), "peak_resident_gb": peak_gb()}
