@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large oracle-gp placement levers levers-large figures swap bench bench-lakes bench-train-every compare-gp resolution report docs clean
+.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large oracle-gp placement placement-large levers levers-large figures swap bench bench-lakes bench-train-every compare-gp resolution report docs clean
 
 install: $(STAMP)
 
@@ -32,11 +32,14 @@ sweep: install  ## fleet sizes x rewards x benchmarks, two runs at a time
 evaluate: install  ## baselines on held-out missions (add checkpoint=<run dir> for the DQN policy)
 	$(PY) evaluate.py
 
-reproduce: install  ## the results tables from the shipped policies (policies/) -> results/grid/
+reproduce: install  ## the results tables from the shipped policies: the paper's recipe (policies/), then the seek recipe's algae cells (policies/seek/) -> results/grid/, results/grid_seek/
 	$(PY) -m lgpmarl.studies.reproduce --episodes 300 --out results/grid
+	$(PY) -m lgpmarl.studies.reproduce --recipe seek --benchmarks algae --episodes 300 --out results/grid_seek
 
-reproduce-large: install  ## the 150x121 cells (3 vehicles, window policies) beside the baselines -> results/grid_150x121/
+reproduce-large: install  ## the 150x121 cells (3 vehicles, window policies) beside the baselines, then the seek recipe's algae cell -> results/grid_150x121/, results/grid_150x121_seek/
 	$(PY) -m lgpmarl.studies.reproduce --map 150x121 --agents 3 --num-envs 20 --episodes 300 --out results/grid_150x121
+	$(PY) -m lgpmarl.studies.reproduce --recipe seek --map 150x121 --benchmarks algae --agents 3 --num-envs 20 --episodes 300 \
+		--out results/grid_150x121_seek
 
 oracle: install  ## each cell's sample budget placed evenly over the lake or the field, beside the grid -> results/oracle/
 	$(PY) -m lgpmarl.studies.oracle --episodes 300 --grid results/grid --out results/oracle
@@ -53,6 +56,11 @@ oracle-gp: install  ## the model lever: local-GP variants (spacing, lengthscale,
 
 placement: install  ## where the samples go on algae: each planner's share on the blooms, their rim and clear water, beside the even survey and the bloom placement -> results/placement/
 	$(PY) -m lgpmarl.studies.placement --agents 1 2 3 --episodes 300 --out results/placement
+
+placement-large: install  ## the same on 150x121 (3 vehicles): the paper's policy, then the seek recipe's with every planner under prefer_new -> results/placement_150x121/, results/placement_150x121_seek/
+	$(PY) -m lgpmarl.studies.placement --map 150x121 --agents 3 --num-envs 20 --episodes 300 --out results/placement_150x121
+	$(PY) -m lgpmarl.studies.placement --policies policies/seek --prefer-new --map 150x121 --agents 3 --num-envs 20 \
+		--episodes 300 --out results/placement_150x121_seek
 
 levers: install  ## the levers of 'seek the blooms': the quick protocol's policies/levers/ (1, 2, 3 vehicles), then the grid's 1- and 2-vehicle algae policies flown with the new consensus, beside the baselines and the oracle, two evaluation seeds -> results/levers/
 	for n in 3 1 2; do $(PY) -m lgpmarl.studies.levers --policies policies/levers --agents $$n --seeds 0 1 --episodes 300 \

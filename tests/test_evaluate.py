@@ -153,23 +153,30 @@ def test_grid_holds_the_papers_cells():
 
 def test_a_grid_run_of_some_cells_keeps_the_other_cells_of_its_folder(tmp_path):
     """Rerunning the 3-vehicle cells updates them in the folder's table; cells of other settings go,
-    and an unreadable summary is kept aside, not lost."""
-    from lgpmarl.studies.reproduce import earlier_cells, merge_cells, table
+    and an unreadable summary is kept aside, not lost. A cell run before RHP joined the baselines
+    shows "-" in its column, the other columns in line."""
+    from lgpmarl.studies.reproduce import BASELINES, earlier_cells, merge_cells, table
 
-    settings = {"scenario": "paper", "reward": "mu", "episodes": 300, "seed": 0, "num_envs": 50}
+    settings = {"scenario": "open", "reward": "mu", "episodes": 300, "seed": 0, "num_envs": 50}
     other = {**settings, "seed": 1}
 
-    def cell(row: str, s: dict) -> dict:
-        return {"settings": s, "rows": [f"| {row} |"], "planners": {}}
+    def cell(mean: float, s: dict, flown: tuple[str, ...] = BASELINES) -> dict:
+        return {"settings": s, "policies": [], "verdict": {}, "planners": {b: {"100%": {"nsor": {"mean": mean}}}
+                                                                           for b in flown}}
 
     path = tmp_path / "summary.json"
-    path.write_text(json.dumps({"algae_n3": cell("old algae 3", settings), "wqp_n1": cell("wqp 1", settings),
-                                "algae_n1": cell("algae 1", other), "wqp_n2": {"planners": {}}}))
+    path.write_text(json.dumps({"algae_n3": cell(0.9, settings), "wqp_n1": cell(0.1, settings, BASELINES[:3]),
+                                "algae_n1": cell(0.5, other), "wqp_n2": {"planners": {}}}))
     earlier = earlier_cells(path, settings)
     assert set(earlier) == {"algae_n3", "wqp_n1"}
-    merged = merge_cells(earlier, {"algae_n3": cell("new algae 3", settings), "wqp_n3": cell("wqp 3", settings)})
+    merged = merge_cells(earlier, {"algae_n3": cell(0.3, settings), "wqp_n3": cell(0.2, settings)})
     assert list(merged) == ["wqp_n1", "wqp_n3", "algae_n3"]
-    assert table(merged).splitlines()[2:] == ["| wqp 1 |", "| wqp 3 |", "| new algae 3 |"]
+    head, rule, *rows = table(merged).splitlines()
+    assert head.split(" | ")[4:8] == list(BASELINES)
+    assert rows == ["| wqp | 1 | - | - | 0.10 | 0.10 | 0.10 | - | - | - | - | - | - |",
+                    "| wqp | 3 | - | - | 0.20 | 0.20 | 0.20 | 0.20 | - | - | - | - | - |",
+                    "| algae | 3 | - | - | 0.30 | 0.30 | 0.30 | 0.30 | - | - | - | - | - |"]
+    assert {line.count("|") for line in (head, rule, *rows)} == {14}
 
     path.write_text("{ truncated")
     assert earlier_cells(path, settings) == {}

@@ -51,20 +51,35 @@ def test_held_out_fields_are_the_evaluation_missions(lake) -> None:
 
 
 def test_main_writes_a_table_beside_the_grid_numbers(tmp_path) -> None:
+    """The grid's numbers stand beside the placements, re-read when the grid is rerun (``--references-only``,
+    no sample placed again); a grid of other missions is refused."""
     grid = tmp_path / "grid"
     grid.mkdir()
-    final = {name: {"100%": {"nsor": {"mean": v}}} for name, v in
-             [("D-DQL", 0.4), ("EG-PSO", 0.5), ("LMPP", 0.6)]}
-    (grid / "summary.json").write_text(json.dumps({"algae_n1": {"planners": final}}))
+    settings = {"scenario": "paper", "reward": "mu", "episodes": 2, "seed": 0, "num_envs": 50}
+
+    def write_grid(means: dict[str, float], flown: dict = settings) -> None:
+        final = {name: {"100%": {"nsor": {"mean": v}}} for name, v in means.items()}
+        (grid / "summary.json").write_text(json.dumps({"algae_n1": {"planners": final, "settings": flown}}))
+
+    write_grid({"D-DQL": 0.4, "EG-PSO": 0.5, "LMPP": 0.6})
     out = tmp_path / "oracle"
-    res = oracle.main(["--benchmark", "algae", "--agents", "1", "--episodes", "2", "--max-steps", "4",
-                       "--grid", str(grid), "--out", str(out)])
+    run = ["--benchmark", "algae", "--agents", "1", "--episodes", "2", "--max-steps", "4", "--grid", str(grid),
+           "--out", str(out)]
+    res = oracle.main(run)
     row = res["algae_n1"]
     assert row["samples"] == 5 and row["D-DQL"] == [0.4] and row["baseline"] == "EG-PSO"
     assert all(0 < row[f"{p}/{m}"]["mean"] < float("inf") for p in oracle.PLACEMENTS for m in oracle.MODELS)
     table = (out / "table.md").read_text()
     assert "| algae_n1 | 5 |" in table and "0.500 (EG-PSO)" in table
     assert json.loads((out / "summary.json").read_text()) == res
+
+    write_grid({"D-DQL": 0.3, "EG-PSO": 0.5, "LMPP": 0.6, "RHP": 0.45})
+    again = oracle.main([*run, "--references-only"])
+    assert again["algae_n1"] == {**row, "D-DQL": [0.3], "best baseline": 0.45, "baseline": "RHP"}
+    assert "0.450 (RHP)" in (out / "table.md").read_text()
+    write_grid({"D-DQL": 0.3}, {**settings, "seed": 1})
+    with pytest.raises(SystemExit):
+        oracle.main(run)
 
 
 def test_a_large_map_takes_its_own_budget_and_grid(tmp_path) -> None:

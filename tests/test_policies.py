@@ -105,12 +105,30 @@ def test_evaluate_reads_a_shipped_policy(shipped, tmp_path):
     assert "D-DQL" in table and "Wilcoxon" not in table  # one planner: no empty test section
 
 
+def test_an_entry_says_its_recipe_and_a_grid_picks_by_it(shipped, tmp_path):
+    """Trained under ``consensus.prefer_new`` (the default since) is the seek recipe, under the paper's
+    consensus the paper's; an index written before entries said is the paper's."""
+    cfg = checkpoint.load(shipped / "wqp_paper_n2_mu_s0.pt")["config"]
+    assert policies.recipe(cfg) == "seek"
+    assert policies.recipe({**cfg, "consensus": {**cfg["consensus"], "prefer_new": False}}) == "paper"
+    assert policies.recipe({k: v for k, v in cfg.items() if k != "consensus"}) == "paper"
+    assert {e["recipe"] for e in policies.read_index(shipped).values()} == {"seek"}
+    assert list(cell_policies(shipped, "wqp", "paper", 2, "mu", recipe="seek")) == ["wqp_paper_n2_mu_s0",
+                                                                                   "wqp_paper_n2_mu_s1"]
+    assert cell_policies(shipped, "wqp", "paper", 2, "mu", recipe="paper") == {}
+    older = tmp_path / "older"
+    shutil.copytree(shipped, older)
+    index = {name: {k: v for k, v in e.items() if k != "recipe"} for name, e in policies.read_index(older).items()}
+    (older / policies.INDEX).write_text(json.dumps(index))
+    assert len(cell_policies(older, "wqp", "paper", 2, "mu", recipe="paper")) == 2
+
+
 def test_paper_margins():
     assert paper_margin("wqp", 3) == pytest.approx((0.33 - 0.24) / 0.33)
     assert paper_margin("algae", 3) == pytest.approx((0.09 - 0.04) / 0.09)
 
 
-FOLDERS = (policies.POLICY_DIR, policies.ABLATION_DIR, policies.LAKE_DIR)
+FOLDERS = (policies.POLICY_DIR, policies.SEEK_DIR, policies.ABLATION_DIR, policies.LAKE_DIR)
 SHIPPED = {(folder, name): entry for folder in FOLDERS for name, entry in policies.read_index(folder).items()}
 
 
@@ -132,6 +150,17 @@ def test_the_index_states_each_policys_changes(folder):
             allowed = {"gp.optimizer"} if entry["map"] == "58x38" else {
                 "gp.optimizer", "benchmark.map", "observation.view", "model.name", "model.convs"}
             assert set(changed) <= allowed and changed.get("gp.optimizer", "adam") == "adam", (entry["file"], changed)
+
+
+@pytest.mark.parametrize("folder", FOLDERS, ids=lambda f: f.name)
+def test_the_paper_reproduction_and_the_best_recipe_are_folders_of_their_own(folder):
+    """policies/ holds the paper's recipe only and policies/seek/ the seek recipe only, as their files say."""
+    entries = {name: e for (f, name), e in SHIPPED.items() if f == folder}
+    for entry in entries.values():
+        assert entry["recipe"] == policies.recipe(checkpoint.load(folder / entry["file"])["config"]), entry["file"]
+    wanted = {policies.POLICY_DIR: {"paper"}, policies.SEEK_DIR: {"seek"}}.get(folder)
+    if wanted:
+        assert {e["recipe"] for e in entries.values()} == wanted
 
 
 @pytest.mark.parametrize("folder, name", sorted(SHIPPED), ids=lambda x: getattr(x, "name", x))

@@ -176,6 +176,18 @@ def run(benchmark: str, scenario: str, agents: list[int], episodes: int, seed: i
     return results
 
 
+def with_references(path: Path, grid: dict) -> dict:
+    """An oracle summary (``path``) with each row's grid numbers replaced by ``grid``'s of its cell."""
+    if not path.is_file():
+        raise SystemExit(f"error: {path} does not exist: run the oracle without --references-only first")
+    results = json.loads(path.read_text())
+    for label, row in results.items():
+        for key in ("D-DQL", "best baseline", "baseline"):
+            row.pop(key, None)
+        row.update(grid_reference(grid, label.split(" ", 1)[0]))  # "algae_n3 spacing_m=1450": cell algae_n3
+    return results
+
+
 def markdown(results: dict, episodes: int, seed: int, scenario: str) -> str:
     cols = [f"{p}/{m}" for p in PLACEMENTS for m in MODELS if any(f"{p}/{m}" in row for row in results.values())]
     maps = {row.get("map", "58x38") for row in results.values()}
@@ -212,6 +224,9 @@ def main(argv: list[str] | None = None) -> dict:
                          "fusion=informed), 'default' for none")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--out", type=Path, default=Path("results/oracle"))
+    ap.add_argument("--references-only", action="store_true",
+                    help="re-read D-DQL's and the best baseline's numbers from --grid into --out's summary (after "
+                         "the grid was rerun), placing no samples: the placements' figures do not depend on the grid")
     args = ap.parse_args(argv)
     try:
         variants = tuple(parse_variant(v) for v in args.gp)
@@ -225,10 +240,18 @@ def main(argv: list[str] | None = None) -> dict:
         torch.set_num_threads(args.threads)
     summary = args.grid / "summary.json"
     grid = json.loads(summary.read_text()) if summary.is_file() else {}
-    results = {}
-    for b in args.benchmark:
-        results.update(run(b, args.scenario, args.agents, args.episodes, args.seed, args.max_steps, grid, args.map,
-                           args.fit, tuple(args.models), variants))
+    mine = {"episodes": args.episodes, "seed": args.seed, "scenario": args.scenario, "map": args.map}
+    for cell, record in grid.items():
+        theirs = {k: record.get("settings", {}).get(k, "58x38" if k == "map" else None) for k in mine}
+        if theirs != mine:
+            ap.error(f"{summary}'s {cell} was flown on other missions ({theirs}) than these ({mine})")
+    if args.references_only:
+        results = with_references(args.out / "summary.json", grid)
+    else:
+        results = {}
+        for b in args.benchmark:
+            results.update(run(b, args.scenario, args.agents, args.episodes, args.seed, args.max_steps, grid, args.map,
+                               args.fit, tuple(args.models), variants))
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "summary.json").write_text(json.dumps(results, indent=1))
     table = markdown(results, args.episodes, args.seed, args.scenario)

@@ -1,11 +1,15 @@
 """Where the samples go: each planner's share of samples on the blooms, on their rim and in clear water.
 
     python -m lgpmarl.studies.placement --agents 1 2 3 --episodes 300 --out results/placement
-    python -m lgpmarl.studies.placement --map 150x121 --agents 3 --num-envs 20 --episodes 100 --out results/placement_150x121
+    python -m lgpmarl.studies.placement --map 150x121 --agents 3 --num-envs 20 --episodes 300 --out results/placement_150x121
+    python -m lgpmarl.studies.placement --policies policies/seek --prefer-new --map 150x121 --agents 3 --num-envs 20 \
+        --episodes 300 --out results/placement_150x121_seek
 
 On the held-out missions of ``make reproduce`` (same seeds, same fields), every planner of an algae
 cell (its shipped D-DQL policies, EG-PSO, LMPP, RWPP and RHP) is flown, and the distinct water cells
-it sampled are counted by where they lie in the mission's ground truth:
+it sampled are counted by where they lie in the mission's ground truth (``--prefer-new``: every
+planner under ``consensus.prefer_new``, as the seek recipe's policies are trained; else each policy
+under its own consensus and the baselines under the paper's):
 
 - ``bloom``: the field is above ``oracle.SUPPORT`` there;
 - ``rim``: within ``oracle.RIM_M`` of a bloom cell (one step of the paper's vehicles), not on it;
@@ -109,10 +113,11 @@ def summarise(values: dict[str, torch.Tensor]) -> dict:
 
 
 def fly_cell(bench: BenchmarkConfig, agents: int, checkpoints: list[str], episodes: int, seed: int,
-             num_envs: int, device: str) -> dict:
+             num_envs: int, device: str, prefer_new: bool | None = None) -> dict:
     """Every planner's shares and final nSoR on one cell's held-out missions, and the references'."""
     cfg = EvalConfig(benchmark=bench, agents=agents, planners=(["dqn"] if checkpoints else []) + ["lmpp", "rwpp", "pso", "rhp"],
-                     checkpoint=checkpoints or None, episodes=episodes, num_envs=num_envs, seed=seed, device=device)
+                     checkpoint=checkpoints or None, episodes=episodes, num_envs=num_envs, seed=seed, device=device,
+                     prefer_new=prefer_new)
     flight = fleet_planners(cfg)
     lake = flight.lake
     rows = {}
@@ -200,6 +205,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--episodes", type=int, default=300)
     p.add_argument("--num-envs", type=int, default=50)
     p.add_argument("--seed", type=int, default=0, help="held-out mission stream")
+    p.add_argument("--prefer-new", action="store_true", help="every planner under consensus.prefer_new")
     p.add_argument("--device", default="auto")
     p.add_argument("--threads", type=int, default=0, help="CPU threads (0: one per core)")
     p.add_argument("--out", type=Path, default=Path("results/placement"))
@@ -213,7 +219,8 @@ def main(argv: list[str] | None = None) -> dict:
         found = cell_policies(a.policies, a.benchmark, a.scenario, n, a.reward, a.map)
         bench = cell_benchmark(found, a.benchmark, a.scenario, a.map)
         checkpoints = [str(a.policies / e["file"]) for e in found.values()]
-        results[f"{a.benchmark}_n{n}"] = fly_cell(bench, n, checkpoints, a.episodes, a.seed, a.num_envs, a.device)
+        results[f"{a.benchmark}_n{n}"] = fly_cell(bench, n, checkpoints, a.episodes, a.seed, a.num_envs, a.device,
+                                                  a.prefer_new or None)
         (a.out / "summary.json").write_text(json.dumps(results, indent=2))
     (a.out / "table.md").write_text(table(results))
     figure(results, a.out / "placement.png")

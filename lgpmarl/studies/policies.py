@@ -10,7 +10,8 @@ checkpoint=policies/<name>.pt`` works) holding the network and the whole trainin
 nSoR, the commit it was trained at and its wall time. No optimiser, target network or buffer.
 ``<name>.eval.csv`` beside it is the run's in-training evaluation curve. ``policies/index.json`` lists
 them, each with its ``changes``: the settings where it differs from its experiment preset (an
-ablation's ``algo.n_steps=5``); ``studies.reproduce`` picks its cells from it by metadata.
+ablation's ``algo.n_steps=5``), and its ``recipe`` (``recipe``); ``studies.reproduce`` picks its cells
+from it by metadata.
 """
 
 from __future__ import annotations
@@ -27,17 +28,22 @@ from omegaconf import OmegaConf
 from lgpmarl import checkpoint, config
 from lgpmarl.build import mission_steps
 from lgpmarl.checkpoint import POLICY_DIR
-from lgpmarl.dqn import code_commit
+from lgpmarl.dqn import code_commit, trained_prefer_new
 
 ROOT = POLICY_DIR.parent
 #: Policies that test one change against a grid cell's (e.g. ``observation.budget``), indexed the
 #: same way; the grid reads only ``POLICY_DIR``, whose policies of a cell are its training seeds.
 ABLATION_DIR = POLICY_DIR / "ablations"
+#: The best recipe of the issue "Seek the blooms" (``recipe`` "seek"), one folder of grid cells beside
+#: the paper's reproduction in ``POLICY_DIR`` (``reproduce --recipe seek``).
+SEEK_DIR = POLICY_DIR / "seek"
 #: Window policies trained on other lakes (``examples/lakes/``): the transfer study's trained-there policies.
 LAKE_DIR = POLICY_DIR / "lakes"
 INDEX = "index.json"
 #: What a grid cell is made of: a policy is picked by these, never by its file name.
-CELL_KEYS = ("benchmark", "scenario", "agents", "reward", "seed")
+CELL_KEYS = ("benchmark", "scenario", "agents", "reward", "recipe", "seed")
+#: The recipe of an index entry written before entries said (they were all the paper's).
+PAPER_RECIPE = "paper"
 #: Settings of where and how a run ran, not of what it learned: never listed as ``changes``.
 RUN_KEYS = ("device", "threads", "resume", "save_buffer", "buffer_every", "logger", "experiment.stop_after")
 
@@ -49,6 +55,13 @@ def describe(cfg: dict) -> dict[str, Any]:
     return {"benchmark": bench["name"], "scenario": bench["scenario"], "agents": int(cfg["agents"]),
             "reward": cfg["reward"]["kind"], "seed": int(cfg["seed"]), "map": bench["map"],
             "max_steps": mission_steps(bench)}
+
+
+def recipe(cfg: dict) -> str:
+    """How a policy was trained, beside its reward: ``"seek"`` under ``consensus.prefer_new`` (the recipe
+    of the issue "Seek the blooms"; its other settings are the entry's ``changes``), else ``"paper"``
+    (the paper's consensus)."""
+    return "seek" if trained_prefer_new(cfg) else PAPER_RECIPE
 
 
 def _flat(tree: dict, prefix: str = "") -> dict[str, Any]:
@@ -90,7 +103,7 @@ def changes(configs: list[dict]) -> list[dict[str, Any]]:
 
 def _entry(file: Path, state: dict, changed: dict[str, Any]) -> dict[str, Any]:
     """A policy's index entry: its file, its ``meta`` record and its ``changes``."""
-    return {"file": file.name, **state["meta"], "changes": changed}
+    return {"file": file.name, **state["meta"], "recipe": recipe(state["config"]), "changes": changed}
 
 
 def _write_index(folder: Path, index: dict[str, dict]) -> None:
@@ -181,7 +194,7 @@ def find(folder: Path = POLICY_DIR, **cell) -> dict[str, Path]:
         raise ValueError(f"unknown policy keys {sorted(unknown)}; expected some of {CELL_KEYS}")
     folder = Path(folder)
     return {name: folder / entry["file"] for name, entry in read_index(folder).items()
-            if all(entry.get(k) == v for k, v in cell.items())}
+            if all(entry.get(k, PAPER_RECIPE if k == "recipe" else None) == v for k, v in cell.items())}
 
 
 def main() -> None:

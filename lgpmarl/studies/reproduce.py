@@ -2,11 +2,13 @@
 
     python -m lgpmarl.studies.reproduce [--scenario paper] [--reward mu] [--episodes 300] [--seed 0] [--out results/grid]
     python -m lgpmarl.studies.reproduce --map 150x121 --agents 3 --num-envs 20 --out results/grid_150x121
+    python -m lgpmarl.studies.reproduce --recipe seek --benchmarks algae --out results/grid_seek
 
 For every (benchmark, fleet size) cell, the policies of ``policies/index.json`` trained on that
 benchmark, scenario, fleet size and reward (every training seed) are evaluated with the four
 baselines (the paper's three and RHP, the receding-horizon planner) on the same held-out missions, on the map and budget they were trained on. Cells
-without a policy evaluate the baselines only. Writes one folder per cell (see evaluate.py),
+without a policy evaluate the baselines only. ``--recipe seek`` flies the best recipe's cells instead
+(``policies/seek/``, trained under ``consensus.prefer_new``), every baseline under that consensus too. Writes one folder per cell (see evaluate.py),
 ``table.md`` (ours beside the paper's numbers and relative margins) and ``summary.json``.
 """
 
@@ -36,6 +38,8 @@ PAPER = {
     ("algae", 3): ((0.13, 0.06, 0.04), 0.35, 0.10, 0.09),
 }
 BASELINES = ("EG-PSO", "LMPP", "RWPP", "RHP")
+#: Each recipe's folder of shipped policies (``policies.recipe``), and whether its cells fly ``prefer_new``.
+RECIPES = {"paper": (policies.POLICY_DIR, None), "seek": (policies.SEEK_DIR, True)}
 
 
 def paper_margin(bench: str, n: int) -> float:
@@ -45,10 +49,12 @@ def paper_margin(bench: str, n: int) -> float:
 
 
 def cell_policies(folder: Path, bench: str, scenario: str, n: int, reward: str,
-                  map_name: str = BenchmarkConfig.map) -> dict[str, dict]:
-    """name -> index entry of the shipped policies of one cell (on ``map_name``), ordered by training seed."""
+                  map_name: str = BenchmarkConfig.map, recipe: str | None = None) -> dict[str, dict]:
+    """name -> index entry of the shipped policies of one cell (on ``map_name``; of ``recipe`` when
+    given), ordered by training seed."""
     index = policies.read_index(folder)
-    found = policies.find(folder, benchmark=bench, scenario=scenario, agents=n, reward=reward, map=map_name)
+    cell = {"benchmark": bench, "scenario": scenario, "agents": n, "reward": reward, "map": map_name}
+    found = policies.find(folder, **cell, **({"recipe": recipe} if recipe else {}))
     return {name: index[name] for name in sorted(found, key=lambda name: index[name]["seed"])}
 
 
@@ -101,7 +107,9 @@ def _fmt(x: float) -> str:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--policies", type=Path, default=policies.POLICY_DIR, help="folder with index.json")
+    p.add_argument("--recipe", default="paper", choices=list(RECIPES),
+                   help="the paper's reproduction (policies/) or the best recipe (policies/seek/)")
+    p.add_argument("--policies", type=Path, default=None, help="folder with index.json (default: the recipe's)")
     p.add_argument("--scenario", default="paper", choices=["paper", "open"])
     p.add_argument("--reward", default="mu", choices=["mu", "sigma"])
     p.add_argument("--episodes", type=int, default=300)
@@ -119,28 +127,32 @@ def main() -> None:
     if a.threads < 0:
         p.error("--threads must be >= 0")
     apply_threads(a.threads)
+    folder, prefer_new = RECIPES[a.recipe]
+    folder = a.policies or folder
     a.out.mkdir(parents=True, exist_ok=True)
     settings = {"scenario": a.scenario, "reward": a.reward, "episodes": a.episodes, "seed": a.seed,
                 "num_envs": a.num_envs}
     if a.map != BenchmarkConfig.map:  # the paper's map is implied (the folders written before said nothing)
         settings["map"] = a.map
+    if a.recipe != "paper":  # likewise
+        settings["recipe"] = a.recipe
     earlier = earlier_cells(a.out / "summary.json", settings)
     results = {}
     for bench in a.benchmarks:
         for n in a.agents:
-            found = cell_policies(a.policies, bench, a.scenario, n, a.reward, a.map)
+            found = cell_policies(folder, bench, a.scenario, n, a.reward, a.map, a.recipe)
             names = list(found)
             cfg = EvalConfig(benchmark=cell_benchmark(found, bench, a.scenario, a.map), agents=n,
                              planners=(["dqn"] if found else []) + ["lmpp", "rwpp", "pso", "rhp"],
-                             checkpoint=[str(a.policies / e["file"]) for e in found.values()] or None, episodes=a.episodes,
+                             checkpoint=[str(folder / e["file"]) for e in found.values()] or None, episodes=a.episodes,
+                             prefer_new=prefer_new,
                              num_envs=a.num_envs, seed=a.seed, device=a.device, out=str(a.out / f"{bench}_n{n}"))
             t0 = time.perf_counter()
             summ = evaluate(cfg)
             labels = [lab for lab in summ["planners"] if policy_name(lab) is not None]
             cell = verdict(summ, labels) if labels else {}
             results[f"{bench}_n{n}"] = {"policies": names, "planners": summ["planners"], "verdict": cell,
-                                        "settings": settings, "rows": table_rows(bench, n, names, labels, summ, cell,
-                                                                                 a.scenario),
+                                        "settings": settings,
                                         "seconds": round(time.perf_counter() - t0), "peak_resident_gb": peak_gb()}
             merged = merge_cells(earlier, results)
             (a.out / "table.md").write_text(header(settings) + table(merged))
@@ -148,16 +160,19 @@ def main() -> None:
     print(header(settings) + table(merge_cells(earlier, results)))
 
 
-def table_rows(bench: str, n: int, names: list[str], labels: list[str], summ: dict, cell: dict,
-               scenario: str) -> list[str]:
-    """One table row per policy of a cell (one row of baselines when it has none)."""
-    base = [_fmt(summ["planners"][b]["100%"]["nsor"]["mean"]) for b in BASELINES if b in summ["planners"]]
-    paper = PAPER.get((bench, n)) if scenario == "paper" else None  # its tables are of its own fields
+def cell_rows(cell: str, record: dict, baselines: list[str]) -> list[str]:
+    """One table row per policy of a cell (one row of baselines when it has none), with a column per
+    name of ``baselines``: "-" where the cell flew no such planner (a folder's cells run before RHP joined)."""
+    bench, n = cell.rsplit("_n", 1)
+    n = int(n)
+    planners, verdicts = record["planners"], record["verdict"]
+    base = [_fmt(planners[b]["100%"]["nsor"]["mean"]) if b in planners else "-" for b in baselines]
+    paper = PAPER.get((bench, n)) if record["settings"]["scenario"] == "paper" else None  # its tables are of its own fields
     ref = (["/".join(f"{v:.2f}" for v in paper[0]), " / ".join(f"{v:.2f}" for v in paper[1:]),
             f"{paper_margin(bench, n):.0%}"] if paper else ["-"] * 3)
     rows = []
-    for label, name in zip(labels, names, strict=True) if labels else [(None, "-")]:
-        v = cell.get(label)
+    for label, name in zip(verdicts, record["policies"], strict=True) if verdicts else [(None, "-")]:
+        v = verdicts.get(label)
         ours = "/".join(_fmt(v["nsor"][q]) for q in CHECKPOINTS) if v else "-"
         margin = f"{v['margin']['100%']:.0%}" if v else "-"
         wins = "/".join("yes" if v["wins"][q] else "no" for q in CHECKPOINTS) if v else "-"
@@ -167,12 +182,12 @@ def table_rows(bench: str, n: int, names: list[str], labels: list[str], summ: di
 
 
 def table(cells: dict) -> str:
-    """The grid's markdown table from the cells' rows (a folder written before RHP joined has no RHP column)."""
-    base = [b for b in BASELINES if all(b in c["planners"] for c in cells.values())]
+    """The grid's markdown table from its cells' summaries, a column per baseline any cell flew."""
+    base = [b for b in BASELINES if any(b in c["planners"] for c in cells.values())]
     head = ["| benchmark | N | policy | D-DQL 33/66/100 % | " + " | ".join(base) + " | margin | wins 33/66/100 % "
             "| paper D-DQL 33/66/100 % | paper PSO / LMPP / RWPP | paper margin |",
             "|---" * (9 + len(base)) + "|"]
-    return "\n".join(head + [row for c in cells.values() for row in c["rows"]]) + "\n"
+    return "\n".join(head + [row for cell, c in cells.items() for row in cell_rows(cell, c, base)]) + "\n"
 
 
 def earlier_cells(path: Path, settings: dict) -> dict:
@@ -192,7 +207,8 @@ def earlier_cells(path: Path, settings: dict) -> dict:
         path.replace(path.with_name(path.name + ".bad"))
         print(f"{path} is unreadable ({e}); kept aside as {path.name}.bad, starting a new table")
         return {}
-    kept = {c: r for c, r in cells.items() if isinstance(r, dict) and r.get("settings") == settings and "rows" in r}
+    kept = {c: r for c, r in cells.items() if isinstance(r, dict) and r.get("settings") == settings
+            and {"policies", "planners", "verdict"} <= set(r)}
     if dropped := sorted(set(cells) - set(kept)):
         print(f"{path}: dropping cells evaluated under other settings than {settings}: {dropped}")
     return kept
@@ -212,6 +228,8 @@ def merge_cells(earlier: dict, current: dict) -> dict:
 def header(settings: dict) -> str:
     """The line above a grid's table, from its cells' settings."""
     where = f"map {settings['map']}, " if "map" in settings else ""
+    if "recipe" in settings:
+        where += f"the {settings['recipe']} recipe (every planner under consensus.prefer_new), "
     return (f"nSoR, mean over {settings['episodes']} held-out missions (evaluation seed {settings['seed']}), {where}"
             f"{settings['scenario']} scenario, {settings['reward']} reward. margin = (best baseline - D-DQL) / best "
             "baseline at 100 %; wins = lower than every baseline with Wilcoxon p < 0.05.\n\n")
