@@ -54,8 +54,9 @@ oracle-gp: install  ## the model lever: local-GP variants (spacing, lengthscale,
 		--gp default spacing_m=1450 spacing_m=2900 lengthscale_max_m=1450,lengthscale_m=1450 fusion=informed \
 		spacing_m=1450,fusion=informed --grid results/grid_150x121 --out results/oracle_150x121_gp
 
-placement: install  ## where the samples go on algae: each planner's share on the blooms, their rim and clear water, beside the even survey and the bloom placement -> results/placement/
+placement: install  ## where the samples go on algae: each planner's share on the blooms, their rim and clear water, beside the even survey and the bloom placement; the paper's policies, then the seek recipe's with every planner under prefer_new -> results/placement/, results/placement_seek/
 	$(PY) -m lgpmarl.studies.placement --agents 1 2 3 --episodes 300 --out results/placement
+	$(PY) -m lgpmarl.studies.placement --policies policies/seek --prefer-new --agents 1 2 3 --episodes 300 --out results/placement_seek
 
 placement-large: install  ## the same on 150x121 (3 vehicles): the paper's policy, then the seek recipe's with every planner under prefer_new -> results/placement_150x121/, results/placement_150x121_seek/
 	$(PY) -m lgpmarl.studies.placement --map 150x121 --agents 3 --num-envs 20 --episodes 300 --out results/placement_150x121

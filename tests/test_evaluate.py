@@ -183,6 +183,16 @@ def test_a_grid_run_of_some_cells_keeps_the_other_cells_of_its_folder(tmp_path):
     assert (tmp_path / "summary.json.bad").read_text() == "{ truncated"
 
 
+@pytest.mark.parametrize("folder", sorted(p.parent.name for p in (ROOT / "results").glob("grid*/summary.json")))
+def test_each_committed_grid_table_is_its_summary_rendered(folder):
+    """``make reproduce``'s tables come from their cells' data, so a committed folder's table.md is its summary's."""
+    from lgpmarl.studies.reproduce import header, table
+
+    cells = json.loads((ROOT / "results" / folder / "summary.json").read_text())
+    rendered = header(next(iter(cells.values()))["settings"]) + table(cells)
+    assert rendered == (ROOT / "results" / folder / "table.md").read_text()
+
+
 def test_policies_with_the_same_gp_settings_do_not_warn(tmp_path, recwarn):
     """A checkpoint saved before ``gp.backend`` existed has the same GP settings as one with its default."""
     from lgpmarl.config import BenchmarkConfig, EvalConfig

@@ -50,7 +50,7 @@ def test_held_out_fields_are_the_evaluation_missions(lake) -> None:
     assert torch.equal(fields[2], make_fields("algae", lake, 1, g, "paper")[0])
 
 
-def test_main_writes_a_table_beside_the_grid_numbers(tmp_path) -> None:
+def test_main_writes_a_table_beside_the_grid_numbers(tmp_path, monkeypatch, capsys) -> None:
     """The grid's numbers stand beside the placements, re-read when the grid is rerun (``--references-only``,
     no sample placed again); a grid of other missions is refused."""
     grid = tmp_path / "grid"
@@ -63,8 +63,8 @@ def test_main_writes_a_table_beside_the_grid_numbers(tmp_path) -> None:
 
     write_grid({"D-DQL": 0.4, "EG-PSO": 0.5, "LMPP": 0.6})
     out = tmp_path / "oracle"
-    run = ["--benchmark", "algae", "--agents", "1", "--episodes", "2", "--max-steps", "4", "--grid", str(grid),
-           "--out", str(out)]
+    base = ["--benchmark", "algae", "--agents", "1", "--episodes", "2", "--max-steps", "4", "--out", str(out)]
+    run = [*base, "--grid", str(grid)]
     res = oracle.main(run)
     row = res["algae_n1"]
     assert row["samples"] == 5 and row["D-DQL"] == [0.4] and row["baseline"] == "EG-PSO"
@@ -74,19 +74,36 @@ def test_main_writes_a_table_beside_the_grid_numbers(tmp_path) -> None:
     assert json.loads((out / "summary.json").read_text()) == res
 
     write_grid({"D-DQL": 0.3, "EG-PSO": 0.5, "LMPP": 0.6, "RHP": 0.45})
-    again = oracle.main([*run, "--references-only"])
+    with monkeypatch.context() as m:  # no sample is placed again
+        m.setattr(oracle, "placed_nsor", lambda *a, **k: pytest.fail("--references-only placed samples"))
+        again = oracle.main([*run, "--references-only"])
+        with pytest.raises(SystemExit, match="not on --map 150x121"):
+            oracle.main([*base, "--grid", str(tmp_path / "none"), "--references-only", "--map", "150x121"])
     assert again["algae_n1"] == {**row, "D-DQL": [0.3], "best baseline": 0.45, "baseline": "RHP"}
     assert "0.450 (RHP)" in (out / "table.md").read_text()
-    write_grid({"D-DQL": 0.3}, {**settings, "seed": 1})
-    with pytest.raises(SystemExit):
+
+    write_grid({"D-DQL": 0.3}, {**settings, "seed": 1})  # a grid of other missions: refused when given
+    with pytest.raises(SystemExit) as refused:
         oracle.main(run)
+    assert refused.value.code == 2 and "other missions" in capsys.readouterr().err
+    monkeypatch.chdir(tmp_path)  # the default results/grid of other missions: the table goes without it
+    (tmp_path / "results").mkdir()
+    grid.rename(tmp_path / "results" / "grid")
+    plain = oracle.main(base)
+    assert "baseline" not in plain["algae_n1"] and "other missions" in capsys.readouterr().out
 
 
 def test_a_large_map_takes_its_own_budget_and_grid(tmp_path) -> None:
     # 150x121: 47 steps of 6 cells (614 m; cells of 102.4 m), so 48 samples per vehicle on 6 636 water cells.
+    grid = tmp_path / "grid"
+    grid.mkdir()
+    settings = {"scenario": "paper", "reward": "mu", "episodes": 2, "seed": 0, "num_envs": 20, "map": "150x121"}
+    final = {name: {"100%": {"nsor": {"mean": v}}} for name, v in [("D-DQL", 0.05), ("LMPP", 0.07), ("RWPP", 0.08)]}
+    (grid / "summary.json").write_text(json.dumps({"wqp_n1": {"planners": final, "settings": settings}}))
     res = oracle.main(["--map", "150x121", "--benchmark", "wqp", "--agents", "1", "--episodes", "2",
-                       "--grid", str(tmp_path / "none"), "--out", str(tmp_path / "oracle")])
+                       "--grid", str(tmp_path / "grid"), "--out", str(tmp_path / "oracle")])
     row = res["wqp_n1"]
+    assert row["D-DQL"] == [0.05] and row["baseline"] == "LMPP"  # a 150x121 grid of these missions is read
     assert row["samples"] == 48 and row["map"] == "150x121" and row["water_cells"] == 6636
     assert "on the 150x121 map" in (tmp_path / "oracle" / "table.md").read_text()
 

@@ -34,8 +34,8 @@ def shipped(tmp_path_factory) -> Path:
 
 def test_ship_keeps_the_network_and_settings_only(shipped):
     index = policies.read_index(shipped)
-    assert set(index) == {"wqp_paper_n2_mu_s0", "wqp_paper_n2_mu_s1"}
-    entry = index["wqp_paper_n2_mu_s0"]
+    assert set(index) == {"wqp_paper_n2_mu_seek_s0", "wqp_paper_n2_mu_seek_s1"}
+    entry = index["wqp_paper_n2_mu_seek_s0"]
     assert entry["benchmark"] == "wqp" and entry["scenario"] == "paper" and entry["agents"] == 2
     assert entry["seed"] == 0 and entry["reward"] == "mu" and entry["missions_total"] == 8
     assert 0 < entry["missions_trained"] <= 8  # best.pt: the weights of the best periodic evaluation
@@ -46,13 +46,13 @@ def test_ship_keeps_the_network_and_settings_only(shipped):
     state = checkpoint.load(shipped / entry["file"])
     assert set(state) == {"format", "config", "net", "meta"}  # no optimiser, target network or buffer
     assert state["config"]["benchmark"]["scenario"] == "paper"
-    assert (shipped / "wqp_paper_n2_mu_s0.eval.csv").read_text().startswith("missions,")
+    assert (shipped / "wqp_paper_n2_mu_seek_s0.eval.csv").read_text().startswith("missions,")
     assert entry["changes"] == {}  # experiment=smoke as it stands; logger and run directory are run settings
 
 
 def test_an_entry_names_what_differs_from_its_preset(shipped):
     """``changes`` lists the settings an ablation changed, not where it ran; the index rebuilds from the files."""
-    cfg = checkpoint.load(shipped / "wqp_paper_n2_mu_s0.pt")["config"]
+    cfg = checkpoint.load(shipped / "wqp_paper_n2_mu_seek_s0.pt")["config"]
     ablation = {**cfg, "threads": 1, "device": "cuda", "algo": {**cfg["algo"], "n_steps": 5},
                 "observation": {**cfg["observation"], "budget": True}}
     assert policies.changes([cfg, ablation]) == [{}, {"algo.n_steps": 5, "observation.budget": True}]
@@ -69,7 +69,7 @@ def test_an_entry_names_what_differs_from_its_preset(shipped):
 
 def test_policies_are_picked_by_metadata_not_by_name(shipped):
     found = cell_policies(shipped, "wqp", "paper", 2, "mu")
-    assert list(found) == ["wqp_paper_n2_mu_s0", "wqp_paper_n2_mu_s1"]  # ordered by training seed
+    assert list(found) == ["wqp_paper_n2_mu_seek_s0", "wqp_paper_n2_mu_seek_s1"]  # ordered by training seed
     assert cell_policies(shipped, "wqp", "open", 2, "mu") == {}
     assert cell_policies(shipped, "algae", "paper", 2, "mu") == {}
     assert cell_benchmark(found, "wqp", "paper").max_steps == 10  # the smoke budget it trained on
@@ -82,11 +82,11 @@ def test_a_policy_of_another_map_is_a_cell_of_its_own(shipped, tmp_path):
     folder = tmp_path / "policies"
     shutil.copytree(shipped, folder)
     index = policies.read_index(folder)
-    entry = {**index["wqp_paper_n2_mu_s1"], "map": "150x121", "max_steps": 47}
+    entry = {**index["wqp_paper_n2_mu_seek_s1"], "map": "150x121", "max_steps": 47}
     name = policies.default_name(entry)
-    assert name == "wqp_paper_n2_mu_150x121_s1"
+    assert name == "wqp_paper_n2_mu_150x121_seek_s1"
     (folder / policies.INDEX).write_text(json.dumps({**index, name: entry}))
-    assert list(cell_policies(folder, "wqp", "paper", 2, "mu")) == ["wqp_paper_n2_mu_s0", "wqp_paper_n2_mu_s1"]
+    assert list(cell_policies(folder, "wqp", "paper", 2, "mu")) == ["wqp_paper_n2_mu_seek_s0", "wqp_paper_n2_mu_seek_s1"]
     found = cell_policies(folder, "wqp", "paper", 2, "mu", "150x121")
     assert list(found) == [name]
     assert cell_benchmark(found, "wqp", "paper", "150x121").map == "150x121"
@@ -96,7 +96,7 @@ def test_a_policy_of_another_map_is_a_cell_of_its_own(shipped, tmp_path):
 
 def test_evaluate_reads_a_shipped_policy(shipped, tmp_path):
     out = tmp_path / "res"
-    policy = shipped / "wqp_paper_n2_mu_s0.pt"
+    policy = shipped / "wqp_paper_n2_mu_seek_s0.pt"
     proc = subprocess.run([sys.executable, str(ROOT / "evaluate.py"), "benchmark=wqp", "benchmark.max_steps=10",
                            "agents=2", "planners=[dqn]", f"checkpoint={policy}", "episodes=3", "num_envs=3",
                            f"out={out}"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
@@ -106,21 +106,24 @@ def test_evaluate_reads_a_shipped_policy(shipped, tmp_path):
 
 
 def test_an_entry_says_its_recipe_and_a_grid_picks_by_it(shipped, tmp_path):
-    """Trained under ``consensus.prefer_new`` (the default since) is the seek recipe, under the paper's
-    consensus the paper's; an index written before entries said is the paper's."""
-    cfg = checkpoint.load(shipped / "wqp_paper_n2_mu_s0.pt")["config"]
+    """Trained under ``consensus.prefer_new`` (the default since) is the seek recipe, named so, under the
+    paper's consensus the paper's; an index written before entries said has it read from the files."""
+    cfg = checkpoint.load(shipped / "wqp_paper_n2_mu_seek_s0.pt")["config"]
     assert policies.recipe(cfg) == "seek"
     assert policies.recipe({**cfg, "consensus": {**cfg["consensus"], "prefer_new": False}}) == "paper"
     assert policies.recipe({k: v for k, v in cfg.items() if k != "consensus"}) == "paper"
     assert {e["recipe"] for e in policies.read_index(shipped).values()} == {"seek"}
-    assert list(cell_policies(shipped, "wqp", "paper", 2, "mu", recipe="seek")) == ["wqp_paper_n2_mu_s0",
-                                                                                   "wqp_paper_n2_mu_s1"]
+    assert list(cell_policies(shipped, "wqp", "paper", 2, "mu", recipe="seek")) == ["wqp_paper_n2_mu_seek_s0",
+                                                                                   "wqp_paper_n2_mu_seek_s1"]
     assert cell_policies(shipped, "wqp", "paper", 2, "mu", recipe="paper") == {}
     older = tmp_path / "older"
     shutil.copytree(shipped, older)
     index = {name: {k: v for k, v in e.items() if k != "recipe"} for name, e in policies.read_index(older).items()}
     (older / policies.INDEX).write_text(json.dumps(index))
-    assert len(cell_policies(older, "wqp", "paper", 2, "mu", recipe="paper")) == 2
+    assert cell_policies(older, "wqp", "paper", 2, "mu", recipe="paper") == {}
+    assert len(cell_policies(older, "wqp", "paper", 2, "mu", recipe="seek")) == 2
+    assert policies.default_name(policies.describe(cfg)) == "wqp_paper_n2_mu_seek_s0"
+    assert policies.default_name({**policies.describe(cfg), "recipe": "paper"}) == "wqp_paper_n2_mu_s0"
 
 
 def test_paper_margins():

@@ -176,11 +176,13 @@ def run(benchmark: str, scenario: str, agents: list[int], episodes: int, seed: i
     return results
 
 
-def with_references(path: Path, grid: dict) -> dict:
-    """An oracle summary (``path``) with each row's grid numbers replaced by ``grid``'s of its cell."""
+def with_references(path: Path, grid: dict, map_name: str) -> dict:
+    """An oracle summary (``path``, of ``map_name``) with each row's grid numbers replaced by ``grid``'s of its cell."""
     if not path.is_file():
         raise SystemExit(f"error: {path} does not exist: run the oracle without --references-only first")
     results = json.loads(path.read_text())
+    if maps := {row.get("map", "58x38") for row in results.values()} - {map_name}:
+        raise SystemExit(f"error: {path} holds placements on {sorted(maps)}, not on --map {map_name}")
     for label, row in results.items():
         for key in ("D-DQL", "best baseline", "baseline"):
             row.pop(key, None)
@@ -215,7 +217,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--seed", type=int, default=0, help="evaluation seed (the held-out stream)")
     ap.add_argument("--max-steps", type=int, default=None, help="steps per mission (default: the map's budget)")
     ap.add_argument("--map", default="58x38", help="a shipped map: its grid, budget and held-out missions")
-    ap.add_argument("--grid", type=Path, default=Path("results/grid"), help="a grid folder to read D-DQL's numbers from")
+    ap.add_argument("--grid", type=Path, default=None,
+                    help="a grid folder flown on the same missions to read D-DQL's numbers from (default: results/grid "
+                         "when it was)")
     ap.add_argument("--fit", default=SHIPPED_FIT, choices=OPTIMIZERS,
                     help="the local GPs' fit (gp.optimizer; default: the shipped policies', as in the grid)")
     ap.add_argument("--models", nargs="+", default=list(MODELS), choices=MODELS)
@@ -226,7 +230,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--out", type=Path, default=Path("results/oracle"))
     ap.add_argument("--references-only", action="store_true",
                     help="re-read D-DQL's and the best baseline's numbers from --grid into --out's summary (after "
-                         "the grid was rerun), placing no samples: the placements' figures do not depend on the grid")
+                         "the grid was rerun), placing no samples: the placements' figures do not depend on the grid; "
+                         "give the oracle run's own --map, --episodes, --seed and --scenario")
     args = ap.parse_args(argv)
     try:
         variants = tuple(parse_variant(v) for v in args.gp)
@@ -238,15 +243,22 @@ def main(argv: list[str] | None = None) -> dict:
         ap.error("--episodes must be >= 2, --agents and --max-steps >= 1")
     if args.threads:
         torch.set_num_threads(args.threads)
-    summary = args.grid / "summary.json"
+    summary = (args.grid or Path("results/grid")) / "summary.json"
     grid = json.loads(summary.read_text()) if summary.is_file() else {}
     mine = {"episodes": args.episodes, "seed": args.seed, "scenario": args.scenario, "map": args.map}
     for cell, record in grid.items():
-        theirs = {k: record.get("settings", {}).get(k, "58x38" if k == "map" else None) for k in mine}
-        if theirs != mine:
-            ap.error(f"{summary}'s {cell} was flown on other missions ({theirs}) than these ({mine})")
+        settings = record.get("settings", {}) if isinstance(record, dict) else {}
+        theirs = {k: settings.get(k, "58x38" if k == "map" else None) for k in mine}
+        if theirs == mine:
+            continue
+        if args.grid is not None:
+            ap.error(f"{summary}'s {cell} was flown on other missions ({theirs}) than these ({mine}): give --grid "
+                     "a grid of these missions (reproduce with the same --map, --episodes, --seed, --scenario)")
+        print(f"{summary} is of other missions ({theirs}) than these: the table leaves the grid's numbers out")
+        grid = {}
+        break
     if args.references_only:
-        results = with_references(args.out / "summary.json", grid)
+        results = with_references(args.out / "summary.json", grid, args.map)
     else:
         results = {}
         for b in args.benchmark:

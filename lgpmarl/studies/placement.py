@@ -145,7 +145,7 @@ def fly_cell(bench: BenchmarkConfig, agents: int, checkpoints: list[str], episod
         rows[name] = summarise(placed)
     water = {name: (zone == z).float().mean(1) for z, name in enumerate(ZONES)}
     return {"planners": rows, "water": summarise(water), "samples": count, "map": bench.map,
-            "water_cells": lake.n_water, "episodes": episodes, "seed": seed}
+            "water_cells": lake.n_water, "episodes": episodes, "seed": seed, **({"prefer_new": True} if prefer_new else {})}
 
 
 def table(results: dict) -> str:
@@ -153,7 +153,8 @@ def table(results: dict) -> str:
     out = []
     for cell, r in results.items():
         water = r["water"]
-        out.append(f"### {cell.replace('_n', ', ')} vehicle(s) ({r['map']}, {r['episodes']} missions, seed {r['seed']}): "
+        flown = ", every planner under prefer_new" if r.get("prefer_new") else ""
+        out.append(f"### {cell.replace('_n', ', ')} vehicle(s) ({r['map']}, {r['episodes']} missions, seed {r['seed']}{flown}): "
                    f"the water is {water['bloom']:.0%} bloom, {water['rim']:.0%} rim\n")
         out.append("| planner | distinct cells / samples | on the blooms | rim | clear water | on the blooms by third "
                    "of the mission | final nSoR |")

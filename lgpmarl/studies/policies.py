@@ -10,8 +10,8 @@ checkpoint=policies/<name>.pt`` works) holding the network and the whole trainin
 nSoR, the commit it was trained at and its wall time. No optimiser, target network or buffer.
 ``<name>.eval.csv`` beside it is the run's in-training evaluation curve. ``policies/index.json`` lists
 them, each with its ``changes``: the settings where it differs from its experiment preset (an
-ablation's ``algo.n_steps=5``), and its ``recipe`` (``recipe``); ``studies.reproduce`` picks its cells
-from it by metadata.
+ablation's ``algo.n_steps=5``), and its ``recipe`` (``recipe()``: "seek" under ``consensus.prefer_new``,
+else "paper"); ``studies.reproduce`` picks its cells from it by metadata.
 """
 
 from __future__ import annotations
@@ -42,7 +42,6 @@ LAKE_DIR = POLICY_DIR / "lakes"
 INDEX = "index.json"
 #: What a grid cell is made of: a policy is picked by these, never by its file name.
 CELL_KEYS = ("benchmark", "scenario", "agents", "reward", "recipe", "seed")
-#: The recipe of an index entry written before entries said (they were all the paper's).
 PAPER_RECIPE = "paper"
 #: Settings of where and how a run ran, not of what it learned: never listed as ``changes``.
 RUN_KEYS = ("device", "threads", "resume", "save_buffer", "buffer_every", "logger", "experiment.stop_after")
@@ -50,17 +49,17 @@ RUN_KEYS = ("device", "threads", "resume", "save_buffer", "buffer_every", "logge
 
 def describe(cfg: dict) -> dict[str, Any]:
     """The cell of a (migrated, see ``checkpoint.migrate``) training config: benchmark, scenario, agents,
-    reward, seed (plus map and budget)."""
+    reward, recipe, seed (plus map and budget)."""
     bench = cfg["benchmark"]
     return {"benchmark": bench["name"], "scenario": bench["scenario"], "agents": int(cfg["agents"]),
-            "reward": cfg["reward"]["kind"], "seed": int(cfg["seed"]), "map": bench["map"],
+            "reward": cfg["reward"]["kind"], "recipe": recipe(cfg), "seed": int(cfg["seed"]), "map": bench["map"],
             "max_steps": mission_steps(bench)}
 
 
 def recipe(cfg: dict) -> str:
     """How a policy was trained, beside its reward: ``"seek"`` under ``consensus.prefer_new`` (the recipe
-    of the issue "Seek the blooms"; its other settings are the entry's ``changes``), else ``"paper"``
-    (the paper's consensus)."""
+    of the issue "Seek the blooms"), else ``"paper"`` (the paper's consensus). It names the consensus
+    only: a policy's other settings (on 150x121 the seek recipe's local-GP spacing) are its ``changes``."""
     return "seek" if trained_prefer_new(cfg) else PAPER_RECIPE
 
 
@@ -126,9 +125,12 @@ def reindex(folder: Path = POLICY_DIR) -> dict[str, dict]:
 
 
 def default_name(cell: dict) -> str:
-    """``wqp_paper_n3_mu_s0``; a policy of another map than the paper's names it: ``wqp_paper_n3_mu_150x121_s0``."""
+    """``wqp_paper_n3_mu_s0``; a policy of another map than the paper's names it (``wqp_paper_n3_mu_150x121_s0``),
+    and one of another recipe than the paper's too (``algae_paper_n3_mu_seek_s0``), so neither overwrites a
+    grid policy of its cell."""
     where = "" if cell.get("map", config.BenchmarkConfig.map) == config.BenchmarkConfig.map else f"_{Path(cell['map']).stem}"
-    return f"{cell['benchmark']}_{cell['scenario']}_n{cell['agents']}_{cell['reward']}{where}_s{cell['seed']}"
+    how = "" if cell.get("recipe", PAPER_RECIPE) == PAPER_RECIPE else f"_{cell['recipe']}"
+    return f"{cell['benchmark']}_{cell['scenario']}_n{cell['agents']}_{cell['reward']}{where}{how}_s{cell['seed']}"
 
 
 def read_index(folder: Path = POLICY_DIR) -> dict[str, dict]:
@@ -188,13 +190,21 @@ def ship(run: str | Path, name: str | None = None, folder: Path = POLICY_DIR, wh
 
 
 def find(folder: Path = POLICY_DIR, **cell) -> dict[str, Path]:
-    """name -> file of the indexed policies whose metadata match every given key of ``CELL_KEYS``."""
+    """name -> file of the indexed policies whose metadata match every given key of ``CELL_KEYS``.
+
+    An entry written before entries said their recipe has it read from its file's config."""
     unknown = set(cell) - set(CELL_KEYS) - {"map", "max_steps"}
     if unknown:
         raise ValueError(f"unknown policy keys {sorted(unknown)}; expected some of {CELL_KEYS}")
     folder = Path(folder)
+
+    def value(entry: dict, key: str):
+        if key == "recipe" and key not in entry:
+            return recipe(checkpoint.load(folder / entry["file"])["config"])
+        return entry.get(key)
+
     return {name: folder / entry["file"] for name, entry in read_index(folder).items()
-            if all(entry.get(k, PAPER_RECIPE if k == "recipe" else None) == v for k, v in cell.items())}
+            if all(value(entry, k) == v for k, v in cell.items())}
 
 
 def main() -> None:

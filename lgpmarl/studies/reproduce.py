@@ -38,7 +38,9 @@ PAPER = {
     ("algae", 3): ((0.13, 0.06, 0.04), 0.35, 0.10, 0.09),
 }
 BASELINES = ("EG-PSO", "LMPP", "RWPP", "RHP")
-#: Each recipe's folder of shipped policies (``policies.recipe``), and whether its cells fly ``prefer_new``.
+#: Each recipe's folder of shipped policies (``policies.recipe``), and its cells' ``EvalConfig.prefer_new``:
+#: None, each policy under its own consensus and the baselines under the paper's; True, every planner
+#: under ``consensus.prefer_new``.
 RECIPES = {"paper": (policies.POLICY_DIR, None), "seek": (policies.SEEK_DIR, True)}
 
 
@@ -109,7 +111,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--recipe", default="paper", choices=list(RECIPES),
                    help="the paper's reproduction (policies/) or the best recipe (policies/seek/)")
-    p.add_argument("--policies", type=Path, default=None, help="folder with index.json (default: the recipe's)")
+    p.add_argument("--policies", type=Path, default=None,
+                   help="folder with index.json (default: the recipe's); its policies of --recipe fly")
     p.add_argument("--scenario", default="paper", choices=["paper", "open"])
     p.add_argument("--reward", default="mu", choices=["mu", "sigma"])
     p.add_argument("--episodes", type=int, default=300)
@@ -141,6 +144,9 @@ def main() -> None:
     for bench in a.benchmarks:
         for n in a.agents:
             found = cell_policies(folder, bench, a.scenario, n, a.reward, a.map, a.recipe)
+            if not found and (others := cell_policies(folder, bench, a.scenario, n, a.reward, a.map)):
+                print(f"{folder} holds {bench} policies of {n} vehicle(s) of another recipe than {a.recipe} "
+                      f"({', '.join(others)}): this cell flies the baselines only (--recipe picks the policies)")
             names = list(found)
             cfg = EvalConfig(benchmark=cell_benchmark(found, bench, a.scenario, a.map), agents=n,
                              planners=(["dqn"] if found else []) + ["lmpp", "rwpp", "pso", "rhp"],
