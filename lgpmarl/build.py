@@ -237,7 +237,7 @@ def kernel_config(gp: GPConfig | dict, lake: Lake) -> KernelConfig:
     return KernelConfig(lengthscale=lake.cells(g.lengthscale_m),
                         lengthscale_bounds=(lake.cells(g.lengthscale_min_m), lake.cells(g.lengthscale_max_m)),
                         noise=g.noise, grid=g.grid, optimizer=g.optimizer, steps=g.steps, lr=g.lr, backend=g.backend,
-                        fusion=g.fusion,
+                        fusion=g.fusion, lattice=g.lattice,
                         spacing=spacing, offset=offset)
 
 

@@ -20,6 +20,7 @@ from lgpmarl.defaults import (
     BASELINES,
     BENCHMARKS,
     FUSIONS,
+    LATTICES,
     MAX_HORIZON,
     OPTIMIZERS,
     REFERENCE_CELL_M,
@@ -141,10 +142,12 @@ class GPConfig:
     lr: float = _KERNEL.lr  # Adam learning rate (unconstrained parameters)
     backend: str = _KERNEL.backend  # "closed_form" (fast batched solver) or "gpytorch" (GPyTorch exact inference)
     fusion: str = _KERNEL.fusion  # "paper" (exp(-d) over every local GP) or "informed" (over those with a sample)
+    lattice: str = _KERNEL.lattice  # centroids: "grid" (the paper's, on water) or "cover" (and more until every water cell is in a GP's radius)
 
     def __post_init__(self) -> None:
         _check(self.backend in BACKENDS, "gp.backend", self.backend, _one_of(BACKENDS))
         _check(self.fusion in FUSIONS, "gp.fusion", self.fusion, _one_of(FUSIONS))
+        _check(self.lattice in LATTICES, "gp.lattice", self.lattice, _one_of(LATTICES))
         _check(self.optimizer in OPTIMIZERS, "gp.optimizer", self.optimizer, _one_of(OPTIMIZERS))
         _check(self.backend != "gpytorch" or self.optimizer == "adam", "gp.optimizer", self.optimizer,
                "adam with gp.backend=gpytorch (gp=gpytorch sets both)")

@@ -41,6 +41,10 @@ BACKENDS = ("closed_form", "gpytorch")
 #: empty one contributing its prior mean 0; ``informed``, the same weights renormalised over the GPs
 #: that hold a sample (0 where none does). The sigma map is the paper's in both.
 FUSIONS = ("paper", "informed")
+#: Where the local GPs' centroids lie: "grid", the paper's lattice every D cells, the points on water
+#: kept; "cover", that lattice and one more centroid at a time on the water it leaves out of every
+#: GP's radius, until none is left out (``gp.local.centroids``).
+LATTICES = ("grid", "cover")
 #: How the hyper-parameters are fitted (``gp.exact.fit``): ``scoring`` (the default), a grid start
 #: judged by the exact likelihood, then ``steps`` Fisher-scoring steps with a line search per GP;
 #: ``adam``, a grid start by profile likelihood, then ``steps`` Adam steps (the fit of the policies
@@ -68,6 +72,7 @@ class KernelConfig:
     fusion: str = "paper"  # how the local GPs' means are fused: see FUSIONS (the global GP has none)
     spacing: int = 7  # local GPs: centroid spacing D in cells (the radius is sqrt(2) D / 2); unused by the global GP
     offset: int = 3  # local GPs: the first centroid's row and col, in cells
+    lattice: str = "grid"  # local GPs: where the centroids lie, see LATTICES
 
     def __post_init__(self) -> None:
         lo, hi = self.lengthscale_bounds
@@ -84,6 +89,8 @@ class KernelConfig:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.fusion not in FUSIONS:
             raise ValueError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
+        if self.lattice not in LATTICES:
+            raise ValueError(f"lattice must be one of {LATTICES}, got {self.lattice!r}")
         if self.spacing < 1 or self.offset < 0:
             raise ValueError(f"spacing must be >= 1 and offset >= 0 cells, got {self.spacing}, {self.offset}")
         if self.optimizer not in OPTIMIZERS:

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import json
 
+import pytest
 import torch
 
 from lgpmarl import build
-from lgpmarl.config import GPConfig
-from lgpmarl.gp.local import LocalGPs
+from lgpmarl.config import BenchmarkConfig, ConfigError, GPConfig
+from lgpmarl.gp.local import LocalGPs, centroid_grid, centroids
 from lgpmarl.studies import coverage
 
 
@@ -28,4 +29,22 @@ def test_the_large_grid_leaves_more_water_out_at_the_default_spacing(tmp_path) -
     assert (small["local_gps"], small["uncovered"], small["water_cells"]) == (18, 30, 827)
     assert 0 <= min(r["bloom_uncovered_share"] for r in rows) <= max(r["bloom_uncovered_share"] for r in rows) < 1
     assert json.loads((tmp_path / "summary.json").read_text()) == rows
-    assert "| 150x121 (102.4 m cells) | 2030 m (20 cells) | 14 |" in (tmp_path / "table.md").read_text()
+    assert "| 150x121 (102.4 m cells) | 2030 m (20 cells) | grid | 14 |" in (tmp_path / "table.md").read_text()
+
+
+def test_the_covering_lattice_leaves_no_water_out_and_keeps_the_papers_centroids(tmp_path) -> None:
+    """``gp.lattice=cover``: the paper's lattice first, then centroids on water until every water cell is in
+    some GP's radius; "grid" is the paper's lattice as before; an unknown lattice is refused."""
+    rows = coverage.main(["--episodes", "1", "--lattice", "grid", "cover", "--out", str(tmp_path)])
+    for grid, cover in zip(rows[::2], rows[1::2], strict=True):
+        assert (grid["lattice"], cover["lattice"]) == ("grid", "cover") and cover["uncovered"] == 0
+        assert cover["local_gps"] > grid["local_gps"] or grid["uncovered"] == 0
+    lake = build.mission_grid(BenchmarkConfig(name="algae", map="150x121"))
+    paper = build.kernel_config(GPConfig(), lake)
+    covering = build.kernel_config(GPConfig(lattice="cover"), lake)
+    first = centroids(lake, paper)
+    assert torch.equal(first, centroid_grid(lake, paper.spacing, paper.offset))
+    more = centroids(lake, covering)
+    assert torch.equal(more[: len(first)], first) and bool(lake.nav[more[:, 0], more[:, 1]].all())
+    with pytest.raises(ConfigError, match="gp.lattice"):
+        GPConfig(lattice="hexagonal")

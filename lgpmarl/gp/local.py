@@ -64,6 +64,32 @@ def centroid_grid(lake: Lake, spacing: int = SPACING, offset: int = OFFSET) -> t
     return grid[keep].to(lake.device)
 
 
+def centroids(lake: Lake, kernel: KernelConfig) -> torch.Tensor:
+    """(K, 2) the local GPs' centroids of ``kernel`` on ``lake``: its ``lattice`` (see ``LATTICES``).
+
+    "cover" adds, to the paper's lattice, the water cell whose radius holds the most water that no
+    centroid's does, then the next, until every water cell lies in some local GP's radius: on any lake
+    and grid no sample is left out of every GP, whatever the rounding of the lattice to the cells.
+    """
+    grid = centroid_grid(lake, kernel.spacing, kernel.offset)
+    if kernel.lattice == "grid":
+        return grid
+    radius = gp_radius(kernel.spacing)
+    water = lake.water.to(torch.float64)
+    covered = (torch.cdist(grid.to(torch.float64), water) <= radius).any(0) if len(grid) else \
+        torch.zeros(lake.n_water, dtype=torch.bool, device=water.device)
+    left = (~covered).nonzero()[:, 0]  # the water cells no centroid covers
+    reach = torch.cdist(water[left], water[left]) <= radius  # (U, U): which of them a centroid on each would cover
+    added = []
+    open_ = torch.ones(len(left), dtype=torch.bool, device=water.device)
+    while open_.any():
+        best = int((reach & open_).sum(1).argmax())  # the first of the cells that cover the most (deterministic)
+        added.append(left[best])
+        open_ &= ~reach[best]
+    extra = lake.water[torch.stack(added)] if added else grid[:0]
+    return torch.cat([grid, extra.to(grid)])
+
+
 def _padded_neighbourhoods(dist: torch.Tensor, radius: float) -> tuple[torch.Tensor, torch.Tensor]:
     """For each row of ``dist`` (K, n_water): the cells within ``radius``, padded to one length.
 
@@ -160,7 +186,7 @@ class LocalGPs(SampleModel):
         self.kernel = kernel = lake_kernel(lake) if kernel is None else kernel
         dev = lake.device
         self.radius = radius = gp_radius(kernel.spacing) if radius is None else radius
-        self.centroids = centroid_grid(lake, kernel.spacing, kernel.offset)
+        self.centroids = centroids(lake, kernel)
         if len(self.centroids) == 0:
             raise ValueError("no local-GP centroid falls on water; use a smaller spacing")
         water = lake.water.to(dtype)
