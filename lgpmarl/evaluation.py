@@ -481,11 +481,12 @@ def flight_title(cfg, flight: Flight) -> str:
     return title
 
 
-def fleet_planners(cfg) -> Flight:
+def fleet_planners(cfg, kernel: KernelConfig | None = None) -> Flight:
     """The planners of an ``EvalConfig`` (its checkpoints' policies first), each with the env it flies.
 
-    Every planner runs with the same local-GP settings: the first checkpoint's (the defaults without
-    one), so a table compares planners, not models; ``cfg.fusion``, when set, replaces their fusion
+    Every planner runs with the same local-GP settings: ``kernel`` when given (another flight's
+    ``Flight.kernel``, so that a second set of planners flies the first's model), else the first
+    checkpoint's (the defaults without one), so a table compares planners, not models; ``cfg.fusion``, when set, replaces their fusion
     of the means (a policy then flies on maps of a model it was not trained on). EG-PSO flies on the
     global GP's env. ``cfg.prefer_new``, when set, is every planner's consensus (``consensus.prefer_new``);
     unset, each policy flies the consensus it was trained with and the baselines the paper's.
@@ -512,7 +513,7 @@ def fleet_planners(cfg) -> Flight:
     if len(set(kernels)) > 1:
         warnings.warn(f"the checkpoints were trained with different GP settings {kernels}; the table uses the first's",
                       stacklevel=2)
-    kernel = kernels[0] if kernels else None
+    kernel = kernel or (kernels[0] if kernels else None)
     overrides = {key: value for key, value in (("fusion", cfg.fusion), ("optimizer", cfg.fit)) if value is not None}
     if overrides:  # for every planner, over the first checkpoint's (or the default) settings
         kernel = dataclasses.replace(kernel or build.kernel_config(GPConfig(), lake), **overrides)

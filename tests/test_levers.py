@@ -125,3 +125,23 @@ def test_the_oracle_references_are_the_model_the_table_flies(tmp_path):
     assert levers.oracle_references(path, "algae_n3", GPConfig(optimizer="adam")) == {"even survey": 0.25, "on the blooms": 0.2}
     assert levers.oracle_references(path, "algae_n3", GPConfig(spacing_m=1450.0)) == {"even survey": 0.23, "on the blooms": 0.12}
     assert levers.oracle_references(path, "algae_n3", GPConfig(spacing_m=1160.0)) == {}  # not measured: none
+
+
+def test_the_baselines_flown_with_prefer_new_fly_the_policies_model(tmp_path):
+    """A folder of policies all trained under ``prefer_new`` on other local GPs (the spacing lever): the
+    baselines flown with ``prefer_new`` fly those local GPs too, as the baselines beside them do."""
+    from lgpmarl import checkpoint
+    from lgpmarl.config import EvalConfig
+
+    folder = tmp_path / "levers"
+    folder.mkdir()
+    state = checkpoint.load(policies.SEEK_DIR / "algae_paper_n3_mu_seek_s0.pt")
+    state["config"]["gp"]["spacing_m"] = 1450.0
+    checkpoint.save(folder / "spacing.pt", state)
+    policies.reindex(folder)
+    entries = levers.cell_entries(folder, "algae", "paper", 3, "58x38")
+    cfg = EvalConfig(agents=3, planners=["dqn", "lmpp", "rhp"], checkpoint=[str(folder / "spacing.pt")], episodes=2,
+                     num_envs=2)
+    flown = levers.flight(cfg, entries, folder, fly_new=True)
+    assert set(flown.planners) == {"D-DQL (spacing.pt)", "LMPP", "RHP", "LMPP + prefer_new", "RHP + prefer_new"}
+    assert {env.model.kernel.spacing for _, env in flown.planners.values()} == {5}  # 1 450 m of 290 m cells

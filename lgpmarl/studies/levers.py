@@ -78,10 +78,9 @@ def flight(cfg: EvalConfig, entries: dict[str, dict], folder: Path, fly_new: boo
     baselines = dict(planned[len(entries):])
     without = {name: e for name, e in entries.items() if not e["prefer_new"]}
     if fly_new and (without or baselines):
-        same_model = {"fit": out.kernel.optimizer, "fusion": out.kernel.fusion} if out.kernel else {}
-        extra = fleet_planners(dataclasses.replace(
+        extra = fleet_planners(dataclasses.replace(  # on the first flight's model, whatever its checkpoints
             cfg, prefer_new=True, checkpoint=[str(folder / e["file"]) for e in without.values()] or None,
-            planners=(["dqn"] if without else []) + [p for p in cfg.planners if p != "dqn"], **same_model))
+            planners=(["dqn"] if without else []) + [p for p in cfg.planners if p != "dqn"]), kernel=out.kernel)
         extra_planned = list(extra.planners.items())
         for entry, (_, pair) in zip(without.values(), extra_planned, strict=False):
             dqn[policy_label(entry["file"] + FLOWN_NEW)] = pair
