@@ -54,3 +54,26 @@ def test_a_cell_flown_end_to_end(tmp_path):
     assert cell["planners"]["on the blooms"]["clear"] < cell["planners"]["even survey"]["clear"]
     assert json.loads((tmp_path / "summary.json").read_text()).keys() == out.keys()
     assert (tmp_path / "placement.png").stat().st_size > 0 and "| RHP |" in (tmp_path / "table.md").read_text()
+
+
+def test_the_references_are_placed_on_the_planners_model(tmp_path, monkeypatch):
+    """A policy trained on other local GPs (``gp.spacing_m=1450``) and flown under ``--prefer-new``: the
+    even survey and the bloom placement are scored on those local GPs, not on the defaults."""
+    from lgpmarl import checkpoint
+    from lgpmarl.studies import policies
+
+    folder = tmp_path / "policies"
+    folder.mkdir()
+    state = checkpoint.load(policies.SEEK_DIR / "algae_paper_n1_mu_seek_s0.pt")
+    state["config"]["gp"]["spacing_m"] = 1450.0
+    checkpoint.save(folder / "spacing.pt", state)
+    policies.reindex(folder)
+    scored = []
+    real = placement.placed_nsor
+    monkeypatch.setattr(placement, "placed_nsor", lambda *a, kernel=None, **k: scored.append(kernel) or real(
+        *a, kernel=kernel, **k))
+    out = placement.main(["--policies", str(folder), "--prefer-new", "--agents", "1", "--episodes", "2",
+                          "--num-envs", "2", "--threads", "1", "--out", str(tmp_path / "out")])
+    assert [k.spacing for k in scored] == [5, 5]  # 1 450 m of 290 m cells, for both references
+    assert out["algae_n1"]["prefer_new"] is True and "every planner under prefer_new" in (
+        tmp_path / "out" / "table.md").read_text()

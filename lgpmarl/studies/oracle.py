@@ -35,7 +35,7 @@ import torch
 
 from lgpmarl import build
 from lgpmarl.config import BenchmarkConfig, GPConfig
-from lgpmarl.defaults import OPTIMIZERS, REFERENCE_CELL_M
+from lgpmarl.defaults import OPTIMIZERS, REFERENCE_CELL_M, KernelConfig
 from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED, policy_name
 from lgpmarl.fields import make_fields
 from lgpmarl.gp import GlobalGP, LocalGPs
@@ -105,21 +105,25 @@ def variant_name(settings: dict[str, object]) -> str:
     return " ".join(f"gp.{k}={v:g}" if isinstance(v, float) else f"gp.{k}={v}" for k, v in settings.items())
 
 
-def make_model(name: str, lake: Lake, batch: int, fit: str, gp: dict[str, object] | None = None):
-    """The ``local`` GPs with the fit ``fit`` (``gp.optimizer``) and the ``gp`` settings (``GPConfig``'s, in
-    metres; none: the defaults), or the ``global`` GP (its own fit)."""
+def make_model(name: str, lake: Lake, batch: int, fit: str, gp: dict[str, object] | None = None,
+               kernel: KernelConfig | None = None):
+    """The ``local`` GPs of ``kernel`` (in ``lake``'s cells) when given, else with the fit ``fit``
+    (``gp.optimizer``) and the ``gp`` settings (``GPConfig``'s, in metres; none: the defaults), or the
+    ``global`` GP (its own fit)."""
     if name == "global":
         return GlobalGP(lake, batch)
-    return LocalGPs(lake, batch, build.kernel_config(GPConfig(**{"optimizer": fit, **(gp or {})}), lake))
+    return LocalGPs(lake, batch, kernel or build.kernel_config(GPConfig(**{"optimizer": fit, **(gp or {})}), lake))
 
 
 def placed_nsor(model: str, lake: Lake, fields: torch.Tensor, cells: torch.Tensor, agents: int,
-                batch: int = 50, fit: str = SHIPPED_FIT, gp: dict[str, object] | None = None) -> torch.Tensor:
-    """(B,) final nSoR of ``model`` (see MODELS) fed the water cells ``cells`` (B, S) in rounds of ``agents``."""
+                batch: int = 50, fit: str = SHIPPED_FIT, gp: dict[str, object] | None = None,
+                kernel: KernelConfig | None = None) -> torch.Tensor:
+    """(B,) final nSoR of ``model`` (see MODELS) fed the water cells ``cells`` (B, S) in rounds of ``agents``
+    (the local GPs: ``make_model``'s)."""
     out = []
     for start in range(0, fields.shape[0], batch):
         f, c = fields[start:start + batch], cells[start:start + batch]
-        model_ = make_model(model, lake, f.shape[0], fit, gp)
+        model_ = make_model(model, lake, f.shape[0], fit, gp, kernel)
         rc = lake.water[c]  # (b, S, 2)
         values = f[torch.arange(f.shape[0])[:, None], rc[..., 0], rc[..., 1]]
         for k in range(0, c.shape[1], agents):

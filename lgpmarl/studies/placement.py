@@ -17,8 +17,8 @@ under its own consensus and the baselines under the paper's):
 
 Beside them, the two placements of ``lgpmarl.studies.oracle``: the ``even survey`` (the same number
 of samples spread evenly over the lake, blind: its shares are about the water's own) and ``on the
-blooms`` (spread over the blooms and their rim, knowing the field), with the local GPs' final nSoR
-on them (``make oracle``'s figures). A planner that seeks the blooms
+blooms`` (spread over the blooms and their rim, knowing the field), with the final nSoR on them of
+the local GPs the planners fly (the first policy's; ``make oracle``'s figures for the grid's). A planner that seeks the blooms
 puts more of its samples there than the even survey, and more as the mission goes on: ``bloom by
 third`` is the share on the blooms of the new cells sampled in each third of the mission.
 """
@@ -31,7 +31,8 @@ from pathlib import Path
 
 import torch
 
-from lgpmarl.config import BenchmarkConfig, EvalConfig
+from lgpmarl import build
+from lgpmarl.config import BenchmarkConfig, EvalConfig, GPConfig
 from lgpmarl.evaluation import fleet_planners, in_batches, with_start
 from lgpmarl.keys import POSITION_KEY
 from lgpmarl.lake import Lake
@@ -139,9 +140,11 @@ def fly_cell(bench: BenchmarkConfig, agents: int, checkpoints: list[str], episod
     zone = zones(cpu_lake, fields[:, cpu_lake.nav])
     count = agents * (flight.local_env.max_steps + 1)
     candidates = {"even survey": torch.ones_like(zone, dtype=torch.bool), "on the blooms": zone < 2}
+    model = flight.kernel or build.kernel_config(GPConfig(), cpu_lake)  # the local GPs the planners fly
     for name in REFERENCES:
         cells = farthest_point_cells(cpu_lake, candidates[name], count)
-        placed = placed_shares(zone, cells) | {"nsor": placed_nsor("local", cpu_lake, fields, cells, agents)}
+        placed = placed_shares(zone, cells) | {"nsor": placed_nsor("local", cpu_lake, fields, cells, agents,
+                                                                   kernel=model)}
         rows[name] = summarise(placed)
     water = {name: (zone == z).float().mean(1) for z, name in enumerate(ZONES)}
     return {"planners": rows, "water": summarise(water), "samples": count, "map": bench.map,
