@@ -54,8 +54,8 @@ oracle-gp: install  ## the model lever: local-GP variants (spacing, lengthscale,
 		--gp default spacing_m=1450 spacing_m=2900 lengthscale_max_m=1450,lengthscale_m=1450 fusion=informed \
 		spacing_m=1450,fusion=informed --grid results/grid_150x121 --out results/oracle_150x121_gp
 
-coverage: install  ## the share of each map's water (and of the held-out blooms) that no local GP covers, at the paper's spacing and at 1 450 m, on the paper's lattice and the covering one -> results/coverage/
-	$(PY) -m lgpmarl.studies.coverage --maps 58x38 150x121 --spacing 2030 1450 --lattice grid cover --episodes 300 --out results/coverage
+coverage: install  ## the share of each map's water (and of the held-out blooms) that no local GP covers, at the paper's spacing and at 1 450 m, from the paper's first centroid and from 1 434 m, on the paper's lattice and the covering one -> results/coverage/
+	$(PY) -m lgpmarl.studies.coverage --maps 58x38 150x121 --spacing 2030 1450 --offset 870 1434 --lattice grid cover --episodes 300 --out results/coverage
 
 placement: install  ## where the samples go on algae: each planner's share on the blooms, their rim and clear water, beside the even survey and the bloom placement; the paper's policies, then the seek recipe's with every planner under prefer_new -> results/placement/, results/placement_seek/
 	$(PY) -m lgpmarl.studies.placement --agents 1 2 3 --episodes 300 --out results/placement

@@ -29,7 +29,7 @@ def test_the_large_grid_leaves_more_water_out_at_the_default_spacing(tmp_path) -
     assert (small["local_gps"], small["uncovered"], small["water_cells"]) == (18, 30, 827)
     assert 0 <= min(r["bloom_uncovered_share"] for r in rows) <= max(r["bloom_uncovered_share"] for r in rows) < 1
     assert json.loads((tmp_path / "summary.json").read_text()) == rows
-    assert "| 150x121 (102.4 m cells) | 2030 m (20 cells) | grid | 14 |" in (tmp_path / "table.md").read_text()
+    assert "| 150x121 (102.4 m cells) | 2030 m (20 cells) | 870 m (8 cells) | grid | 14 |" in (tmp_path / "table.md").read_text()
 
 
 def test_the_covering_lattice_leaves_no_water_out_and_keeps_the_papers_centroids(tmp_path) -> None:
