@@ -372,6 +372,8 @@ def evaluate_policy(env: IPPEnv, policy, label: str, episodes: int, seed: int) -
                        "mu_steps": with_start(first, MU_KEY)[0].cpu(),
                        "sigma_steps": with_start(first, SIGMA_KEY)[0].cpu(),
                        "start": missions.td.get(POSITION_KEY)[:, 0].cpu()}
+            if hasattr(env.model, "centroids"):  # the local GPs this planner flew (none for the global GP)
+                example.update(centroids=env.model.centroids.cpu(), radius=env.model.radius)
         del missions  # before the next batch's rollout: one rollout held at a time
         release_free_heap()
     return PlannerResult(label, {k: torch.cat(v).numpy() for k, v in metrics.items()},

@@ -148,8 +148,12 @@ def local_gp_panels(example: dict, lake, path, title: str = "") -> None:
         ax.set_title(name, fontsize=9)
         _cells_axes(ax, ylabel=ax is axes[0])
         fig.colorbar(im, ax=ax, shrink=0.8, pad=0.02).set_label(unit, fontsize=8)
-    spacing, offset, reach = lake.whole_cells(SPACING_M), lake.whole_cells(OFFSET_M, 0), lake_radius(lake)
-    for c in centroid_grid(lake.to("cpu"), spacing, offset).numpy():
+    if "centroids" in example:  # the local GPs the mission flew
+        centroids, reach = example["centroids"], example["radius"]
+    else:  # the paper's lattice
+        spacing, offset, reach = lake.whole_cells(SPACING_M), lake.whole_cells(OFFSET_M, 0), lake_radius(lake)
+        centroids = centroid_grid(lake.to("cpu"), spacing, offset)
+    for c in centroids.numpy():
         axes[0].add_patch(plt.Circle((c[1], c[0]), reach, fill=False, color="w", lw=0.8))
         axes[0].plot(c[1], c[0], "+", color="w", ms=4)
     h, w = lake.shape
