@@ -178,7 +178,7 @@ def figure(results: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(results), figsize=(4.6 * len(results), 3.8), squeeze=False)
+    fig, axes = plt.subplots(1, len(results), figsize=(4.6 * len(results), 4.2), squeeze=False, layout="constrained")
     colours = {"bloom": "#2e7d32", "rim": "#9ccc65", "clear": "#90caf9"}
     for ax, (cell, r) in zip(axes[0], results.items(), strict=True):
         labels = list(r["planners"])
@@ -188,12 +188,13 @@ def figure(results: dict, path: Path) -> None:
             ax.barh([lab.replace(".pt", "") for lab in labels], widths, left=left, color=colours[name], label=name)
             left = [a + b for a, b in zip(left, widths, strict=True)]
         ax.axvline(r["water"]["bloom"], color="k", lw=0.8, ls="--")  # the water's own share of bloom
-        ax.set_title(cell.replace("_n", ", N = "))
+        flown = ", prefer_new" if r.get("prefer_new") else ""
+        ax.set_title(f"{cell.replace('_n', ', N = ')} ({r['map']}{flown})", fontsize=10)
         ax.set_xlim(0, 1)
         ax.invert_yaxis()
         ax.set_xlabel("share of the distinct samples")
-    axes[0][0].legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
+    handles, names = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="outside lower center", ncols=len(ZONES), fontsize=8, frameon=False)
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
