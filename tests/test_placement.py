@@ -77,3 +77,10 @@ def test_the_references_are_placed_on_the_planners_model(tmp_path, monkeypatch):
     assert [k.spacing for k in scored] == [5, 5]  # 1 450 m of 290 m cells, for both references
     assert out["algae_n1"]["prefer_new"] is True and "every planner under prefer_new" in (
         tmp_path / "out" / "table.md").read_text()
+
+
+def test_bars_are_named_by_training_seed_unless_two_policies_share_one():
+    seeds = ["D-DQL (algae_paper_n3_mu_seek_s0.pt)", "D-DQL (algae_paper_n3_mu_seek_s1.pt)", "RHP"]
+    assert placement.bar_names(seeds) == ["D-DQL s0", "D-DQL s1", "RHP"]
+    shared = ["D-DQL (quick_fresh_s0.pt)", "D-DQL (quick_mu_s0.pt)", "EG-PSO"]
+    assert placement.bar_names(shared) == ["quick_fresh_s0", "quick_mu_s0", "EG-PSO"]

@@ -171,6 +171,18 @@ def table(results: dict) -> str:
     return "\n".join(out)
 
 
+def bar_names(labels: list[str]) -> list[str]:
+    """The bars' names: "D-DQL s1" for "D-DQL (algae_paper_n3_mu_seek_s1.pt)" (the tables give the whole
+    name), the policy's file name where two policies of one training seed would share one."""
+    def policy(label: str) -> str | None:
+        return label[len("D-DQL ("):-len(".pt)")] if label.startswith("D-DQL (") and label.endswith(".pt)") else None
+
+    seeds = [f"D-DQL {name.rsplit('_', 1)[-1]}" if (name := policy(lab)) else lab for lab in labels]
+    if len(set(seeds)) == len(seeds):
+        return seeds
+    return [policy(lab) or lab for lab in labels]
+
+
 def figure(results: dict, path: Path) -> None:
     """Stacked bars of every cell's planners and references: bloom, rim and clear water shares."""
     import matplotlib
@@ -185,7 +197,7 @@ def figure(results: dict, path: Path) -> None:
         left = [0.0] * len(labels)
         for name in ZONES:
             widths = [r["planners"][lab][name] for lab in labels]
-            ax.barh([lab.replace(".pt", "") for lab in labels], widths, left=left, color=colours[name], label=name)
+            ax.barh(bar_names(labels), widths, left=left, color=colours[name], label=name)
             left = [a + b for a, b in zip(left, widths, strict=True)]
         ax.axvline(r["water"]["bloom"], color="k", lw=0.8, ls="--")  # the water's own share of bloom
         flown = ", prefer_new" if r.get("prefer_new") else ""
