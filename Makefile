@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large oracle-gp coverage placement placement-large levers levers-large figures swap bench bench-lakes bench-train-every compare-gp resolution report docs clean
+.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large oracle-gp oracle-lattice coverage placement placement-large levers levers-large figures swap bench bench-lakes bench-train-every compare-gp resolution report docs clean
 
 install: $(STAMP)
 
@@ -53,6 +53,12 @@ oracle-gp: install  ## the model lever: local-GP variants (spacing, lengthscale,
 	$(PY) -m lgpmarl.studies.oracle --map 150x121 --benchmark algae --agents 3 --episodes 300 --models local \
 		--gp default spacing_m=1450 spacing_m=2900 lengthscale_max_m=1450,lengthscale_m=1450 fusion=informed \
 		spacing_m=1450,fusion=informed --grid results/grid_150x121 --out results/oracle_150x121_gp
+
+oracle-lattice: install  ## the covering lattice of local GPs (gp.lattice=cover) on the oracle's placed samples, and on 150x121 the first centroid moved -> results/oracle_lattice/, results/oracle_150x121_lattice/
+	$(PY) -m lgpmarl.studies.oracle --map 150x121 --benchmark algae --agents 3 --episodes 300 --models local \
+		--gp default lattice=cover offset_m=1434 spacing_m=1450,lattice=cover --grid results/grid_150x121 --out results/oracle_150x121_lattice
+	$(PY) -m lgpmarl.studies.oracle --benchmark algae --agents 1 2 3 --episodes 300 --models local --gp default lattice=cover \
+		--grid results/grid --out results/oracle_lattice
 
 coverage: install  ## the share of each map's water (and of the held-out blooms) that no local GP covers, at the paper's spacing and at 1 450 m, from the paper's first centroid and from 1 434 m, on the paper's lattice and the covering one -> results/coverage/
 	$(PY) -m lgpmarl.studies.coverage --maps 58x38 150x121 --spacing 2030 1450 --offset 870 1434 --lattice grid cover --episodes 300 --out results/coverage
