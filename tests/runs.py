@@ -25,3 +25,17 @@ def smoke(tmp_path: Path, name: str, *args: str) -> Path:
     run = tmp_path / name
     train("experiment=smoke", "logger=csv", *args, f"hydra.run.dir={run}", cwd=tmp_path)
     return run
+
+
+def respaced_policy(name: str, folder: Path, spacing_m: float = 1450.0) -> Path:
+    """``folder`` (made) holding the seek policy ``name`` as ``spacing.pt``, its local GPs every ``spacing_m``
+    (a policy of another model than the defaults), indexed."""
+    from lgpmarl import checkpoint
+    from lgpmarl.studies import policies
+
+    folder.mkdir()
+    state = checkpoint.load(policies.SEEK_DIR / f"{name}.pt")
+    state["config"]["gp"]["spacing_m"] = spacing_m
+    checkpoint.save(folder / "spacing.pt", state)
+    policies.reindex(folder)
+    return folder

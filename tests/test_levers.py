@@ -6,6 +6,7 @@ import json
 import shutil
 
 import pytest
+from runs import respaced_policy
 
 from lgpmarl.studies import levers, policies
 
@@ -130,15 +131,9 @@ def test_the_oracle_references_are_the_model_the_table_flies(tmp_path):
 def test_the_baselines_flown_with_prefer_new_fly_the_policies_model(tmp_path):
     """A folder of policies all trained under ``prefer_new`` on other local GPs (the spacing lever): the
     baselines flown with ``prefer_new`` fly those local GPs too, as the baselines beside them do."""
-    from lgpmarl import checkpoint
     from lgpmarl.config import EvalConfig
 
-    folder = tmp_path / "levers"
-    folder.mkdir()
-    state = checkpoint.load(policies.SEEK_DIR / "algae_paper_n3_mu_seek_s0.pt")
-    state["config"]["gp"]["spacing_m"] = 1450.0
-    checkpoint.save(folder / "spacing.pt", state)
-    policies.reindex(folder)
+    folder = respaced_policy("algae_paper_n3_mu_seek_s0", tmp_path / "levers")
     entries = levers.cell_entries(folder, "algae", "paper", 3, "58x38")
     cfg = EvalConfig(agents=3, planners=["dqn", "lmpp", "rhp"], checkpoint=[str(folder / "spacing.pt")], episodes=2,
                      num_envs=2)

@@ -59,15 +59,9 @@ def test_a_cell_flown_end_to_end(tmp_path):
 def test_the_references_are_placed_on_the_planners_model(tmp_path, monkeypatch):
     """A policy trained on other local GPs (``gp.spacing_m=1450``) and flown under ``--prefer-new``: the
     even survey and the bloom placement are scored on those local GPs, not on the defaults."""
-    from lgpmarl import checkpoint
-    from lgpmarl.studies import policies
+    from runs import respaced_policy
 
-    folder = tmp_path / "policies"
-    folder.mkdir()
-    state = checkpoint.load(policies.SEEK_DIR / "algae_paper_n1_mu_seek_s0.pt")
-    state["config"]["gp"]["spacing_m"] = 1450.0
-    checkpoint.save(folder / "spacing.pt", state)
-    policies.reindex(folder)
+    folder = respaced_policy("algae_paper_n1_mu_seek_s0", tmp_path / "policies")
     scored = []
     real = placement.placed_nsor
     monkeypatch.setattr(placement, "placed_nsor", lambda *a, kernel=None, **k: scored.append(kernel) or real(
