@@ -91,9 +91,30 @@ def make_loss(lake: Lake, obs: ObservationConfig, net: DuelingQNet, algo: AlgoCo
     return loss
 
 
-def make_target_updater(loss: DQNLoss, algo: AlgoConfig) -> SoftUpdate:
+class FleetSoftUpdate(SoftUpdate):
+    """TorchRL's soft target update, stepped as one fused lerp over the parameters' flat lists.
+
+    ``SoftUpdate.step`` walks the loss module's parameter TensorDicts on every call; on the CPU
+    that walk cost more than the lerp itself (4-5 ms of a 22 ms gradient step). The pairs of target
+    and source tensors are read once, after ``init_``; the loss keeps its parameters in place (a
+    ``load_state_dict`` copies into them), so the same tensors move, to the same bits.
+    """
+
+    def init_(self) -> None:
+        super().init_()
+        pairs = [(self._targets.get(("target_" + key[0], *key[1:]) if isinstance(key, tuple) else "target_" + key),
+                  source) for key, source in self._sources.items(True, True)]
+        self._pairs = [t.data for t, _ in pairs], [s.data for _, s in pairs]
+
+    @torch.no_grad()
+    def step(self) -> None:
+        targets, sources = self._pairs
+        torch._foreach_lerp_(targets, sources, 1 - self.eps)
+
+
+def make_target_updater(loss: DQNLoss, algo: AlgoConfig) -> FleetSoftUpdate:
     """Soft target updates at the paper's rate: tau per mission-step, applied once per gradient step."""
-    return SoftUpdate(loss, tau=1 - (1 - algo.tau) ** algo.train_every)
+    return FleetSoftUpdate(loss, tau=1 - (1 - algo.tau) ** algo.train_every)
 
 
 def make_optimizer(loss: DQNLoss, algo: AlgoConfig) -> torch.optim.Adam:

@@ -145,6 +145,44 @@ def test_loss_updates_priorities_and_target_moves():
     assert gap > 0  # soft update: the target trails the online network
 
 
+def test_the_fused_target_update_moves_the_target_as_torchrls_soft_update_does():
+    """FleetSoftUpdate's one lerp over the cached tensors gives TorchRL's SoftUpdate's target to the
+    bit, also after the loss's state is loaded (a resume copies into the same tensors)."""
+    import copy
+
+    from torchrl.objectives import SoftUpdate
+
+    env, algo, net, replay = filled()
+    ours = make_loss(env.lake, ObservationConfig(), net, algo)
+    theirs = copy.deepcopy(ours)
+    fast, slow = make_target_updater(ours, AlgoConfig(tau=0.05)), SoftUpdate(theirs, tau=1 - 0.95 ** 10)
+    with torch.no_grad():  # the online networks move away from their targets, alike
+        for p, q in zip(ours.value_network_params.values(True, True), theirs.value_network_params.values(True, True),
+                        strict=True):
+            noise = torch.randn_like(p)
+            p.add_(noise)
+            q.add_(noise)
+
+    def same() -> bool:
+        pairs = zip(ours.target_value_network_params.values(True, True),
+                    theirs.target_value_network_params.values(True, True), strict=True)
+        return all(torch.equal(a, b) for a, b in pairs)
+
+    start = [t.clone() for t in ours.target_value_network_params.values(True, True)]
+    for _ in range(3):
+        fast.step()
+        slow.step()
+    assert same() and not all(torch.equal(a, b) for a, b in
+                              zip(start, ours.target_value_network_params.values(True, True), strict=True))
+    with torch.no_grad():
+        for p in theirs.value_network_params.values(True, True):
+            p.mul_(0.5)
+    ours.load_state_dict(copy.deepcopy(theirs.state_dict()))
+    fast.step()
+    slow.step()
+    assert same()
+
+
 def test_the_learners_fused_adam_steps_as_the_per_tensor_loop_does():
     """make_optimizer's fused Adam moves the online network as torch's default Adam would."""
     env, algo, net, replay = filled()
