@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large oracle-gp oracle-lattice coverage placement placement-large levers levers-large figures swap bench bench-lakes bench-train-every compare-gp resolution report docs clean
+.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large oracle-gp oracle-lattice coverage placement placement-large levers levers-large figures swap bench bench-speed bench-lakes bench-train-every compare-gp resolution report docs clean
 
 install: $(STAMP)
 
@@ -93,6 +93,13 @@ swap: install  ## path or model? WQP 1 vehicle: D-DQL's and EG-PSO's samples in 
 
 bench: install  ## throughput benchmarks -> bench/results.json
 	$(PY) -m lgpmarl.studies.bench
+
+#: The commit the speed rows compare with: the last one before the issue's work of 2026-12-25.
+SPEED_BASELINE ?= 8a6fba7
+bench-speed: install  ## env steps/s, learner and training frames/s of this checkout against $(SPEED_BASELINE), paired -> bench/speed.json
+	test -d bench/baseline || git worktree add --detach bench/baseline $(SPEED_BASELINE)
+	git -C bench/baseline checkout --quiet --detach $(SPEED_BASELINE)
+	$(PY) -m lgpmarl.studies.speed --baseline bench/baseline
 
 report: install  ## README's headline table, the results pages and the config reference, from the data files
 	$(PY) -m lgpmarl.studies.report

@@ -769,3 +769,17 @@ def test_lbfgs_each_survives_gps_that_do_not_factorise_or_run_off():
     torch.testing.assert_close(out[1], h.raw[1])
     value, grad = exact._nll_and_grad(np.array([0.0, 800.0]), p.d2[0].numpy(), p.y[0].numpy(), p.noise[0].numpy())
     assert value == np.inf and (grad == 0).all()
+
+
+def test_in_place_kernel_and_solves_equal_the_plain_ones_to_the_bit():
+    """kernel_matrix and chol_solve (the env's hot path, built in place / as two triangular solves)
+    give decoupled(rbf) + noise and torch.cholesky_solve's values exactly, padding included."""
+    p = Ragged(COUNTS, noise=1e-5, seed=3)
+    ls, os_ = torch.linspace(0.8, 9.0, len(COUNTS), dtype=F64), torch.linspace(0.3, 300.0, len(COUNTS), dtype=F64)
+    real = exact.real_slots(p.noise)
+    plain = exact.decoupled(exact.rbf(p.d2, ls, os_), real) + torch.diag_embed(p.noise)
+    assert torch.equal(exact.kernel_matrix(p.d2, ls, os_, real, p.noise), plain)
+    assert torch.equal(exact.kernel_matrix(p.d2, ls, os_, real), exact.decoupled(exact.rbf(p.d2, ls, os_), real))
+    chol, ok = exact.safe_cholesky(plain, os_)
+    assert ok.all()
+    assert torch.equal(exact.chol_solve(p.y, chol), torch.cholesky_solve(p.y[..., None], chol)[..., 0])

@@ -81,6 +81,24 @@ def decoupled(k: torch.Tensor, real: torch.Tensor) -> torch.Tensor:
     return k.masked_fill(~(real[:, :, None] & real[:, None, :]), 0.0)
 
 
+def kernel_matrix(d2: torch.Tensor, ls: torch.Tensor, os_: torch.Tensor, real: torch.Tensor,
+                  noise: torch.Tensor | None = None) -> torch.Tensor:
+    """``decoupled(rbf(d2, ls, os_), real)``, plus ``noise`` (G, n) on the diagonal when given.
+
+    The same values to the bit, built in one new tensor with in-place passes: an env step builds
+    a dozen of these (G, n, n) matrices, and each pass over them costs as much as a factorisation.
+    Under autograd (hyper-parameters that require grad) the same values come out of place.
+    """
+    if torch.is_grad_enabled() and (ls.requires_grad or os_.requires_grad):
+        k = decoupled(rbf(d2, ls, os_), real)
+        return k if noise is None else k + torch.diag_embed(noise)
+    k = (d2 * (-0.5 / ls[:, None, None] ** 2)).exp_().mul_(os_[:, None, None])
+    k.masked_fill_(~(real[:, :, None] & real[:, None, :]), 0.0)
+    if noise is not None:
+        k.diagonal(dim1=-2, dim2=-1).add_(noise)
+    return k
+
+
 def safe_cholesky(k: torch.Tensor, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Batched Cholesky with increasing jitter for the matrices that fail.
 
@@ -103,13 +121,20 @@ def safe_cholesky(k: torch.Tensor, scale: torch.Tensor) -> tuple[torch.Tensor, t
     return torch.nan_to_num(chol), ok
 
 
+def chol_solve(y: torch.Tensor, chol: torch.Tensor) -> torch.Tensor:
+    """K^-1 y (G, n) from K's lower Cholesky factor (G, n, n): ``torch.cholesky_solve``'s two triangular
+    solves, the same values, called apart: on the CPU that is ~2x faster for these small batched matrices."""
+    z = torch.linalg.solve_triangular(chol, y[..., None], upper=False)
+    return torch.linalg.solve_triangular(chol.mT, z, upper=True)[..., 0]
+
+
 class _ExactNLL(torch.autograd.Function):
     """Per-GP negative log marginal likelihood (without the constant) from K and y."""
 
     @staticmethod
     def forward(ctx, k: torch.Tensor, y: torch.Tensor, scale: torch.Tensor):  # type: ignore[override]
         chol, ok = safe_cholesky(k, scale)
-        alpha = torch.cholesky_solve(y[..., None], chol)[..., 0]
+        alpha = chol_solve(y, chol)
         nll = 0.5 * (y * alpha).sum(-1) + chol.diagonal(dim1=-2, dim2=-1).log().sum(-1)
         ctx.save_for_backward(chol, alpha, ok)
         return torch.where(ok, nll, 0.0)
@@ -145,7 +170,7 @@ def fit(
     eye_noise = torch.diag_embed(noise)
     real = real_slots(noise)
 
-    def closure() -> torch.Tensor:
+    def closure() -> torch.Tensor:  # the kernel through autograd: no in-place passes here
         opt.zero_grad(set_to_none=False)
         ls, os_ = h.constrained(raw)
         k = decoupled(rbf(d2, ls, os_), real) + eye_noise
@@ -176,8 +201,8 @@ def _nll_terms(raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torc
     constraints' derivatives. A GP whose Cholesky fails has an infinite NLL.
     """
     ls, os_ = h.constrained(raw)
-    k_f = decoupled(rbf(d2, ls, os_), real)
-    chol, alpha, nll, ok = _factor(k_f + torch.diag_embed(noise), y, real, os_)
+    k_f = kernel_matrix(d2, ls, os_, real)
+    chol, alpha, nll, ok = _factor(kernel_matrix(d2, ls, os_, real, noise), y, real, os_)
     kinv = torch.cholesky_inverse(chol)
     dk = torch.stack((k_f * d2 / ls[:, None, None] ** 2, k_f), 1)  # (G, 2, n, n)
     inner = kinv - alpha[:, :, None] * alpha[:, None, :]
@@ -197,7 +222,7 @@ def _factor(k: torch.Tensor, y: torch.Tensor, real: torch.Tensor, scale: torch.T
     """(L, alpha, NLL without the constant, ok) of kernel matrices with noise; the NLL is infinite where K
     does not factorise."""
     chol, ok = safe_cholesky(k, scale)
-    alpha = torch.cholesky_solve(y[..., None], chol)[..., 0]
+    alpha = chol_solve(y, chol)
     nll = 0.5 * (y * alpha).sum(-1) + torch.where(real, chol.diagonal(dim1=-2, dim2=-1).log(), 0.0).sum(-1)
     return chol, alpha, torch.where(ok, nll, torch.inf), ok
 
@@ -210,7 +235,7 @@ def _exact_nll(k: torch.Tensor, y: torch.Tensor, real: torch.Tensor, scale: torc
 def _nll(raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, real: torch.Tensor,
          h: Hypers) -> torch.Tensor:
     ls, os_ = h.constrained(raw)
-    return _exact_nll(decoupled(rbf(d2, ls, os_), real) + torch.diag_embed(noise), y, real, os_)
+    return _exact_nll(kernel_matrix(d2, ls, os_, real, noise), y, real, os_)
 
 
 @torch.no_grad()
@@ -324,13 +349,18 @@ def grid_start(
     grid = torch.logspace(torch.log10(torch.tensor(lo * 1.01)), torch.log10(torch.tensor(hi * 0.99)),
                           h.kernel.grid, dtype=raw.dtype, device=raw.device)
     cand = torch.cat((ls0[:, None], grid.expand(g, -1)), 1)  # (G, C), the current value first
-    c = cand.shape[1]
-    rep = lambda t: t.repeat_interleave(c, 0)  # noqa: E731
-    real = rep(real_slots(noise))
-    r = decoupled(torch.exp(rep(d2) * (-0.5 / cand.reshape(-1, 1, 1) ** 2)), real)
-    r = r + torch.diag_embed(rep(noise) / rep(os0)[:, None])
+    c, n = cand.shape[1], d2.shape[-1]
+    rep = lambda t: t.repeat_interleave(c, 0)  # noqa: E731  (G, ...) -> (G C, ...), candidates of a GP together
+    real_g = real_slots(noise)
+    real = rep(real_g)
+    # R_l + N / s_prev for every candidate, (G, C, n, n) -> (G C, n, n): built by broadcasting, in place.
+    r4 = (d2[:, None] * (-0.5 / cand[:, :, None, None] ** 2)).exp_()
+    r4.masked_fill_(~(real_g[:, :, None] & real_g[:, None, :])[:, None], 0.0)
+    rel_noise = noise / os0[:, None]  # (G, n)
+    r4.diagonal(dim1=-2, dim2=-1).add_(rel_noise[:, None])
+    r = r4.reshape(g * c, n, n)
     chol, ok = safe_cholesky(r, torch.ones(g * c, dtype=raw.dtype, device=raw.device))
-    alpha = torch.cholesky_solve(rep(y)[..., None], chol)[..., 0]
+    alpha = chol_solve(rep(y), chol)
     nobs = rep(n_obs).clamp_min(1).to(raw.dtype)
     scale = ((rep(y) * alpha).sum(-1) / nobs).clamp(h.kernel.outputscale_min * 1.01,
                                                     (h.kernel.outputscale_max or torch.inf) * 0.99)
@@ -341,8 +371,10 @@ def grid_start(
         # The exact NLL at (l, s): the profile holds the noise at N/s_prev relative to the scale,
         # which on the near-singular matrices of long lengthscales is far kinder than the fixed
         # noise, and drew GPs into a long-lengthscale, high-scale basin (NLL hundreds of nats high).
-        unit = r - torch.diag_embed(rep(noise) / rep(os0)[:, None])
-        k = scale[:, None, None] * unit + torch.diag_embed(rep(noise))
+        # s R_l + N: R_l's off-diagonal scaled in place, its diagonal (R_l + N / s_prev - N / s_prev) rebuilt.
+        unit_diag = r4.diagonal(dim1=-2, dim2=-1) - rel_noise[:, None]  # (G, C, n)
+        k = r.mul_(scale[:, None, None])
+        k.diagonal(dim1=-2, dim2=-1).copy_(unit_diag.reshape(g * c, n) * scale[:, None] + rep(noise))
         nll = torch.where(ok, _exact_nll(k, rep(y), real, scale), torch.inf).reshape(g, c)
     best = nll.argmin(1)
     best = torch.where(nll[:, 0] - nll.min(1).values > TIE_NLL, best, 0)
@@ -365,15 +397,14 @@ class Posterior:
     def __init__(self, raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torch.Tensor, h: Hypers):
         self.ls, self.os_ = h.constrained(raw)
         self.real = real_slots(noise)
-        self.chol, self.ok = safe_cholesky(decoupled(rbf(d2, self.ls, self.os_), self.real) + torch.diag_embed(noise),
-                                           self.os_)
-        self.alpha = torch.cholesky_solve(y[..., None], self.chol)
+        self.chol, self.ok = safe_cholesky(kernel_matrix(d2, self.ls, self.os_, self.real, noise), self.os_)
+        self.alpha = chol_solve(y, self.chol)[..., None]
 
     @torch.no_grad()
     def at(self, d2_star: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Posterior mean and std (G, T) from the squared distances (G, n, T) to the tests."""
         # (G, n, T) is the largest tensor of an env step: two elementwise passes, then matrix products.
-        k_star = torch.exp(d2_star * (-0.5 / self.ls[:, None, None] ** 2)) * (self.os_[:, None] * self.real)[:, :, None]
+        k_star = (d2_star * (-0.5 / self.ls[:, None, None] ** 2)).exp_().mul_((self.os_[:, None] * self.real)[:, :, None])
         mean = (self.alpha.mT @ k_star)[:, 0]
         v = torch.linalg.solve_triangular(self.chol, k_star, upper=False)
         var = (self.os_[:, None] - torch.linalg.vector_norm(v, dim=1).square()).clamp_min(1e-12)

@@ -1,0 +1,151 @@
+"""Training at the speed of the hardware: this checkout against another, paired in one run.
+
+    python -m lgpmarl.studies.speed --baseline ../before       # make bench-speed
+
+``--baseline`` is another checkout (``git worktree add ../before <commit>``, the commit before a
+change). Every row runs both, interleaved, since this machine's speed drifts by 2x within minutes:
+
+- env steps/s at B = 1 / 16 / 64 / 256, one thread: two envs on the same missions step in lockstep,
+  one on this checkout's local-GP algebra (``lgpmarl.gp.exact``), one on the baseline's loaded beside
+  it, each step of the one timed next to the same step of the other (the maps they compute are the
+  same, ``tests/test_golden.py``);
+- training frames/s of the default and the window configs: short train.py runs of each checkout,
+  alternated (``bench.training_fps``);
+- the learner's gradient step, part by part (``bench.learner_ms``), alternated.
+
+Writes ``bench/speed.json``; docs/performance.md reads it (``report:speed``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import statistics
+import time
+from datetime import date
+from pathlib import Path
+
+import torch
+from torchrl.envs.utils import step_mdp
+
+from lgpmarl.consensus import random_fleet_policy
+from lgpmarl.keys import MU_KEY, SIGMA_KEY
+from lgpmarl.studies import bench
+
+#: The training configs timed (train.py overrides): the default and the window view.
+CONFIGS = {"default": [], "window": ["observation=window", "model=window"]}
+
+
+def load_module(root: Path, relative: str, name: str):
+    """The module file ``relative`` of checkout ``root``, loaded under ``name`` (beside this checkout's)."""
+    spec = importlib.util.spec_from_file_location(name, root / relative)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def env_ab(baseline: Path, batch: int, steps: int = 50, missions: int = 2) -> dict:
+    """Env steps of this checkout's local-GP algebra against ``baseline``'s, step by step, one thread.
+
+    Two envs of the same seed fly the same random safe moves; ``gp.local`` calls ``gp.exact`` by
+    module, so each env's step runs with one checkout's module in place. ``missions`` whole missions,
+    the order of the two alternating every step. Returns each side's median ms per step, steps/s
+    (B over the summed step times), the median of the per-step ratios with its quartiles, and
+    ``same_maps``: whether the two envs ended with the same maps to the bit.
+    """
+    from lgpmarl.gp import exact as ours
+    from lgpmarl.gp import local
+
+    theirs = load_module(baseline, "lgpmarl/gp/exact.py", "baseline_gp_exact")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        sides = {"this": ours, "baseline": theirs}
+        envs = {who: bench.bench_env(batch, "cpu", steps) for who in sides}
+        policies = {who: random_fleet_policy(seed=1, moves=envs[who].lake.moves) for who in sides}
+        timed: dict[str, list[float]] = {who: [] for who in sides}
+
+        def step(who: str, td):
+            local.exact = sides[who]
+            t0 = time.perf_counter()
+            td = step_mdp(envs[who].step(policies[who](td)))
+            return td, time.perf_counter() - t0
+
+        with torch.no_grad():
+            for mission in range(missions + 1):  # the first mission warms both up, untimed
+                tds = {who: envs[who].reset() for who in sides}
+                for i in range(steps):
+                    for who in (("this", "baseline") if (i + mission) % 2 == 0 else ("baseline", "this")):
+                        tds[who], dt = step(who, tds[who])
+                        if mission:
+                            timed[who].append(dt)
+        same = all(torch.equal(tds["this"].get(key), tds["baseline"].get(key)) for key in (MU_KEY, SIGMA_KEY))
+    finally:
+        local.exact = ours
+        torch.set_num_threads(threads)
+    ratios = [b / a for a, b in zip(timed["this"], timed["baseline"], strict=True)]
+    out = {who: {"ms_per_step": 1000 * statistics.median(t), "steps_per_s": batch * len(t) / sum(t)}
+           for who, t in timed.items()}
+    return out | {"speedup": statistics.median(ratios), "quartiles": statistics.quantiles(ratios, n=4)[::2],
+                  "same_maps": same}
+
+
+def training_ab(baseline: Path, overrides: list[str], repeats: int = 3, episodes: int = 96) -> dict:
+    """Training frames/s of this checkout and ``baseline`` at ``overrides``, alternated ``repeats`` times."""
+    runs: dict[str, list[dict]] = {"this": [], "baseline": []}
+    for i in range(repeats):
+        for who in (("this", "baseline") if i % 2 == 0 else ("baseline", "this")):
+            root = bench.ROOT if who == "this" else baseline
+            runs[who].append(bench.training_fps("cpu", episodes=episodes, root=root, overrides=overrides))
+    out = {who: {"frames_per_s": statistics.median(r["frames_per_s"] for r in rows),
+                 "runs_frames_per_s": [r["frames_per_s"] for r in rows],
+                 "learner_share": statistics.median(r["learner_share"] for r in rows)} for who, rows in runs.items()}
+    pairs = [a["frames_per_s"] / b["frames_per_s"] for a, b in zip(runs["this"], runs["baseline"], strict=True)]
+    return out | {"speedup": out["this"]["frames_per_s"] / out["baseline"]["frames_per_s"], "pairs": pairs}
+
+
+def learner_ab(baseline: Path, overrides: list[str], repeats: int = 3) -> dict:
+    """ms per gradient step of this checkout and ``baseline`` (``bench.learner_ms``), alternated."""
+    runs: dict[str, list[dict]] = {"this": [], "baseline": []}
+    for i in range(repeats):
+        for who in (("this", "baseline") if i % 2 == 0 else ("baseline", "this")):
+            runs[who].append(bench.learner_ms(overrides, bench.ROOT if who == "this" else baseline))
+    out = {}
+    for who, rows in runs.items():
+        best = min(rows, key=lambda r: r["ms_per_update"])  # the least disturbed run, with its parts
+        out[who] = {"median_ms": statistics.median(r["ms_per_update"] for r in rows),
+                    "runs_ms": [r["ms_per_update"] for r in rows], "parts_ms_fastest": best["parts_ms"]}
+    return out | {"speedup": out["baseline"]["median_ms"] / out["this"]["median_ms"]}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--baseline", type=Path, required=True, help="the checkout to compare with")
+    p.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64, 256])
+    p.add_argument("--repeats", type=int, default=3, help="alternated training runs and learner timings per side")
+    p.add_argument("--skip-training", action="store_true", help="the env rows alone")
+    p.add_argument("--out", type=Path, default=bench.ROOT / "bench" / "speed.json")
+    a = p.parse_args()
+    if not (a.baseline / "lgpmarl").is_dir():
+        p.error(f"--baseline {a.baseline} is not a checkout of this project (no lgpmarl/ in it)")
+    results: dict = {"date": str(date.today()), "baseline": bench.learner_meta(a.baseline)["baseline_commit"],
+                     "commit": bench.learner_meta(bench.ROOT)["baseline_commit"], "torch": torch.__version__}
+    results["env"] = {}
+    for b in a.batches:
+        results["env"][b] = row = env_ab(a.baseline, b)
+        print(f"env B={b}: {json.dumps(row)}")
+    if not a.skip_training:
+        results["training"], results["learner"] = {}, {}
+        for name, overrides in CONFIGS.items():
+            results["learner"][name] = learner_ab(a.baseline, overrides, a.repeats)
+            print(f"learner {name}: {json.dumps(results['learner'][name])}")
+            results["training"][name] = training_ab(a.baseline, overrides, a.repeats)
+            print(f"training {name}: {json.dumps(results['training'][name])}")
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(json.dumps(results, indent=2))
+    print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,36 @@
+"""The paired speed rows (``make bench-speed``): the env A/B flies the same missions on both checkouts."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from lgpmarl.studies import bench, speed
+
+
+def checkout_copy(tmp_path: Path) -> Path:
+    """A baseline 'checkout' holding this one's local-GP algebra (all env_ab loads from it)."""
+    root = tmp_path / "before"
+    (root / "lgpmarl" / "gp").mkdir(parents=True)
+    shutil.copy(bench.ROOT / "lgpmarl" / "gp" / "exact.py", root / "lgpmarl" / "gp" / "exact.py")
+    return root
+
+
+def test_env_ab_times_both_checkouts_on_the_same_missions(tmp_path):
+    row = speed.env_ab(checkout_copy(tmp_path), batch=2, steps=4, missions=1)
+    assert row["same_maps"]  # the same algebra: the same maps to the bit
+    assert row["this"]["ms_per_step"] > 0 and row["baseline"]["ms_per_step"] > 0 and row["speedup"] > 0
+    assert row["quartiles"][0] <= row["speedup"] <= row["quartiles"][1]
+
+
+def test_env_ab_tells_when_the_baseline_computes_other_maps(tmp_path):
+    root = checkout_copy(tmp_path)
+    path = root / "lgpmarl" / "gp" / "exact.py"
+    text = path.read_text()
+    assert "TIE_NLL = 1e-3" in text
+    path.write_text(text.replace("JITTERS = (", "JITTERS = (1e-2, "))  # never used: factorisations succeed
+    assert speed.env_ab(root, batch=2, steps=4, missions=1)["same_maps"]
+    changed = text.replace("mean = (self.alpha.mT @ k_star)[:, 0]", "mean = (self.alpha.mT @ k_star)[:, 0] * 1.001")
+    assert changed != text
+    path.write_text(changed)  # a posterior mean 0.1 % off
+    assert not speed.env_ab(root, batch=2, steps=4, missions=1)["same_maps"]
