@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import csv
+import functools
 import time
 from pathlib import Path
 
@@ -110,7 +111,8 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     if remaining <= 0:
         print(f"run already complete ({counters['episodes']} missions)")
         return counters["best_nsor"]
-    collector = dqn.make_collector(train_env, policy, remaining)
+    collector = make_train_collector(cfg, lake, train_env, policy, renderer, net, total_frames, remaining,
+                                     counters["episodes"], device)
     progress = Progress(total_episodes, counters["episodes"], enabled=cfg.logger.progress)
     eval_csv = EvalCSV(run_dir / "eval.csv")
 
@@ -144,6 +146,8 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
                 replay.update_priority(batch)
                 losses.append(loss.detach())
                 counters["updates"] += 1
+        if cfg.algo.workers:
+            collector.update_policy_weights_()  # the next batch flies the weights (and epsilon) just learned
         t_trained = time.perf_counter()
         state.train_seconds += t_trained - t_start
 
@@ -201,6 +205,25 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
           f"benchmark.scenario={cfg.benchmark.scenario} agents={cfg.agents} " + own_lake(cfg) +
           f"planners=[dqn,lmpp,rwpp,pso,rhp] checkpoint={run_dir}")
     return counters["best_nsor"]
+
+
+def make_train_collector(cfg: config.TrainConfig, lake: Lake, train_env: IPPEnv, policy, renderer, net, total_frames: int,
+                         remaining: int, episodes: int, device: torch.device):
+    """The in-process Collector on ``train_env``, or with ``algo.workers`` TorchRL's multi-process one.
+
+    Worker i steps ``num_envs / workers`` missions of its own env and explores with a generator of its
+    own, both seeded from the run's seed, i and the missions already flown (a resumed run draws new
+    missions; unlike the in-process collector's, they are not those an uninterrupted run would have flown).
+    """
+    if cfg.algo.workers == 0:
+        return dqn.make_collector(train_env, policy, remaining)
+    per_worker = cfg.algo.num_envs // cfg.algo.workers
+    seeds = [cfg.seed + dqn.WORKER_STRIDE * (i + 1) + episodes for i in range(cfg.algo.workers)]
+    envs = [functools.partial(build.config_env, cfg, lake, num_envs=per_worker, seed=seed, device=device)
+            for seed in seeds]
+    policies = [functools.partial(dqn.worker_policy, renderer, net, cfg.algo, total_frames, seed,
+                                  cfg.consensus.prefer_new) for seed in seeds]
+    return dqn.make_worker_collector(envs, policy, policies, per_worker * train_env.max_steps, remaining, device)
 
 
 def own_lake(cfg) -> str:

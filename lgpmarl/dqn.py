@@ -151,6 +151,39 @@ def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int)
                          device=env.device, auto_register_policy_transforms=False)
 
 
+#: Seed offsets of a collector worker's missions and exploration (worker i of a run of seed s, after
+#: m missions: missions from s + MISSION_STRIDE * (i + 1) + m, exploration from the policy's seed + i + 1).
+WORKER_STRIDE = 1_000_003
+
+
+def worker_policy(renderer: Renderer, net: DuelingQNet, algo: AlgoConfig, total_frames: int, seed: int,
+                  prefer_new: bool) -> TensorDictSequential:
+    """A collector worker's fleet policy: a copy of the network (its weights come from the learner's
+    through TorchRL's weight sync) and an exploration stream of its own."""
+    import copy
+
+    return make_fleet_policy(renderer, copy.deepcopy(net), make_exploration(algo, total_frames, seed), prefer_new)
+
+
+def make_worker_collector(env_factories: list, policy: TensorDictSequential, policy_factories: list,
+                          frames_per_worker: int, total_frames: int, device: torch.device):
+    """TorchRL's MultiSyncCollector over ``env_factories`` (one process each, one thread each): every
+    batch holds one mission of each worker's envs, concatenated along the missions as the in-process
+    Collector's batch is. The workers' policies are built by ``policy_factories`` and take
+    ``policy``'s weights and exploration schedule (its buffers) through shared memory at each
+    ``update_policy_weights_()`` (atomic: a batch flies one version of the weights, as in process)."""
+    from torchrl.collectors import MultiSyncCollector
+    from torchrl.weight_update import SharedMemWeightSyncScheme
+
+    collector = MultiSyncCollector(env_factories, policy, policy_factory=policy_factories,
+                                   frames_per_batch=[frames_per_worker] * len(env_factories), total_frames=total_frames,
+                                   device=device, cat_results=0, num_sub_threads=1,
+                                   weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
+                                   auto_register_policy_transforms=False)
+    collector.update_policy_weights_()  # a resumed run's weights and epsilon, before the first batch
+    return collector
+
+
 def load_policy(path, env: IPPEnv) -> tuple[TensorDictSequential, dict]:
     """Greedy fleet policy from a checkpoint (file, or run dir: its ``best.pt``) for ``env``, any fleet size.
 

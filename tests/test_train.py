@@ -92,6 +92,20 @@ def test_resume_continues_counters_and_schedules_exactly(tmp_path):
     assert episodes == [4.0, 8.0, 12.0]  # the log continues where the killed session stopped
 
 
+def test_collector_workers_train_stop_and_resume(tmp_path):
+    """algo.workers=2: two collector processes of two missions each; a stopped run resumes with them
+    and ends with the uninterrupted run's counters."""
+    run = tmp_path / "run"
+    common = ["experiment=smoke", "logger=csv", "algo.workers=2", "experiment.episodes=12"]
+    train(*common, "experiment.stop_after=4", f"hydra.run.dir={run}", cwd=tmp_path)
+    assert checkpoint.load(run)["counters"]["episodes"] == 4
+    train(f"resume={run}", f"hydra.run.dir={tmp_path / 'resumed_session'}", cwd=tmp_path)
+    state = checkpoint.load(run)
+    assert state["counters"]["episodes"] == 12 and state["counters"]["updates"] > 0
+    assert state["config"]["algo"]["workers"] == 2
+    assert int(state["exploration"]["frames"]) == 12 * 10  # missions x steps: epsilon advanced by every batch
+
+
 def test_killed_run_resumed_with_its_buffer_repeats_the_uninterrupted_run(tmp_path):
     """SIGKILL at whatever batch it reaches, resume with save_buffer=true: the same weights, counters, evaluation."""
     full, part = tmp_path / "full", tmp_path / "part"
@@ -179,6 +193,7 @@ def test_policy_needs_the_track_it_draws(smoke_run):
     ("agents=0", "agents"), ("algo.lr=-1", "algo.lr"), ("reward=foo", "reward"),
     ("algo.gamma=2", "algo.gamma"), ("algo.typo=1", "typo"), ("benchmark.scenario=calm", "benchmark.scenario"),
     ("gp.backend=sklearn", "gp.backend"), ("threads=-1", "threads"), ("reward.threshold=2", "reward.threshold"),
+    ("algo.workers=3", "algo.workers"), ("algo.workers=-1", "algo.workers"),
 ])
 def test_bad_config_fails_at_start_up(tmp_path, override, key):
     proc = train("experiment=smoke", override, f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path, check=False)
