@@ -34,3 +34,13 @@ def test_env_ab_tells_when_the_baseline_computes_other_maps(tmp_path):
     assert changed != text
     path.write_text(changed)  # a posterior mean 0.1 % off
     assert not speed.env_ab(root, batch=2, steps=4, missions=1)["same_maps"]
+
+
+def test_the_speed_table_shows_each_side_and_the_ratio(tmp_path):
+    row = speed.env_ab(checkout_copy(tmp_path), batch=2, steps=3, missions=1)
+    results = {"date": "2026-12-25", "commit": "abc", "baseline": "def", "torch": "x", "env": {"2": row},
+               "workers": {"0": {"frames_per_s": 400.0, "runs_frames_per_s": [390.0, 410.0], "collect_share": 0.3}}}
+    text = speed.table(results)
+    assert f"{row['this']['ms_per_step']:.2f} ({row['this']['steps_per_s']:.0f})" in text
+    assert f"{row['speedup']:.2f}x" in text
+    assert "| in the learner's process (`algo.workers=0`) | 400 (390 / 410) | 30 % |" in text

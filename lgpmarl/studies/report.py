@@ -159,6 +159,13 @@ def train_every_table(path: str) -> str:
     return table(_json(path))
 
 
+def speed_table(path: str = "bench/speed.json") -> str:
+    """``make bench-speed``'s paired rows: this checkout against its baseline, and the collector workers."""
+    from lgpmarl.studies.speed import table
+
+    return table(_json(path))
+
+
 def lakes_table(path: str = "bench/lakes/results.json") -> str:
     from lgpmarl.studies.lakes import table
 
@@ -249,7 +256,7 @@ RENDERERS: dict[str, Callable[..., str]] = {
     "headline": headline, "grid": grid_table, "oracle": oracle_table, "resolution": resolution_table,
     "swap": swap_table, "placement": placement_table, "levers": levers_table, "uncertainty": uncertainty_table, "lakes": lakes_table, "tables": tables,
     "bench": bench_table, "spread": spread_table, "transfer": transfer_table, "accuracy": accuracy_table,
-    "train_every": train_every_table,
+    "train_every": train_every_table, "speed": speed_table,
 }
 
 

@@ -11,7 +11,9 @@ change). Every row runs both, interleaved, since this machine's speed drifts by 
   same, ``tests/test_golden.py``);
 - training frames/s of the default and the window configs: short train.py runs of each checkout,
   alternated (``bench.training_fps``);
-- the learner's gradient step, part by part (``bench.learner_ms``), alternated.
+- the learner's gradient step, part by part (``bench.learner_ms``), alternated;
+- this checkout's training frames/s with collection in 0 (the learner's process), 1 and 2 worker
+  processes (``algo.workers``), alternated.
 
 Writes ``bench/speed.json``; docs/performance.md reads it (``report:speed``).
 """
@@ -119,12 +121,55 @@ def learner_ab(baseline: Path, overrides: list[str], repeats: int = 3) -> dict:
     return out | {"speedup": out["baseline"]["median_ms"] / out["this"]["median_ms"]}
 
 
+def workers_fps(counts: list[int], repeats: int = 3, episodes: int = 96) -> dict:
+    """Training frames/s of this checkout's default config with ``algo.workers`` = each of ``counts``,
+    the settings alternated ``repeats`` times (0: the in-process collector)."""
+    runs: dict[int, list[dict]] = {w: [] for w in counts}
+    for i in range(repeats):
+        for w in (counts if i % 2 == 0 else counts[::-1]):
+            runs[w].append(bench.training_fps("cpu", episodes=episodes, overrides=[f"algo.workers={w}"]))
+    return {w: {"frames_per_s": statistics.median(r["frames_per_s"] for r in rows),
+                "runs_frames_per_s": [r["frames_per_s"] for r in rows],
+                "collect_share": 1 - statistics.median(r["learner_share"] for r in rows)} for w, rows in runs.items()}
+
+
+def table(r: dict) -> str:
+    """The paired rows of ``bench/speed.json`` as markdown: each side's figure and the speed-up."""
+    this, base = f"this checkout ({r['commit']})", f"baseline ({r['baseline']})"
+    lines = [f"`make bench-speed` of {r['date']} (torch {r['torch']}); each row's two sides measured in turn.", "",
+             f"| what | {this} | {base} | speed-up |", "|---|---:|---:|---:|"]
+    for b, row in r["env"].items():
+        q = row["quartiles"]
+        lines.append(f"| env, B = {b}, one thread: ms per step (steps/s) | {row['this']['ms_per_step']:.2f} "
+                     f"({row['this']['steps_per_s']:.0f}) | {row['baseline']['ms_per_step']:.2f} "
+                     f"({row['baseline']['steps_per_s']:.0f}) | {row['speedup']:.2f}x ({q[0]:.2f}-{q[1]:.2f}) |")
+    runs = lambda v: " / ".join(f"{x:.0f}" if x > 50 else f"{x:.1f}" for x in v)  # noqa: E731
+    for name, row in r.get("learner", {}).items():
+        lines.append(f"| learner, one gradient step, {name} config: ms (runs) | {row['this']['median_ms']:.1f} "
+                     f"({runs(row['this']['runs_ms'])}) | {row['baseline']['median_ms']:.1f} "
+                     f"({runs(row['baseline']['runs_ms'])}) | {row['speedup']:.2f}x |")
+    for name, row in r.get("training", {}).items():
+        lines.append(f"| training frames/s, {name} config, 96 missions (runs) | {row['this']['frames_per_s']:.0f} "
+                     f"({runs(row['this']['runs_frames_per_s'])}) | {row['baseline']['frames_per_s']:.0f} "
+                     f"({runs(row['baseline']['runs_frames_per_s'])}) | {row['speedup']:.2f}x |")
+    if r.get("workers"):
+        lines += ["", "| collection (this checkout, default config) | training frames/s (runs) | collection's share |",
+                  "|---|---:|---:|"]
+        for w, row in r["workers"].items():
+            what = "in the learner's process (`algo.workers=0`)" if int(w) == 0 else f"`algo.workers={w}`"
+            lines.append(f"| {what} | {row['frames_per_s']:.0f} ({runs(row['runs_frames_per_s'])}) | "
+                         f"{100 * row['collect_share']:.0f} % |")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--baseline", type=Path, required=True, help="the checkout to compare with")
     p.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64, 256])
     p.add_argument("--repeats", type=int, default=3, help="alternated training runs and learner timings per side")
     p.add_argument("--skip-training", action="store_true", help="the env rows alone")
+    p.add_argument("--workers", type=int, nargs="*", default=[0, 1, 2],
+                   help="algo.workers settings timed on this checkout (none: skip those rows)")
     p.add_argument("--out", type=Path, default=bench.ROOT / "bench" / "speed.json")
     a = p.parse_args()
     if not (a.baseline / "lgpmarl").is_dir():
@@ -142,9 +187,12 @@ def main() -> None:
             print(f"learner {name}: {json.dumps(results['learner'][name])}")
             results["training"][name] = training_ab(a.baseline, overrides, a.repeats)
             print(f"training {name}: {json.dumps(results['training'][name])}")
+        if a.workers:
+            results["workers"] = workers_fps(a.workers, a.repeats)
+            print(f"workers: {json.dumps(results['workers'])}")
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(results, indent=2))
-    print(f"wrote {a.out}")
+    print(table(results) + f"wrote {a.out}")
 
 
 if __name__ == "__main__":
