@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import copy
 import csv
 import functools
 import time
@@ -111,7 +112,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     if remaining <= 0:
         print(f"run already complete ({counters['episodes']} missions)")
         return counters["best_nsor"]
-    collector = make_train_collector(cfg, lake, train_env, policy, renderer, net, total_frames, remaining,
+    collector = make_train_collector(cfg, lake, train_env, policy, net, exploration, total_frames, remaining,
                                      counters["episodes"], device)
     progress = Progress(total_episodes, counters["episodes"], enabled=cfg.logger.progress)
     eval_csv = EvalCSV(run_dir / "eval.csv")
@@ -147,7 +148,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
                 losses.append(loss.detach())
                 counters["updates"] += 1
         if cfg.algo.workers:
-            collector.update_policy_weights_()  # the next batch flies the weights (and epsilon) just learned
+            collector.sync(net, exploration)  # the next batch flies the weights (and epsilon) just learned
         t_trained = time.perf_counter()
         state.train_seconds += t_trained - t_start
 
@@ -207,8 +208,8 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     return counters["best_nsor"]
 
 
-def make_train_collector(cfg: config.TrainConfig, lake: Lake, train_env: IPPEnv, policy, renderer, net, total_frames: int,
-                         remaining: int, episodes: int, device: torch.device):
+def make_train_collector(cfg: config.TrainConfig, lake: Lake, train_env: IPPEnv, policy, net, exploration,
+                         total_frames: int, remaining: int, episodes: int, device: torch.device):
     """The in-process Collector on ``train_env``, or with ``algo.workers`` TorchRL's multi-process one.
 
     Worker i steps ``num_envs / workers`` missions of its own env and explores with a generator of its
@@ -219,11 +220,17 @@ def make_train_collector(cfg: config.TrainConfig, lake: Lake, train_env: IPPEnv,
         return dqn.make_collector(train_env, policy, remaining)
     per_worker = cfg.algo.num_envs // cfg.algo.workers
     seeds = [cfg.seed + dqn.WORKER_STRIDE * (i + 1) + episodes for i in range(cfg.algo.workers)]
-    envs = [functools.partial(build.config_env, cfg, lake, num_envs=per_worker, seed=seed, device=device)
+    lake = lake.to("cpu")  # the workers' missions and policies run on the CPU, the learner on ``device``
+    renderer = dqn.make_renderer(lake, cfg.observation)
+    envs = [functools.partial(build.config_env, cfg, lake, num_envs=per_worker, seed=seed, device="cpu")
             for seed in seeds]
-    policies = [functools.partial(dqn.worker_policy, renderer, net, cfg.algo, total_frames, seed,
+    cpu_net = copy.deepcopy(net).cpu()  # what the workers' factories carry to their processes
+    policies = [functools.partial(dqn.worker_policy, renderer, cpu_net, cfg.algo, total_frames, seed,
                                   cfg.consensus.prefer_new) for seed in seeds]
-    return dqn.make_worker_collector(envs, policy, policies, per_worker * train_env.max_steps, remaining, device)
+    mirror = dqn.worker_policy(renderer, cpu_net, cfg.algo, total_frames, seed=0, prefer_new=cfg.consensus.prefer_new)
+    collector = dqn.WorkerCollector(envs, policies, mirror, per_worker * train_env.max_steps, remaining, device)
+    collector.sync(net, exploration)  # a resumed run's weights and epsilon, before the first batch
+    return collector
 
 
 def own_lake(cfg) -> str:

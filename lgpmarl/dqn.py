@@ -151,37 +151,57 @@ def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int)
                          device=env.device, auto_register_policy_transforms=False)
 
 
-#: Seed offsets of a collector worker's missions and exploration (worker i of a run of seed s, after
-#: m missions: missions from s + MISSION_STRIDE * (i + 1) + m, exploration from the policy's seed + i + 1).
+#: Seed offset of collector worker i's missions and exploration: the run's seed + WORKER_STRIDE * (i + 1).
 WORKER_STRIDE = 1_000_003
 
 
 def worker_policy(renderer: Renderer, net: DuelingQNet, algo: AlgoConfig, total_frames: int, seed: int,
                   prefer_new: bool) -> TensorDictSequential:
-    """A collector worker's fleet policy: a copy of the network (its weights come from the learner's
-    through TorchRL's weight sync) and an exploration stream of its own."""
+    """A collector worker's fleet policy on the CPU: a copy of the network (the learner's weights
+    reach it through ``WorkerCollector.sync``) and an exploration stream of its own."""
     import copy
 
-    return make_fleet_policy(renderer, copy.deepcopy(net), make_exploration(algo, total_frames, seed), prefer_new)
+    return make_fleet_policy(renderer, copy.deepcopy(net).cpu(), make_exploration(algo, total_frames, seed), prefer_new)
 
 
-def make_worker_collector(env_factories: list, policy: TensorDictSequential, policy_factories: list,
-                          frames_per_worker: int, total_frames: int, device: torch.device):
-    """TorchRL's MultiSyncCollector over ``env_factories`` (one process each, one thread each): every
-    batch holds one mission of each worker's envs, concatenated along the missions as the in-process
-    Collector's batch is. The workers' policies are built by ``policy_factories`` and take
-    ``policy``'s weights and exploration schedule (its buffers) through shared memory at each
-    ``update_policy_weights_()`` (atomic: a batch flies one version of the weights, as in process)."""
-    from torchrl.collectors import MultiSyncCollector
-    from torchrl.weight_update import SharedMemWeightSyncScheme
+class WorkerCollector:
+    """Collection in worker processes: TorchRL's MultiSyncCollector over ``env_factories`` (one
+    process and one thread each), the learner on its own device in the main process.
 
-    collector = MultiSyncCollector(env_factories, policy, policy_factory=policy_factories,
-                                   frames_per_batch=[frames_per_worker] * len(env_factories), total_frames=total_frames,
-                                   device=device, cat_results=0, num_sub_threads=1,
-                                   weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
-                                   auto_register_policy_transforms=False)
-    collector.update_policy_weights_()  # a resumed run's weights and epsilon, before the first batch
-    return collector
+    Every batch holds one mission of each worker's envs, concatenated along the missions as the
+    in-process Collector's batch is, and moved to the learner's ``device``. The workers fly CPU
+    copies of the policy (``policy_factories``); ``sync`` copies the learner's network and epsilon
+    into a CPU mirror and from there, through shared memory, into every worker (atomic: a batch flies
+    one version of the weights, as in process). The mirror is what lets a GPU learner feed CPU workers.
+    """
+
+    def __init__(self, env_factories: list, policy_factories: list, mirror: TensorDictSequential,
+                 frames_per_worker: int, total_frames: int, device: torch.device):
+        from torchrl.collectors import MultiSyncCollector
+        from torchrl.weight_update import SharedMemWeightSyncScheme
+
+        self.device = device
+        self._net = next(m for m in mirror.modules() if isinstance(m, DuelingQNet))
+        self._exploration = next(m for m in mirror.modules() if isinstance(m, RandomValues))
+        self.collector = MultiSyncCollector(
+            env_factories, mirror, policy_factory=policy_factories,
+            frames_per_batch=[frames_per_worker] * len(env_factories), total_frames=total_frames, device="cpu",
+            cat_results=0, num_sub_threads=1, weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
+            auto_register_policy_transforms=False)
+
+    def __iter__(self):
+        for data in self.collector:
+            yield data.to(self.device)
+
+    @torch.no_grad()
+    def sync(self, net: DuelingQNet, exploration: RandomValues) -> None:
+        """The workers' next batch flies ``net``'s weights and ``exploration``'s epsilon."""
+        self._net.load_state_dict(net.state_dict())
+        self._exploration.frames.copy_(exploration.frames)
+        self.collector.update_policy_weights_()
+
+    def shutdown(self) -> None:
+        self.collector.shutdown()
 
 
 def load_policy(path, env: IPPEnv) -> tuple[TensorDictSequential, dict]:

@@ -19,11 +19,12 @@ def worker_collector(algo: AlgoConfig, steps: int = 3, per_worker: int = 2, work
     net = dqn.make_qnet(renderer, cfg.model)
     total = 10 * per_worker * workers * steps
     exploration = dqn.make_exploration(algo, total, 0)
-    policy = dqn.make_fleet_policy(renderer, net, exploration)
     seeds = [11 + i for i in range(workers)]
     envs = [functools.partial(build.config_env, cfg, lake, num_envs=per_worker, seed=s) for s in seeds]
     policies = [functools.partial(dqn.worker_policy, renderer, net, algo, total, s, False) for s in seeds]
-    collector = dqn.make_worker_collector(envs, policy, policies, per_worker * steps, total, torch.device("cpu"))
+    mirror = dqn.worker_policy(renderer, net, algo, total, 0, False)
+    collector = dqn.WorkerCollector(envs, policies, mirror, per_worker * steps, total, torch.device("cpu"))
+    collector.sync(net, exploration)
     return collector, renderer, net, exploration
 
 
@@ -49,7 +50,7 @@ def test_workers_fly_the_learners_weights_and_epsilon_batch_after_batch():
         with torch.no_grad():
             for p in net.parameters():
                 p.mul_(1.5)  # ... and the network moves
-        collector.update_policy_weights_()
+        collector.sync(net, exploration)
         second = next(batches)
         torch.testing.assert_close(second.get(VALUE_KEY), learner_values(renderer, net, second), rtol=1e-5, atol=1e-5)
     finally:
