@@ -112,89 +112,91 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     if remaining <= 0:
         print(f"run already complete ({counters['episodes']} missions)")
         return counters["best_nsor"]
-    collector = make_train_collector(cfg, lake, train_env, policy, net, exploration, total_frames, remaining,
-                                     counters["episodes"], device)
     progress = Progress(total_episodes, counters["episodes"], enabled=cfg.logger.progress)
     eval_csv = EvalCSV(run_dir / "eval.csv")
+    collector = make_train_collector(cfg, lake, train_env, policy, net, exploration, total_frames, remaining,
+                                     counters["episodes"], device)
 
     def save(name: str, with_buffer: bool = False) -> None:
         checkpoint.save(ckpt_dir / name, state.state_dict(with_buffer))
 
     session_episodes, final_se = 0, float("nan")
     t_start = time.perf_counter()
-    for data in collector:
-        t_collected = time.perf_counter()
-        n_frames = data.numel()
-        counters["frames"] += n_frames
-        new_episodes = int(data.get(("next", "done")).sum())
-        counters["episodes"] += new_episodes
-        session_episodes += new_episodes
-        replay.extend(data)
-        exploration.step(n_frames)
-        replay.beta = cfg.algo.beta + (1 - cfg.algo.beta) * min(
-            1.0, counters["frames"] / (cfg.algo.beta_fraction * total_frames))
+    try:
+        for data in collector:
+            t_collected = time.perf_counter()
+            n_frames = data.numel()
+            counters["frames"] += n_frames
+            new_episodes = int(data.get(("next", "done")).sum())
+            counters["episodes"] += new_episodes
+            session_episodes += new_episodes
+            replay.extend(data)
+            exploration.step(n_frames)
+            replay.beta = cfg.algo.beta + (1 - cfg.algo.beta) * min(
+                1.0, counters["frames"] / (cfg.algo.beta_fraction * total_frames))
 
-        losses = []
-        if counters["episodes"] >= cfg.algo.learning_starts and len(replay) >= warm_transitions:
-            for _ in range(n_frames // cfg.algo.train_every):
-                batch = replay.sample()
-                loss = loss_module(batch)["loss"]
-                optim.zero_grad()
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.algo.grad_clip)
-                optim.step()
-                target.step()
-                replay.update_priority(batch)
-                losses.append(loss.detach())
-                counters["updates"] += 1
-        if cfg.algo.workers:
-            collector.sync(net, exploration)  # the next batch flies the weights (and epsilon) just learned
-        t_trained = time.perf_counter()
-        state.train_seconds += t_trained - t_start
+            losses = []
+            if counters["episodes"] >= cfg.algo.learning_starts and len(replay) >= warm_transitions:
+                for _ in range(n_frames // cfg.algo.train_every):
+                    batch = replay.sample()
+                    loss = loss_module(batch)["loss"]
+                    optim.zero_grad()
+                    loss.backward()
+                    torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.algo.grad_clip)
+                    optim.step()
+                    target.step()
+                    replay.update_priority(batch)
+                    losses.append(loss.detach())
+                    counters["updates"] += 1
+            if cfg.algo.workers:
+                collector.sync(net, exploration)  # the next batch flies the weights (and epsilon) just learned
+            t_trained = time.perf_counter()
+            state.train_seconds += t_trained - t_start
 
-        scalars = {
-            "train/reward": data.get(("next", "agents", "reward")).sum(1).mean().item(),
-            "train/nsor": data.get(("next", "nsor"))[:, -1].mean().item(),
-            "train/epsilon": exploration.eps,
-            "train/beta": replay.beta,
-            "train/episodes": counters["episodes"],
-            "train/updates": counters["updates"],
-            "time/frames_per_s": n_frames / (t_trained - t_start),
-            "time/collect_s": t_collected - t_start,
-            "time/train_s": t_trained - t_collected,
-        }
-        if losses:
-            scalars["train/loss"] = torch.stack(losses).mean().item()
-        finished = counters["frames"] >= total_frames
-        if crossed(counters["episodes"], b, cfg.experiment.eval_every) or finished:
-            result, first = summarise_missions(eval_env, greedy, TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed,
-                                               cfg.experiment.eval_episodes)
-            scalars.update({f"eval/{k}": v for k, v in result.items()})
-            eval_csv.write(counters["episodes"], counters["frames"], result)
-            mu, sigma = (to_map(eval_env.lake, m)[0] for m in final_maps(first.td))
-            fig = mission_figure(first.fields[0], mu, sigma, paths(first.td), eval_env.lake.nav,
-                                 f"{counters['episodes']} missions: nSoR {result['nsor']:.3f}")
-            logger.log_figure("eval/mission", fig, counters["frames"], name=f"{counters['episodes']:06d}_missions")
-            counters["final_nsor"], final_se = result["nsor"], result["nsor_se"]
-            if result["nsor"] < counters["best_nsor"]:
-                counters["best_nsor"] = result["nsor"]
-                save("best.pt")
-            progress.evaluation(counters["episodes"], result["nsor"], counters["best_nsor"])
-            del first
-            release_free_heap()  # the evaluation's GP and map blocks: the training loop does not reuse them
-        logger.log(scalars, counters["frames"])
-        stopping = bool(cfg.experiment.stop_after and session_episodes >= cfg.experiment.stop_after)
-        if not cfg.save_buffer:
-            save("last.pt")
-        elif crossed(counters["episodes"], b, cfg.buffer_every) or finished or stopping:
-            save("last.pt", with_buffer=True)  # the buffer costs seconds to write: every buffer_every missions
-        progress.update(b, scalars)
-        if stopping:
-            print(f"stopping after {counters['episodes']} missions; continue with resume={run_dir}")
-            break
-        t_start = time.perf_counter()
+            scalars = {
+                "train/reward": data.get(("next", "agents", "reward")).sum(1).mean().item(),
+                "train/nsor": data.get(("next", "nsor"))[:, -1].mean().item(),
+                "train/epsilon": exploration.eps,
+                "train/beta": replay.beta,
+                "train/episodes": counters["episodes"],
+                "train/updates": counters["updates"],
+                "time/frames_per_s": n_frames / (t_trained - t_start),
+                "time/collect_s": t_collected - t_start,
+                "time/train_s": t_trained - t_collected,
+            }
+            if losses:
+                scalars["train/loss"] = torch.stack(losses).mean().item()
+            finished = counters["frames"] >= total_frames
+            if crossed(counters["episodes"], b, cfg.experiment.eval_every) or finished:
+                result, first = summarise_missions(eval_env, greedy, TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed,
+                                                   cfg.experiment.eval_episodes)
+                scalars.update({f"eval/{k}": v for k, v in result.items()})
+                eval_csv.write(counters["episodes"], counters["frames"], result)
+                mu, sigma = (to_map(eval_env.lake, m)[0] for m in final_maps(first.td))
+                fig = mission_figure(first.fields[0], mu, sigma, paths(first.td), eval_env.lake.nav,
+                                     f"{counters['episodes']} missions: nSoR {result['nsor']:.3f}")
+                logger.log_figure("eval/mission", fig, counters["frames"], name=f"{counters['episodes']:06d}_missions")
+                counters["final_nsor"], final_se = result["nsor"], result["nsor_se"]
+                if result["nsor"] < counters["best_nsor"]:
+                    counters["best_nsor"] = result["nsor"]
+                    save("best.pt")
+                progress.evaluation(counters["episodes"], result["nsor"], counters["best_nsor"])
+                del first
+                release_free_heap()  # the evaluation's GP and map blocks: the training loop does not reuse them
+            logger.log(scalars, counters["frames"])
+            stopping = bool(cfg.experiment.stop_after and session_episodes >= cfg.experiment.stop_after)
+            if not cfg.save_buffer:
+                save("last.pt")
+            elif crossed(counters["episodes"], b, cfg.buffer_every) or finished or stopping:
+                save("last.pt", with_buffer=True)  # the buffer costs seconds to write: every buffer_every missions
+            progress.update(b, scalars)
+            if stopping:
+                print(f"stopping after {counters['episodes']} missions; continue with resume={run_dir}")
+                break
+            t_start = time.perf_counter()
 
-    collector.shutdown()
+    finally:
+        collector.shutdown()  # the worker processes, also when the run fails
     progress.close()
     logger.close()
     print(f"run dir: {run_dir}\n"
@@ -213,13 +215,13 @@ def make_train_collector(cfg: config.TrainConfig, lake: Lake, train_env: IPPEnv,
     """The in-process Collector on ``train_env``, or with ``algo.workers`` TorchRL's multi-process one.
 
     Worker i steps ``num_envs / workers`` missions of its own env and explores with a generator of its
-    own, both seeded from the run's seed, i and the missions already flown (a resumed run draws new
-    missions; unlike the in-process collector's, they are not those an uninterrupted run would have flown).
+    own, both seeded from the run's seed, i and the missions already flown (``dqn.worker_seed``: a resumed
+    run draws new missions; unlike the in-process collector's, not those an uninterrupted run would have flown).
     """
     if cfg.algo.workers == 0:
         return dqn.make_collector(train_env, policy, remaining)
     per_worker = cfg.algo.num_envs // cfg.algo.workers
-    seeds = [cfg.seed + dqn.WORKER_STRIDE * (i + 1) + episodes for i in range(cfg.algo.workers)]
+    seeds = [dqn.worker_seed(cfg.seed, i, episodes) for i in range(cfg.algo.workers)]
     lake = lake.to("cpu")  # the workers' missions and policies run on the CPU, the learner on ``device``
     renderer = dqn.make_renderer(lake, cfg.observation)
     envs = [functools.partial(build.config_env, cfg, lake, num_envs=per_worker, seed=seed, device="cpu")
@@ -229,7 +231,11 @@ def make_train_collector(cfg: config.TrainConfig, lake: Lake, train_env: IPPEnv,
                                   cfg.consensus.prefer_new) for seed in seeds]
     mirror = dqn.worker_policy(renderer, cpu_net, cfg.algo, total_frames, seed=0, prefer_new=cfg.consensus.prefer_new)
     collector = dqn.WorkerCollector(envs, policies, mirror, per_worker * train_env.max_steps, remaining, device)
-    collector.sync(net, exploration)  # a resumed run's weights and epsilon, before the first batch
+    try:
+        collector.sync(net, exploration)  # a resumed run's weights and epsilon, before the first batch
+    except BaseException:
+        collector.shutdown()
+        raise
     return collector
 
 

@@ -229,9 +229,8 @@ class AlgoConfig:
     def __post_init__(self) -> None:
         for key in ("num_envs", "batch_size", "buffer_size", "train_every", "n_steps"):
             _check(getattr(self, key) >= 1, f"algo.{key}", getattr(self, key), ">= 1")
-        _check(self.workers >= 0, "algo.workers", self.workers, ">= 0")
-        _check(self.workers == 0 or self.num_envs % self.workers == 0, "algo.workers", self.workers,
-               f"a divisor of algo.num_envs ({self.num_envs}): each worker steps as many missions")
+        _check(self.workers == 0 or (self.workers > 0 and self.num_envs % self.workers == 0), "algo.workers",
+               self.workers, f"0 or a divisor of algo.num_envs ({self.num_envs}): each worker steps as many missions")
         _check(self.lr > 0, "algo.lr", self.lr, "> 0")
         _check(0 <= self.gamma <= 1, "algo.gamma", self.gamma, "in [0, 1]")
         _check(self.alpha >= 0, "algo.alpha", self.alpha, ">= 0")

@@ -96,20 +96,19 @@ class FleetSoftUpdate(SoftUpdate):
 
     ``SoftUpdate.step`` walks the loss module's parameter TensorDicts on every call; on the CPU
     that walk cost more than the lerp itself (4-5 ms of a 22 ms gradient step). The pairs of target
-    and source tensors are read once, after ``init_``; the loss keeps its parameters in place (a
-    ``load_state_dict`` copies into them), so the same tensors move, to the same bits.
+    and source parameters are read once, after ``init_``, and their data at each step: the loss
+    keeps the same parameter objects (a ``load_state_dict`` copies into them, a move to another
+    device rebinds their data), so the same values move, to the same bits.
     """
 
     def init_(self) -> None:
         super().init_()
-        pairs = [(self._targets.get(("target_" + key[0], *key[1:]) if isinstance(key, tuple) else "target_" + key),
-                  source) for key, source in self._sources.items(True, True)]
-        self._pairs = [t.data for t, _ in pairs], [s.data for _, s in pairs]
+        self._pairs = [(self._targets.get(("target_" + key[0], *key[1:]) if isinstance(key, tuple) else "target_" + key),
+                        source) for key, source in self._sources.items(True, True)]
 
     @torch.no_grad()
     def step(self) -> None:
-        targets, sources = self._pairs
-        torch._foreach_lerp_(targets, sources, 1 - self.eps)
+        torch._foreach_lerp_([t.data for t, _ in self._pairs], [s.data for _, s in self._pairs], 1 - self.eps)
 
 
 def make_target_updater(loss: DQNLoss, algo: AlgoConfig) -> FleetSoftUpdate:
@@ -151,8 +150,13 @@ def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int)
                          device=env.device, auto_register_policy_transforms=False)
 
 
-#: Seed offset of collector worker i's missions and exploration: the run's seed + WORKER_STRIDE * (i + 1).
-WORKER_STRIDE = 1_000_003
+def worker_seed(seed: int, worker: int, missions: int) -> int:
+    """The seed of collector worker ``worker``'s missions and exploration in a run of ``seed`` that has
+    flown ``missions``: hashed apart from the held-out streams (``evaluation``'s seeds) and from
+    every other run's, worker's and resume's."""
+    import numpy as np
+
+    return int(np.random.SeedSequence([seed, worker, missions, 0x5EED]).generate_state(1)[0])
 
 
 def worker_policy(renderer: Renderer, net: DuelingQNet, algo: AlgoConfig, total_frames: int, seed: int,
@@ -186,8 +190,9 @@ class WorkerCollector:
         self.collector = MultiSyncCollector(
             env_factories, mirror, policy_factory=policy_factories,
             frames_per_batch=[frames_per_worker] * len(env_factories), total_frames=total_frames, device="cpu",
-            cat_results=0, num_sub_threads=1, weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
-            auto_register_policy_transforms=False)
+            cat_results=0, num_threads=torch.get_num_threads(),  # the learner keeps its threads (TorchRL would
+            num_sub_threads=1,  # take one per worker): it learns while the workers wait, and they collect while it waits
+            weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)}, auto_register_policy_transforms=False)
 
     def __iter__(self):
         for data in self.collector:

@@ -783,3 +783,46 @@ def test_in_place_kernel_and_solves_equal_the_plain_ones_to_the_bit():
     chol, ok = exact.safe_cholesky(plain, os_)
     assert ok.all()
     assert torch.equal(exact.chol_solve(p.y, chol), torch.cholesky_solve(p.y[..., None], chol)[..., 0])
+
+
+def reference_grid_start(raw, d2, y, noise, n_obs, h):
+    """grid_start as written before its matrices were built in place (repeat, out-of-place passes)."""
+    g = d2.shape[0]
+    lo, hi = h.kernel.lengthscale_bounds
+    ls0, os0 = h.constrained(raw)
+    grid = torch.logspace(torch.log10(torch.tensor(lo * 1.01)), torch.log10(torch.tensor(hi * 0.99)),
+                          h.kernel.grid, dtype=raw.dtype, device=raw.device)
+    cand = torch.cat((ls0[:, None], grid.expand(g, -1)), 1)
+    c = cand.shape[1]
+    rep = lambda t: t.repeat_interleave(c, 0)  # noqa: E731
+    real = rep(exact.real_slots(noise))
+    r = exact.decoupled(torch.exp(rep(d2) * (-0.5 / cand.reshape(-1, 1, 1) ** 2)), real)
+    r = r + torch.diag_embed(rep(noise) / rep(os0)[:, None])
+    chol, ok = exact.safe_cholesky(r, torch.ones(g * c, dtype=raw.dtype))
+    alpha = torch.cholesky_solve(rep(y)[..., None], chol)[..., 0]
+    nobs = rep(n_obs).clamp_min(1).to(raw.dtype)
+    scale = ((rep(y) * alpha).sum(-1) / nobs).clamp(h.kernel.outputscale_min * 1.01, torch.inf)
+    unit = r - torch.diag_embed(rep(noise) / rep(os0)[:, None])
+    k = scale[:, None, None] * unit + torch.diag_embed(rep(noise))
+    chol_k, ok_k = exact.safe_cholesky(k, scale)
+    alpha_k = torch.cholesky_solve(rep(y)[..., None], chol_k)[..., 0]
+    logdet = torch.where(real, chol_k.diagonal(dim1=-2, dim2=-1).log(), 0.0).sum(-1)
+    exact_nll = torch.where(ok_k, 0.5 * (rep(y) * alpha_k).sum(-1) + logdet, torch.inf)
+    nll = torch.where(ok, exact_nll, torch.inf).reshape(g, c)
+    best = nll.argmin(1)
+    best = torch.where(nll[:, 0] - nll.min(1).values > exact.TIE_NLL, best, 0)
+    ls = torch.gather(cand, 1, best[:, None])[:, 0]
+    os_ = torch.gather(scale.reshape(g, c), 1, best[:, None])[:, 0]
+    new = torch.stack((h.ls_c.inverse_transform(ls), h.os_c.inverse_transform(os_)), -1)
+    keep = torch.isfinite(new).all(-1, keepdim=True) & (n_obs > 0)[:, None]
+    return torch.where(keep, new, raw)
+
+
+def test_the_lengthscale_grid_built_in_place_picks_the_same_values_to_the_bit():
+    """grid_start's in-place, broadcast matrices give the plain construction's choice exactly."""
+    p = Ragged(COUNTS, noise=1e-5, seed=6)
+    kernel = KernelConfig(noise=1e-5, optimizer="scoring")
+    h = hypers_at(kernel, torch.linspace(1.0, 9.0, len(COUNTS), dtype=F64), torch.linspace(0.5, 40.0, len(COUNTS), dtype=F64))
+    out = exact.grid_start(h.raw.clone(), p.d2, p.y, p.noise, p.n_obs, h)
+    assert torch.equal(out, reference_grid_start(h.raw.clone(), p.d2, p.y, p.noise, p.n_obs, h))
+    assert not torch.equal(out, h.raw)  # the grid moved some GP

@@ -20,7 +20,7 @@ def test_env_ab_times_both_checkouts_on_the_same_missions(tmp_path):
     row = speed.env_ab(checkout_copy(tmp_path), batch=2, steps=4, missions=1)
     assert row["same_maps"]  # the same algebra: the same maps to the bit
     assert row["this"]["ms_per_step"] > 0 and row["baseline"]["ms_per_step"] > 0 and row["speedup"] > 0
-    assert row["quartiles"][0] <= row["speedup"] <= row["quartiles"][1]
+    assert set(row["not_swapped"]) == set(speed.ENV_MODULES)  # the copy holds gp/exact.py only
 
 
 def test_env_ab_tells_when_the_baseline_computes_other_maps(tmp_path):

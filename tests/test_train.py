@@ -106,6 +106,15 @@ def test_collector_workers_train_stop_and_resume(tmp_path):
     assert int(state["exploration"]["frames"]) == 12 * 10  # missions x steps: epsilon advanced by every batch
 
 
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_collector_workers_feed_a_gpu_learner(tmp_path):
+    """The learner on CUDA, two CPU workers: the batches reach it and the weights come back."""
+    run = tmp_path / "run"
+    train("experiment=smoke", "logger=csv", "algo.workers=2", "device=cuda", f"hydra.run.dir={run}", cwd=tmp_path)
+    state = checkpoint.load(run)
+    assert state["counters"]["episodes"] == 8 and state["counters"]["updates"] > 0
+
+
 def test_killed_run_resumed_with_its_buffer_repeats_the_uninterrupted_run(tmp_path):
     """SIGKILL at whatever batch it reaches, resume with save_buffer=true: the same weights, counters, evaluation."""
     full, part = tmp_path / "full", tmp_path / "part"

@@ -202,7 +202,9 @@ def _nll_terms(raw: torch.Tensor, d2: torch.Tensor, y: torch.Tensor, noise: torc
     """
     ls, os_ = h.constrained(raw)
     k_f = kernel_matrix(d2, ls, os_, real)
-    chol, alpha, nll, ok = _factor(kernel_matrix(d2, ls, os_, real, noise), y, real, os_)
+    k = k_f.clone()
+    k.diagonal(dim1=-2, dim2=-1).add_(noise)
+    chol, alpha, nll, ok = _factor(k, y, real, os_)
     kinv = torch.cholesky_inverse(chol)
     dk = torch.stack((k_f * d2 / ls[:, None, None] ** 2, k_f), 1)  # (G, 2, n, n)
     inner = kinv - alpha[:, :, None] * alpha[:, None, :]

@@ -53,8 +53,9 @@ def env_ab(baseline: Path, batch: int, steps: int = 50, missions: int = 2) -> di
     Two envs of the same seed fly the same random safe moves; ``gp.local`` calls ``gp.exact`` by
     module, so each env's step runs with one checkout's module in place. ``missions`` whole missions,
     the order of the two alternating every step. Returns each side's median ms per step, steps/s
-    (B over the summed step times), the median of the per-step ratios with its quartiles, and
-    ``same_maps``: whether the two envs ended with the same maps to the bit.
+    (B over the summed step times), the median of the per-step ratios with its quartiles,
+    ``same_maps``: whether the two envs ended with the same maps to the bit, and ``not_swapped``: the
+    env's other modules that differ in ``baseline`` (run from this checkout on both sides).
     """
     from lgpmarl.gp import exact as ours
     from lgpmarl.gp import local
@@ -74,9 +75,13 @@ def env_ab(baseline: Path, batch: int, steps: int = 50, missions: int = 2) -> di
             td = step_mdp(envs[who].step(policies[who](td)))
             return td, time.perf_counter() - t0
 
+        def reset(who: str):
+            local.exact = sides[who]
+            return envs[who].reset()
+
         with torch.no_grad():
             for mission in range(missions + 1):  # the first mission warms both up, untimed
-                tds = {who: envs[who].reset() for who in sides}
+                tds = {who: reset(who) for who in sides}
                 for i in range(steps):
                     for who in (("this", "baseline") if (i + mission) % 2 == 0 else ("baseline", "this")):
                         tds[who], dt = step(who, tds[who])
@@ -90,7 +95,18 @@ def env_ab(baseline: Path, batch: int, steps: int = 50, missions: int = 2) -> di
     out = {who: {"ms_per_step": 1000 * statistics.median(t), "steps_per_s": batch * len(t) / sum(t)}
            for who, t in timed.items()}
     return out | {"speedup": statistics.median(ratios), "quartiles": statistics.quantiles(ratios, n=4)[::2],
-                  "same_maps": same}
+                  "same_maps": same, "not_swapped": not_swapped(baseline)}
+
+
+#: The env's other modules: ``env_ab`` runs the baseline's ``gp/exact.py`` beside this checkout's copies of them.
+ENV_MODULES = ("lgpmarl/gp/local.py", "lgpmarl/gp/core.py", "lgpmarl/env.py", "lgpmarl/fields/algae.py")
+
+
+def not_swapped(baseline: Path) -> list[str]:
+    """The env modules (``ENV_MODULES``) that differ in ``baseline``: ``env_ab`` times this checkout's
+    versions of them on both sides, so its ratio is of ``gp/exact.py`` alone (empty: the whole env's)."""
+    return [m for m in ENV_MODULES
+            if not (baseline / m).is_file() or (baseline / m).read_bytes() != (bench.ROOT / m).read_bytes()]
 
 
 def training_ab(baseline: Path, overrides: list[str], repeats: int = 3, episodes: int = 96) -> dict:
@@ -138,6 +154,10 @@ def table(r: dict) -> str:
     this, base = f"this checkout ({r['commit']})", f"baseline ({r['baseline']})"
     lines = [f"`make bench-speed` of {r['date']} (torch {r['torch']}); each row's two sides measured in turn.", "",
              f"| what | {this} | {base} | speed-up |", "|---|---:|---:|---:|"]
+    hybrid = sorted({m for row in r["env"].values() for m in row.get("not_swapped", [])})
+    if hybrid:
+        lines.append(f"| env rows: `gp/exact.py` alone (the baseline's {', '.join(hybrid)} differ; both sides ran this "
+                     "checkout's) | | | |")
     for b, row in r["env"].items():
         q = row["quartiles"]
         lines.append(f"| env, B = {b}, one thread: ms per step (steps/s) | {row['this']['ms_per_step']:.2f} "
