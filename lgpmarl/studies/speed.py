@@ -192,26 +192,31 @@ def main() -> None:
                    help="algo.workers settings timed on this checkout (none: skip those rows)")
     p.add_argument("--out", type=Path, default=bench.ROOT / "bench" / "speed.json")
     a = p.parse_args()
+    a.baseline = a.baseline.resolve()  # the learner's script reads its config by absolute path
     if not (a.baseline / "lgpmarl").is_dir():
         p.error(f"--baseline {a.baseline} is not a checkout of this project (no lgpmarl/ in it)")
     results: dict = {"date": str(date.today()), "baseline": bench.learner_meta(a.baseline)["baseline_commit"],
                      "commit": bench.learner_meta(bench.ROOT)["baseline_commit"], "torch": torch.__version__}
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+
+    def save(what: str, row) -> None:  # each row as it is measured: a failure later keeps the earlier ones
+        print(f"{what}: {json.dumps(row)}")
+        a.out.write_text(json.dumps(results, indent=2))
+
     results["env"] = {}
     for b in a.batches:
-        results["env"][b] = row = env_ab(a.baseline, b)
-        print(f"env B={b}: {json.dumps(row)}")
+        results["env"][b] = env_ab(a.baseline, b)
+        save(f"env B={b}", results["env"][b])
     if not a.skip_training:
         results["training"], results["learner"] = {}, {}
         for name, overrides in CONFIGS.items():
             results["learner"][name] = learner_ab(a.baseline, overrides, a.repeats)
-            print(f"learner {name}: {json.dumps(results['learner'][name])}")
+            save(f"learner {name}", results["learner"][name])
             results["training"][name] = training_ab(a.baseline, overrides, a.repeats)
-            print(f"training {name}: {json.dumps(results['training'][name])}")
+            save(f"training {name}", results["training"][name])
         if a.workers:
             results["workers"] = workers_fps(a.workers, a.repeats)
-            print(f"workers: {json.dumps(results['workers'])}")
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(results, indent=2))
+            save("workers", results["workers"])
     print(table(results) + f"wrote {a.out}")
 
 
