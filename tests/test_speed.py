@@ -44,3 +44,10 @@ def test_the_speed_table_shows_each_side_and_the_ratio(tmp_path):
     assert f"{row['this']['ms_per_step']:.2f} ({row['this']['steps_per_s']:.0f})" in text
     assert f"{row['speedup']:.2f}x" in text
     assert "| in the learner's process (`algo.workers=0`) | 400 (390 / 410) | 30 % |" in text
+
+
+def test_alternated_runs_reverse_their_order_every_other_round():
+    calls = []
+    runs = speed.alternated({key: (lambda key=key: calls.append(key) or {"key": key}) for key in ("a", "b", "c")}, 3)
+    assert calls == ["a", "b", "c", "c", "b", "a", "a", "b", "c"]
+    assert runs == {key: [{"key": key}] * 3 for key in ("a", "b", "c")}

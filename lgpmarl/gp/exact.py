@@ -78,7 +78,12 @@ def decoupled(k: torch.Tensor, real: torch.Tensor) -> torch.Tensor:
     The real block then factorises exactly as it would unpadded, so a GP's posterior and fit do
     not depend on how much padding its batch needs (the number of GPs and missions beside it).
     """
-    return k.masked_fill(~(real[:, :, None] & real[:, None, :]), 0.0)
+    return k.masked_fill(padded_pairs(real), 0.0)
+
+
+def padded_pairs(real: torch.Tensor) -> torch.Tensor:
+    """(..., n, n) the kernel entries that pair a padded slot with any slot, from ``real`` (..., n)."""
+    return ~(real[..., :, None] & real[..., None, :])
 
 
 def kernel_matrix(d2: torch.Tensor, ls: torch.Tensor, os_: torch.Tensor, real: torch.Tensor,
@@ -93,7 +98,7 @@ def kernel_matrix(d2: torch.Tensor, ls: torch.Tensor, os_: torch.Tensor, real: t
         k = decoupled(rbf(d2, ls, os_), real)
         return k if noise is None else k + torch.diag_embed(noise)
     k = (d2 * (-0.5 / ls[:, None, None] ** 2)).exp_().mul_(os_[:, None, None])
-    k.masked_fill_(~(real[:, :, None] & real[:, None, :]), 0.0)
+    k.masked_fill_(padded_pairs(real), 0.0)
     if noise is not None:
         k.diagonal(dim1=-2, dim2=-1).add_(noise)
     return k
@@ -167,13 +172,12 @@ def fit(
     if h.kernel.optimizer == "scoring":
         return scoring(raw, d2, y, noise, h, steps)
     raw.requires_grad_(True)
-    eye_noise = torch.diag_embed(noise)
     real = real_slots(noise)
 
-    def closure() -> torch.Tensor:  # the kernel through autograd: no in-place passes here
+    def closure() -> torch.Tensor:
         opt.zero_grad(set_to_none=False)
         ls, os_ = h.constrained(raw)
-        k = decoupled(rbf(d2, ls, os_), real) + eye_noise
+        k = kernel_matrix(d2, ls, os_, real, noise)  # through autograd: built out of place
         loss = (_ExactNLL.apply(k, y, os_.detach()) / n_obs.clamp_min(1)).sum()
         loss.backward()
         return loss
@@ -357,7 +361,7 @@ def grid_start(
     real = rep(real_g)
     # R_l + N / s_prev for every candidate, (G, C, n, n) -> (G C, n, n): built by broadcasting, in place.
     r4 = (d2[:, None] * (-0.5 / cand[:, :, None, None] ** 2)).exp_()
-    r4.masked_fill_(~(real_g[:, :, None] & real_g[:, None, :])[:, None], 0.0)
+    r4.masked_fill_(padded_pairs(real_g)[:, None], 0.0)
     rel_noise = noise / os0[:, None]  # (G, n)
     r4.diagonal(dim1=-2, dim2=-1).add_(rel_noise[:, None])
     r = r4.reshape(g * c, n, n)

@@ -21,6 +21,7 @@ Writes ``bench/speed.json``; docs/performance.md reads it (``report:speed``).
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib.util
 import json
 import statistics
@@ -109,26 +110,37 @@ def not_swapped(baseline: Path) -> list[str]:
             if not (baseline / m).is_file() or (baseline / m).read_bytes() != (bench.ROOT / m).read_bytes()]
 
 
+def alternated(runners: dict, repeats: int) -> dict[object, list[dict]]:
+    """Each runner's results over ``repeats`` rounds, the runners' order reversed every other round
+    (this machine's speed drifts within minutes: neither side always runs first)."""
+    order = list(runners)
+    runs: dict[object, list[dict]] = {key: [] for key in order}
+    for i in range(repeats):
+        for key in (order if i % 2 == 0 else order[::-1]):
+            runs[key].append(runners[key]())
+    return runs
+
+
+def fps_summary(rows: list[dict]) -> dict:
+    """The median frames/s of ``bench.training_fps`` runs, each run's, and the median learner share."""
+    return {"frames_per_s": statistics.median(r["frames_per_s"] for r in rows),
+            "runs_frames_per_s": [r["frames_per_s"] for r in rows],
+            "learner_share": statistics.median(r["learner_share"] for r in rows)}
+
+
 def training_ab(baseline: Path, overrides: list[str], repeats: int = 3, episodes: int = 96) -> dict:
     """Training frames/s of this checkout and ``baseline`` at ``overrides``, alternated ``repeats`` times."""
-    runs: dict[str, list[dict]] = {"this": [], "baseline": []}
-    for i in range(repeats):
-        for who in (("this", "baseline") if i % 2 == 0 else ("baseline", "this")):
-            root = bench.ROOT if who == "this" else baseline
-            runs[who].append(bench.training_fps("cpu", episodes=episodes, root=root, overrides=overrides))
-    out = {who: {"frames_per_s": statistics.median(r["frames_per_s"] for r in rows),
-                 "runs_frames_per_s": [r["frames_per_s"] for r in rows],
-                 "learner_share": statistics.median(r["learner_share"] for r in rows)} for who, rows in runs.items()}
+    runs = alternated({who: functools.partial(bench.training_fps, "cpu", episodes=episodes, root=root, overrides=overrides)
+                       for who, root in (("this", bench.ROOT), ("baseline", baseline))}, repeats)
+    out = {who: fps_summary(rows) for who, rows in runs.items()}
     pairs = [a["frames_per_s"] / b["frames_per_s"] for a, b in zip(runs["this"], runs["baseline"], strict=True)]
     return out | {"speedup": out["this"]["frames_per_s"] / out["baseline"]["frames_per_s"], "pairs": pairs}
 
 
 def learner_ab(baseline: Path, overrides: list[str], repeats: int = 3) -> dict:
     """ms per gradient step of this checkout and ``baseline`` (``bench.learner_ms``), alternated."""
-    runs: dict[str, list[dict]] = {"this": [], "baseline": []}
-    for i in range(repeats):
-        for who in (("this", "baseline") if i % 2 == 0 else ("baseline", "this")):
-            runs[who].append(bench.learner_ms(overrides, bench.ROOT if who == "this" else baseline))
+    runs = alternated({who: functools.partial(bench.learner_ms, overrides, root)
+                       for who, root in (("this", bench.ROOT), ("baseline", baseline))}, repeats)
     out = {}
     for who, rows in runs.items():
         best = min(rows, key=lambda r: r["ms_per_update"])  # the least disturbed run, with its parts
@@ -140,13 +152,14 @@ def learner_ab(baseline: Path, overrides: list[str], repeats: int = 3) -> dict:
 def workers_fps(counts: list[int], repeats: int = 3, episodes: int = 96) -> dict:
     """Training frames/s of this checkout's default config with ``algo.workers`` = each of ``counts``,
     the settings alternated ``repeats`` times (0: the in-process collector)."""
-    runs: dict[int, list[dict]] = {w: [] for w in counts}
-    for i in range(repeats):
-        for w in (counts if i % 2 == 0 else counts[::-1]):
-            runs[w].append(bench.training_fps("cpu", episodes=episodes, overrides=[f"algo.workers={w}"]))
-    return {w: {"frames_per_s": statistics.median(r["frames_per_s"] for r in rows),
-                "runs_frames_per_s": [r["frames_per_s"] for r in rows],
-                "collect_share": 1 - statistics.median(r["learner_share"] for r in rows)} for w, rows in runs.items()}
+    runs = alternated({w: functools.partial(bench.training_fps, "cpu", episodes=episodes, overrides=[f"algo.workers={w}"])
+                       for w in counts}, repeats)
+    out = {}
+    for w, rows in runs.items():
+        summary = fps_summary(rows)
+        out[w] = {"frames_per_s": summary["frames_per_s"], "runs_frames_per_s": summary["runs_frames_per_s"],
+                  "collect_share": 1 - summary["learner_share"]}
+    return out
 
 
 def table(r: dict) -> str:
