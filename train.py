@@ -19,7 +19,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from lgpmarl import build, checkpoint, cli, config, dqn, runtime
+from lgpmarl import build, checkpoint, cli, config, dqn, manylakes, runtime
 from lgpmarl.allocator import release_free_heap
 from lgpmarl.env import IPPEnv
 from lgpmarl.evaluation import (
@@ -28,7 +28,6 @@ from lgpmarl.evaluation import (
     eval_batch,
     final_maps,
     paths,
-    summarise_missions,
 )
 from lgpmarl.gp import to_map
 from lgpmarl.lake import Lake
@@ -70,28 +69,48 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     torch.manual_seed(cfg.seed)
     ckpt_dir = run_dir / "checkpoints"
 
-    lake = build.mission_grid(cfg.benchmark, device, verbose=True)
-    print(build.units(cfg, lake))
-    build.check_fleet(cfg.agents, lake)
-    train_env, eval_env = make_envs(cfg, lake, device)
-    b, steps = cfg.algo.num_envs, train_env.max_steps
-    per_batch = b * steps * cfg.agents  # per-agent transitions collected per batch
+    b = cfg.algo.num_envs
+    if many_lakes := cfg.benchmark.map == config.RANDOM_MAP:
+        lakes = manylakes.TrainingLakes(cfg, device)
+        (smallest, largest), (low, high) = cfg.lakes.agents, cfg.lakes.budget
+        print(f"training on {len(lakes)} generated lakes (seeds {cfg.lakes.first_seed} to "
+              f"{cfg.lakes.first_seed + len(lakes) - 1}, {lakes.bank.n_pixels} window pixels at most), fleets of "
+              f"{smallest} to {largest} vehicles, budgets of {low:g} to {high:g} times each lake's; validation on "
+              f"held-out lakes {cfg.lakes.validation}")
+        lake = lakes.lakes[0]
+        eval_envs = manylakes.validation_envs(cfg, eval_batch(EVAL_BATCH, cfg.experiment.eval_episodes, lake.n_water),
+                                              TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed, device)
+        train_env, eval_env = eval_envs[0], eval_envs[0]  # the run's missions come from each batch's draw
+        steps, agents, per_batch = lakes.mean_steps, smallest, b * lakes.most_steps * largest
+    else:
+        lake = build.mission_grid(cfg.benchmark, device, verbose=True)
+        print(build.units(cfg, lake))
+        build.check_fleet(cfg.agents, lake)
+        train_env, eval_env = make_envs(cfg, lake, device)
+        eval_envs = [eval_env]
+        steps, agents = train_env.max_steps, cfg.agents
+        per_batch = b * steps * cfg.agents  # per-agent transitions collected per batch
     if cfg.algo.buffer_size < per_batch:
         raise config.ConfigError(f"config key 'algo.buffer_size' = {cfg.algo.buffer_size} is invalid: expected "
                                  f">= one collected batch (num_envs x max_steps x agents = {per_batch})")
     # Learning waits for learning_starts missions in the buffer (also after a resume without it).
-    warm_transitions = min(cfg.algo.buffer_size, cfg.algo.learning_starts * steps * cfg.agents)
+    warm_transitions = min(cfg.algo.buffer_size, round(cfg.algo.learning_starts * steps * agents))
     total_episodes = -(-cfg.experiment.episodes // b) * b  # whole batches of missions
-    total_frames = total_episodes * steps  # one frame = one mission-step
+    total_frames = round(total_episodes * steps)  # one frame = one mission-step (on many lakes: on average)
 
     # Renderer and model, exploration, buffer, loss, target updater, optimiser: one training state.
     renderer = dqn.make_renderer(lake, cfg.observation)
     net = dqn.make_qnet(renderer, cfg.model, device)
     exploration = dqn.make_exploration(cfg.algo, total_frames, cfg.seed)
     policy = dqn.make_fleet_policy(renderer, net, exploration, cfg.consensus.prefer_new)
-    greedy = dqn.make_fleet_policy(renderer, net, prefer_new=cfg.consensus.prefer_new)
-    replay = dqn.make_replay(train_env, cfg.algo, cfg.observation, cfg.seed)
-    loss_module = dqn.make_loss(lake, cfg.observation, net, cfg.algo)
+    greedies = [dqn.make_fleet_policy(dqn.make_renderer(env.lake, cfg.observation), net,
+                                      prefer_new=cfg.consensus.prefer_new) for env in eval_envs]
+    if many_lakes:
+        replay = dqn.make_bank_replay(lakes, cfg.algo, cfg.observation, cfg.seed, device)
+        loss_module = dqn.make_loss(lake, cfg.observation, net, cfg.algo, bank=lakes.bank)
+    else:
+        replay = dqn.make_replay(train_env, cfg.algo, cfg.observation, cfg.seed)
+        loss_module = dqn.make_loss(lake, cfg.observation, net, cfg.algo)
     target = dqn.make_target_updater(loss_module, cfg.algo)
     optim = dqn.make_optimizer(loss_module, cfg.algo)
     counters = {"frames": 0, "episodes": 0, "updates": 0, "best_nsor": float("inf"), "final_nsor": float("nan")}
@@ -109,13 +128,17 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
                        name=run_dir.name, config=cfg_dict, resume_id=state.run_id)
     state.run_id = logger.run_id
     remaining = total_frames - counters["frames"]
-    if remaining <= 0:
+    if counters["episodes"] >= total_episodes:
         print(f"run already complete ({counters['episodes']} missions)")
         return counters["best_nsor"]
     progress = Progress(total_episodes, counters["episodes"], enabled=cfg.logger.progress)
     eval_csv = EvalCSV(run_dir / "eval.csv")
-    collector = make_train_collector(cfg, lake, train_env, policy, net, exploration, total_frames, remaining,
-                                     counters["episodes"], device)
+    if many_lakes:
+        done_batches = counters["episodes"] // b
+        collector = manylakes.ManyLakesCollector(lakes, net, exploration, done_batches, total_episodes // b - done_batches)
+    else:
+        collector = make_train_collector(cfg, lake, train_env, policy, net, exploration, total_frames, remaining,
+                                         counters["episodes"], device)
 
     def save(name: str, with_buffer: bool = False) -> None:
         checkpoint.save(ckpt_dir / name, state.state_dict(with_buffer))
@@ -130,7 +153,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
             new_episodes = int(data.get(("next", "done")).sum())
             counters["episodes"] += new_episodes
             session_episodes += new_episodes
-            replay.extend(data)
+            replay.extend(data, lake=collector.lake if many_lakes else None)
             exploration.step(n_frames)
             replay.beta = cfg.algo.beta + (1 - cfg.algo.beta) * min(
                 1.0, counters["frames"] / (cfg.algo.beta_fraction * total_frames))
@@ -166,10 +189,10 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
             }
             if losses:
                 scalars["train/loss"] = torch.stack(losses).mean().item()
-            finished = counters["frames"] >= total_frames
+            finished = counters["episodes"] >= total_episodes
             if crossed(counters["episodes"], b, cfg.experiment.eval_every) or finished:
-                result, first = summarise_missions(eval_env, greedy, TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed,
-                                                   cfg.experiment.eval_episodes)
+                result, first = manylakes.summarise_lakes(eval_envs, greedies, TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed,
+                                                          cfg.experiment.eval_episodes)
                 scalars.update({f"eval/{k}": v for k, v in result.items()})
                 eval_csv.write(counters["episodes"], counters["frames"], result)
                 mu, sigma = (to_map(eval_env.lake, m)[0] for m in final_maps(first.td))
@@ -205,7 +228,8 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
           f"{counters['best_nsor']:.3f}, kept in checkpoints/best.pt: the lowest of every evaluation on those same "
           f"missions, so lower than on missions it was not picked on (evaluate.py flies held-out ones)\n"
           f"evaluate it: python evaluate.py benchmark={cfg.benchmark.name} "
-          f"benchmark.scenario={cfg.benchmark.scenario} agents={cfg.agents} " + own_lake(cfg) +
+          f"benchmark.scenario={cfg.benchmark.scenario} agents={cfg.agents} " +
+          ("benchmark.map=generated:0 benchmark.scale=auto " if many_lakes else own_lake(cfg)) +
           f"planners=[dqn,lmpp,rwpp,pso,rhp] checkpoint={run_dir}")
     return counters["best_nsor"]
 

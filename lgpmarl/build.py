@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from lgpmarl import gis
+from lgpmarl import gis, lakegen
 from lgpmarl.config import BenchmarkConfig, ConfigError, GPConfig
 from lgpmarl.defaults import REFERENCE_CELL_M, REFERENCE_WATER_M2, RHPSettings
 from lgpmarl.env import IPPEnv
@@ -81,6 +81,9 @@ def _read_chart(source: str, water: int | None, georef: str | None, map_cell: tu
     if source in SHIPPED_CELL_M:
         cell = SHIPPED_CELL_M[source]
         return Chart(read_map(source), (cell, cell), None, f"shipped map {source}")
+    if source.startswith(lakegen.PREFIX):
+        mask, name = lakegen.from_name(source)
+        return Chart(mask, (REFERENCE_CELL_M, REFERENCE_CELL_M), None, name)
     if source.lower().endswith(gis.SUFFIXES):
         found = gis.read_chart(source, water=water)
     else:

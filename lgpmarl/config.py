@@ -64,6 +64,8 @@ def _check_seed(seed: int) -> None:
 
 #: ``benchmark.scale``'s range: from a 20 m pond (1e-3) to a lake 100 times the paper's (1.7 Mm, 100).
 MIN_SCALE, MAX_SCALE = 1e-3, 100.0
+#: ``benchmark.map`` of a run on many generated lakes (``LakesConfig``).
+RANDOM_MAP = "random"
 
 
 def _one_of(options: tuple[str, ...]) -> str:
@@ -283,6 +285,32 @@ class ConsensusConfig:
 
 
 @dataclass
+class LakesConfig:
+    """``benchmark.map=random``: the generated lakes a policy trains on, and the fleets and budgets flown there.
+
+    Lake k of the run is ``generated:<first_seed + k>`` at ``benchmark.scale=auto`` (``lgpmarl.lakegen``); every
+    batch of missions draws one lake, a fleet size and a budget. Generated lakes of seeds below ``first_seed``
+    are never trained on: held-out shapes to evaluate on.
+    """
+
+    count: int = 256  # training lakes
+    first_seed: int = 100_000  # the first training lake's seed
+    agents: list[int] = field(default_factory=lambda: [1, 5])  # fleet sizes drawn per batch (inclusive range)
+    budget: list[float] = field(default_factory=lambda: [0.5, 1.5])  # budget drawn per batch, times the lake's
+    validation: list[int] = field(default_factory=lambda: [90_000, 90_001, 90_002])  # held-out lakes of the in-training evaluation (3 vehicles, the lake's budget)
+
+    def __post_init__(self) -> None:
+        _check(self.count >= 1, "lakes.count", self.count, ">= 1")
+        _check(self.first_seed >= 0, "lakes.first_seed", self.first_seed, ">= 0")
+        _check(len(self.agents) == 2 and 1 <= self.agents[0] <= self.agents[1], "lakes.agents", self.agents,
+               "[smallest, largest] fleet, 1 <= smallest <= largest")
+        _check(len(self.budget) == 2 and 0 < self.budget[0] <= self.budget[1], "lakes.budget", self.budget,
+               "[lowest, highest] factor on the lake's budget, 0 < lowest <= highest")
+        _check(len(self.validation) >= 1 and all(0 <= v < self.first_seed for v in self.validation),
+               "lakes.validation", self.validation, f"one or more seeds in [0, lakes.first_seed = {self.first_seed})")
+
+
+@dataclass
 class TrainConfig:
     agents: int = 3  # fleet size N
     seed: int = 0  # seed of the training missions, networks and exploration
@@ -300,9 +328,16 @@ class TrainConfig:
     consensus: ConsensusConfig = field(default_factory=ConsensusConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
+    lakes: LakesConfig = field(default_factory=LakesConfig)
 
     def __post_init__(self) -> None:
         _check(isinstance(self.agents, int) and self.agents >= 1, "agents", self.agents, "an integer >= 1")
+        if self.benchmark.map == RANDOM_MAP:
+            _check(self.observation.view == "window", "observation.view", self.observation.view,
+                   "'window' with benchmark.map=random (the one view of the same size on every lake)")
+            _check(self.benchmark.scale == "auto", "benchmark.scale", self.benchmark.scale,
+                   "'auto' with benchmark.map=random (each generated lake at the paper's proportions)")
+            _check(self.algo.workers == 0, "algo.workers", self.algo.workers, "0 with benchmark.map=random")
         _check_seed(self.seed)
         _check(self.buffer_every >= 1, "buffer_every", self.buffer_every, ">= 1")
         _check_threads(self.threads)

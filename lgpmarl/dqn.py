@@ -20,18 +20,19 @@ from lgpmarl.lake import Lake
 from lgpmarl.navigation import N_ACTIONS
 from lgpmarl.nets import DuelingQNet
 from lgpmarl.observation import FRAME_KEY, Renderer, gap_scale
-from lgpmarl.raster import Raster
+from lgpmarl.raster import Raster, RasterBank
 from lgpmarl.replay import FleetReplay
 
 
 def make_renderer(lake: Lake, obs: ObservationConfig, observer: str | None = None, reuse: bool = False,
-                  pooled: bool = False) -> Renderer:
+                  pooled: bool = False, bank: RasterBank | None = None) -> Renderer:
     """The observation renderer for ``obs`` on ``lake``: the fleet's layout, or one agent per row.
 
-    ``pooled``: the maps it reads are already on the window view's raster (the replay's, ``make_replay``).
+    ``pooled``: the maps it reads are already on the window view's raster (the replay's, ``make_replay``);
+    ``bank``: they are on the pixels of each row's own lake of a run on many lakes.
     """
     return Renderer(lake, obs.view, obs.trail, obs.coverage, observer, reuse, obs.budget, obs.window_m, obs.pixel_m,
-                    pooled)
+                    pooled, bank)
 
 
 def make_qnet(renderer: Renderer, cfg: ModelConfig, device: torch.device | str = "cpu") -> DuelingQNet:
@@ -73,14 +74,15 @@ class FleetDQNLoss(DQNLoss):
         return super().forward(tensordict)
 
 
-def make_loss(lake: Lake, obs: ObservationConfig, net: DuelingQNet, algo: AlgoConfig) -> FleetDQNLoss:
+def make_loss(lake: Lake, obs: ObservationConfig, net: DuelingQNet, algo: AlgoConfig,
+              bank: RasterBank | None = None) -> FleetDQNLoss:
     """The DQN loss on per-agent transitions; the next-state mask censors the double-DQN argmax.
 
     Its value network starts with a renderer in the one-agent-per-row layout, which draws each
-    transition's frames from the compact replay batch.
+    transition's frames from the compact replay batch (``bank``: each on its own lake of a run on many).
     """
     value_net = TensorDictSequential(
-        make_renderer(lake, obs, observer="agent", reuse=True, pooled=obs.view == "window"),
+        make_renderer(lake, obs, observer="agent", reuse=True, pooled=obs.view == "window", bank=bank),
         TensorDictModule(net, in_keys=["observation"], out_keys=["action_value"]),
         QValueModule(action_space="categorical", action_mask_key="action_mask"),
     )
@@ -135,6 +137,16 @@ def make_replay(env: IPPEnv, algo: AlgoConfig, obs: ObservationConfig, seed: int
                        device=env.device, seed=seed + 104729, n_steps=algo.n_steps, gamma=algo.gamma,
                        trail=obs.trail, coverage=obs.coverage, budget=obs.budget, gap_scale=gap_scale(env.lake),
                        pool=pool)
+
+
+def make_bank_replay(lakes, algo: AlgoConfig, obs: ObservationConfig, seed: int = 0,
+                     device: torch.device | str = "cpu") -> FleetReplay:
+    """The replay of a run on many lakes (``manylakes.TrainingLakes``): each batch stored with its lake."""
+    smallest, largest = lakes.cfg.lakes.agents
+    return FleetReplay(smallest, algo.buffer_size, algo.batch_size, algo.alpha, algo.beta, algo.priority_eps,
+                       device=device, seed=seed + 104729, n_steps=algo.n_steps, gamma=algo.gamma, trail=obs.trail,
+                       coverage=obs.coverage, budget=obs.budget, bank=lakes.bank, max_agents=largest,
+                       gap_scales=lakes.gap_scales)
 
 
 def make_collector(env: IPPEnv, policy: TensorDictSequential, total_frames: int) -> Collector:

@@ -427,12 +427,13 @@ def eval_batch(num_envs: int, episodes: int, water_cells: int) -> int:
 def trained_differences(trained: dict, cfg) -> list[str]:
     """The settings (benchmark, scenario, map, budget) on which a checkpoint's config differs from the evaluation's."""
     from lgpmarl.build import grid_cell_m, mission_steps, move_cells
+    from lgpmarl.config import RANDOM_MAP
 
     bench = trained.get("benchmark", {})
     keys = ("name", "scenario", "map")
     ours = {k: getattr(cfg.benchmark, k) for k in keys}
     theirs = {k: bench.get(k) for k in keys}
-    if bench:  # the resolved units and budget, so a config in metres compares with a migrated one
+    if bench and bench.get("map") != RANDOM_MAP:  # the resolved units and budget, so a config in metres compares with a migrated one
         for key, of in (("cell_m", grid_cell_m), ("move cells", move_cells), ("max_steps", mission_steps)):
             ours[key], theirs[key] = of(cfg.benchmark), of(bench)
     return [f"{'benchmark' if k == 'name' else k} {theirs[k]!r} (evaluated on {ours[k]!r})" for k in ours if theirs[k] is not None and theirs[k] != ours[k]]

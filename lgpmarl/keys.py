@@ -19,6 +19,9 @@ MEASUREMENT_KEY = ("agents", "measurement")  # (B, N, 1) the value sampled at th
 FRAME_KEY = ("agents", "observation")  # (B, N, C, H, W) frames, drawn inside the policy, never stored
 VALUE_KEY = ("agents", "action_value")  # (B, N, 8) action values or a planner's preferences
 ACTION_KEY = ("agents", "action")  # (B, N) the move each agent makes
+# Replayed transitions of a policy trained on many lakes (``observation.Renderer(bank=...)``):
+LAKE_KEY = "lake"  # (M, 1) the transition's lake in the training lakes' ``RasterBank``
+FLEET_KEY = "fleet"  # (M, 1) its mission's fleet size (the stored track is padded to the largest fleet)
 
 __all__ = ["MU_KEY", "SIGMA_KEY", "GAP_KEY", "BUDGET_KEY", "STEP_KEY", "NSOR_KEY", "POSITION_KEY", "TRACK_KEY",
-           "MASK_KEY", "MEASUREMENT_KEY", "FRAME_KEY", "VALUE_KEY", "ACTION_KEY"]
+           "MASK_KEY", "MEASUREMENT_KEY", "FRAME_KEY", "VALUE_KEY", "ACTION_KEY", "LAKE_KEY", "FLEET_KEY"]

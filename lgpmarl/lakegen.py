@@ -24,6 +24,11 @@ KINDS = ("blob", "elongated", "bent", "channel", "arms", "islands")
 MIN_SIDE = 16
 #: A generated lake covers this share of its map or more (else it is drawn again from the same seed's stream).
 MIN_WATER = 0.15
+#: A map name of a generated lake (``benchmark.map=generated:<seed>`` or ``generated:<kind>:<seed>``): drawn on
+#: the paper's 58x38 frame of 290 m cells, so with ``benchmark.scale=auto`` it has the paper's proportions.
+PREFIX = "generated:"
+#: The frame a named generated lake is drawn on (the paper's map's).
+FRAME = (58, 38)
 #: Draws tried per seed before giving up (none has been needed past the third on the shapes tested).
 ATTEMPTS = 20
 
@@ -133,6 +138,19 @@ def generate(seed: int, shape: tuple[int, int] = (58, 38), kind: str | None = No
             return mask
     raise MapError(f"no {kind} lake of {MIN_WATER:.0%} water or more came out of seed {seed} on {h}x{w} cells "
                    f"in {ATTEMPTS} draws (a rougher shore or a larger map may help)")
+
+
+def from_name(name: str) -> tuple[np.ndarray, str]:
+    """The mask of a map named ``generated:<seed>`` or ``generated:<kind>:<seed>``, and how it was made."""
+    parts = name[len(PREFIX):].split(":") if name.startswith(PREFIX) else []
+    if not 1 <= len(parts) <= 2 or not parts[-1].lstrip("-").isdigit():
+        raise MapError(f"a generated lake is named {PREFIX}<seed> or {PREFIX}<kind>:<seed> (kinds: {', '.join(KINDS)}), "
+                       f"got {name!r}")
+    seed, kind = int(parts[-1]), (parts[0] if len(parts) == 2 else None)
+    if seed < 0:
+        raise MapError(f"a generated lake's seed is >= 0, got {name!r}")
+    mask = generate(seed, FRAME, kind)
+    return mask, f"generated {kind or kind_of(seed)} lake {seed} on {FRAME[0]}x{FRAME[1]} cells of 290 m"
 
 
 def main(argv: list[str] | None = None) -> list[Path]:

@@ -14,9 +14,18 @@ from tensordict.nn import TensorDictModuleBase
 
 from lgpmarl.defaults import REFERENCE_CELL_M, VIEWS, WINDOW_M
 from lgpmarl.gp.local import lake_radius
-from lgpmarl.keys import BUDGET_KEY, FRAME_KEY, GAP_KEY, MU_KEY, SIGMA_KEY, TRACK_KEY
+from lgpmarl.keys import (
+    BUDGET_KEY,
+    FLEET_KEY,
+    FRAME_KEY,
+    GAP_KEY,
+    LAKE_KEY,
+    MU_KEY,
+    SIGMA_KEY,
+    TRACK_KEY,
+)
 from lgpmarl.lake import Lake
-from lgpmarl.raster import Raster, coarse_index, window_side
+from lgpmarl.raster import Raster, RasterBank, coarse_index, window_side
 
 #: The paper's channels: clip(mu), sigma, the other vehicles, the vehicle itself, the navigation map.
 PAPER_CHANNELS = 5
@@ -115,8 +124,9 @@ def window_shape(side: int, coverage: bool = False, budget: bool = False) -> tup
 
 
 def render_window(
-    raster: Raster, mu: torch.Tensor, sigma: torch.Tensor, track: torch.Tensor, side: int,
+    raster: Raster | RasterBank, mu: torch.Tensor, sigma: torch.Tensor, track: torch.Tensor, side: int,
     agent: torch.Tensor | None = None, gap: torch.Tensor | None = None, budget: torch.Tensor | None = None,
+    lakes: torch.Tensor | None = None, fleet: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Frames of a fixed size on any lake: a window around the agent, beside a view of the whole lake.
 
@@ -128,6 +138,8 @@ def render_window(
         agent: (M,) index of the observing agent; None gives every agent, (M, N, C, ...).
         gap: optional (M, n_pixels) pooled distance to the samples, already scaled to [0, 1].
         budget: optional (M,) fraction of the budget left.
+        lakes: with a ``RasterBank``, (M,) the lake of each mission (its maps padded to the bank's pixels).
+        fleet: optional (M,) vehicles of each mission: the track's agents past it are padding, drawn nowhere.
 
     Returns:
         (M, C, side, side) or (M, N, C, side, side) float32. Channels, for the window (the raster's
@@ -136,7 +148,8 @@ def render_window(
         clip(sigma), the other agents, the agent and its fading path, the water fraction, then the gap
         and the budget left when given. Channels-last in memory, as ``render``'s frames.
     """
-    track = raster.pixels(track)
+    bank = lakes is not None
+    track = raster.pixels(track, lakes) if bank else raster.pixels(track)
     positions = track[:, :, 0]
     m, n, length = track.shape[:3]
     dev = positions.device
@@ -148,6 +161,8 @@ def render_window(
     o, size, half = mission.shape[0], side * side, side // 2
     maps = [mu.float().clamp(0, 1), sigma.float().clamp(0, 1)] + ([gap.float().clamp(0, 1)] if gap is not None else [])
     others = (torch.arange(n, device=dev) != observer[:, None]).float()  # (O, N)
+    if fleet is not None:
+        others = others * (torch.arange(n, device=dev) < fleet[mission, None])
     fade = (1.0 - torch.arange(length, device=dev) / length).expand(o, -1)
     channels = PAPER_CHANNELS + len(maps) - 2 + int(budget is not None)
 
@@ -161,25 +176,39 @@ def render_window(
 
     # Both views are drawn pixel-major, (O, pixels, C), so the frames come out channels-last (see ``render``).
     near = torch.zeros(o, size + 1, channels, device=dev).transpose(1, 2)
-    water = local(raster.water[None].expand(o, -1, -1))
+    if bank:
+        own = lakes[mission]
+        water_pixels, water_fraction, raster_shape = raster.water[own], raster.water_fraction[own], raster.shape[own]
+    else:
+        water_pixels, water_fraction = raster.water[None].expand(o, -1, -1), raster.water_fraction.float().expand(o, -1)
+        raster_shape = raster.shape
+    water = local(water_pixels)
     for ch, values in zip((0, 1, 5), maps, strict=False):
         near[:, ch].scatter_(1, water, values[mission])
     near[:, 2].scatter_add_(1, local(positions[mission]), others)
     near[:, 3].scatter_reduce_(1, local(track[mission, observer]), fade, "amax")
-    near[:, 4].scatter_(1, water, raster.water_fraction.float().expand(o, -1))
+    near[:, 4].scatter_(1, water, water_fraction)
 
     # The whole lake: per-mission means over the merged pixels, then each observer's fleet and path.
-    where, count, wet_fraction = raster.whole_lake(side)
-    lake = torch.zeros(m, size, channels, device=dev).transpose(1, 2)
-    for ch, values in zip((0, 1, 5), maps, strict=False):
-        lake[:, ch].index_add_(1, where, values)
-    lake /= count.clamp_min(1)
-    lake[:, 4] = wet_fraction
+    if bank:  # each mission's own merge; padded pixels go to a spare last slot
+        where, count, wet_fraction = raster.where[lakes], raster.count[lakes], raster.wet[lakes]
+        merged = torch.zeros(m, size + 1, channels, device=dev).transpose(1, 2)
+        for ch, values in zip((0, 1, 5), maps, strict=False):
+            merged[:, ch].scatter_add_(1, where, values)
+        lake = merged[..., :size] / count[:, None].clamp_min(1)
+        lake[:, 4] = wet_fraction
+    else:
+        where, count, wet_fraction = raster.whole_lake(side)
+        lake = torch.zeros(m, size, channels, device=dev).transpose(1, 2)
+        for ch, values in zip((0, 1, 5), maps, strict=False):
+            lake[:, ch].index_add_(1, where, values)
+        lake /= count.clamp_min(1)
+        lake[:, 4] = wet_fraction
     far = lake[mission]
-    far[:, 2].scatter_add_(1, coarse_index(raster.shape, positions[mission], side), others)
-    far[:, 3].scatter_reduce_(1, coarse_index(raster.shape, track[mission, observer], side), fade, "amax")
+    far[:, 2].scatter_add_(1, coarse_index(raster_shape, positions[mission], side), others)
+    far[:, 3].scatter_reduce_(1, coarse_index(raster_shape, track[mission, observer], side), fade, "amax")
     if budget is not None:
-        wet = (count > 0).float()
+        wet = ((count[mission] if bank else count) > 0).float()
         near[:, -1] = budget[mission].float().clamp(0, 1)[:, None] * (near[:, 4] > 0)
         far[:, -1] = budget[mission].float().clamp(0, 1)[:, None] * wet
     frame = torch.empty(o, size, 2 * channels, device=dev).transpose(1, 2)
@@ -205,21 +234,29 @@ class Renderer(TensorDictModuleBase):
         observer: None for the fleet layout, else the key of the observing agent's index.
         reuse: leave a frame already in the tensordict as it is (the DQN loss draws a batch's next
             frames once for its two reads of them, ``dqn.FleetDQNLoss``).
+        bank: a window view's learner on many lakes (``RasterBank``): each row's maps are pooled on its
+            lake's pixels and padded (the distance to the samples already scaled), its lake index under
+            ``LAKE_KEY`` and its fleet size under ``FLEET_KEY`` (the track's agents past it are padding).
     """
 
     def __init__(self, lake: Lake, view: str = "centred", trail: int = 0, coverage: bool = False,
                  observer: str | None = None, reuse: bool = False, budget: bool = False,
-                 window_m: float = WINDOW_M, pixel_m: float = REFERENCE_CELL_M, pooled: bool = False):
+                 window_m: float = WINDOW_M, pixel_m: float = REFERENCE_CELL_M, pooled: bool = False,
+                 bank: RasterBank | None = None):
         super().__init__()
         if view not in VIEWS:
             raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
+        if bank is not None and (view != "window" or observer is None):
+            raise ValueError("a raster bank renders the window view's learner (view='window', one agent per row)")
+        self.bank = bank
         self.lake, self.view, self.trail, self.coverage, self.observer = lake, view, int(trail), bool(coverage), observer
         self.budget, self.reuse, self.pooled = bool(budget), reuse, bool(pooled)
         self.window_m, self.pixel_m = float(window_m), float(pixel_m)
         self.raster = Raster(lake, pixel_m) if view == "window" else None
         self.track_key = TRACK_KEY if observer is None else "track"
         self.in_keys = [MU_KEY, SIGMA_KEY, self.track_key] + ([GAP_KEY] if coverage else []) + \
-            ([BUDGET_KEY] if budget else []) + ([observer] if observer else [])
+            ([BUDGET_KEY] if budget else []) + ([observer] if observer else []) + \
+            ([LAKE_KEY, FLEET_KEY] if bank is not None else [])
         self.out_keys = [FRAME_KEY if observer is None else "observation"]
 
     @property
@@ -245,7 +282,11 @@ class Renderer(TensorDictModuleBase):
         gap = flat(tensordict.get(GAP_KEY)) if self.coverage else None
         budget = flat(tensordict.get(BUDGET_KEY))[:, 0] if self.budget else None
         mu, sigma = flat(mu), flat(tensordict.get(SIGMA_KEY))
-        if self.view == "window":
+        if self.bank is not None:
+            bank = self.bank = self.bank.to(mu.device)
+            lakes, fleet = (flat(tensordict.get(k))[:, 0].long() for k in (LAKE_KEY, FLEET_KEY))
+            frame = render_window(bank, mu, sigma, track, bank.side, agent, gap, budget, lakes, fleet)
+        elif self.view == "window":
             raster = self.raster = self.raster.to(mu.device)
             if not self.pooled:
                 mu, sigma = raster.pool(mu), raster.pool(sigma)

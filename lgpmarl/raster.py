@@ -108,6 +108,64 @@ class Raster:
         return self if self.water.device == torch.device(device) else Raster(self.lake.to(device), self.paper_pixel_m)
 
 
+class RasterBank:
+    """The rasters of several lakes padded to common sizes: a learner that replays missions flown on many
+    lakes draws each transition on its own lake's pixels, in one batch (``observation.render_window``
+    with ``lakes``).
+
+    Each lake's tensors are padded past its own length: pixels with no water that lie off every window
+    and count in no view pixel, grid cells beyond its shape. A pooled map of lake k is padded with
+    zeros to ``n_pixels`` (``pad``).
+
+    Args:
+        rasters: the lakes' rasters (index k is lake k of the bank).
+        side: the window's pixels along a side (``window_side``).
+    """
+
+    #: Where a padded pixel lies: off every window (a window is at most 401 pixels wide) and every raster.
+    OFF = -(2**20)
+
+    def __init__(self, rasters: list[Raster], side: int):
+        if not rasters:
+            raise ValueError("a raster bank needs at least one lake")
+        k, size = len(rasters), side * side
+        self.side, self.rasters = side, list(rasters)
+        self.n_pixels = max(r.n_pixels for r in rasters)
+        self.cells = max(r.lake.shape[0] * r.lake.shape[1] for r in rasters)
+        dev = rasters[0].water.device
+        self.water = torch.full((k, self.n_pixels, 2), self.OFF, dtype=torch.long, device=dev)
+        self.water_fraction = torch.zeros(k, self.n_pixels, device=dev)
+        self.where = torch.full((k, self.n_pixels), size, dtype=torch.long, device=dev)  # padding: a spare slot
+        self.count = torch.zeros(k, size, device=dev)
+        self.wet = torch.zeros(k, size, device=dev)
+        self.shape = torch.tensor([r.shape for r in rasters], dtype=torch.long, device=dev)
+        self.width = torch.tensor([r.lake.shape[1] for r in rasters], dtype=torch.long, device=dev)
+        self.pixel_rc = torch.zeros(k, self.cells, 2, dtype=torch.long, device=dev)
+        for i, r in enumerate(rasters):
+            p = r.n_pixels
+            where, count, wet = r.whole_lake(side)
+            self.water[i, :p], self.water_fraction[i, :p] = r.water, r.water_fraction.float()
+            self.where[i, :p], self.count[i], self.wet[i] = where, count, wet
+            self.pixel_rc[i, : r._pixel_rc.shape[0]] = r._pixel_rc
+
+    def __len__(self) -> int:
+        return len(self.rasters)
+
+    def pad(self, lake: int, pooled: torch.Tensor) -> torch.Tensor:
+        """(..., n_pixels of lake ``lake``) -> (..., ``n_pixels``), zeros after the lake's own."""
+        return torch.nn.functional.pad(pooled, (0, self.n_pixels - pooled.shape[-1]))
+
+    def pixels(self, cells: torch.Tensor, lakes: torch.Tensor) -> torch.Tensor:
+        """(M, ..., 2) long grid cells of missions on lakes ``lakes`` (M,) -> their raster pixels."""
+        k = lakes.reshape(-1, *([1] * (cells.ndim - 2)))
+        return self.pixel_rc[k, cells[..., 0] * self.width[k] + cells[..., 1]]
+
+    def to(self, device: torch.device | str) -> RasterBank:
+        if self.water.device == torch.device(device):
+            return self
+        return RasterBank([r.to(device) for r in self.rasters], self.side)
+
+
 def _pixel_of(index: torch.Tensor, scale: float) -> torch.Tensor:
     """The pixel holding the centre of cells ``index`` along one axis (``scale`` pixels per cell)."""
     return torch.floor((index.double() + 0.5) * scale + 1e-9).long()
@@ -123,12 +181,21 @@ def window_side(window_m: float, pixel_m: float) -> int:
     return 2 * max(1, round(window_m / pixel_m)) + 1
 
 
-def coarse_index(shape: tuple[int, int], pixels: torch.Tensor, side: int) -> torch.Tensor:
+def coarse_index(shape: tuple[int, int] | torch.Tensor, pixels: torch.Tensor, side: int) -> torch.Tensor:
     """Flat index of raster ``pixels`` (..., 2) in a ``side`` x ``side`` view of a raster of ``shape``.
 
     The raster is shrunk by one factor along both axes (its aspect kept) to fit the view, never
-    enlarged, and centred in it.
+    enlarged, and centred in it. ``shape`` may be a (M, 2) tensor, one raster per leading row of ``pixels``.
     """
+    if isinstance(shape, torch.Tensor):
+        lead = (-1, *([1] * (pixels.ndim - 2)))
+        hp, wp = (shape[:, i].reshape(lead).double() for i in (0, 1))
+        factor = torch.clamp_min(torch.maximum(hp, wp) / side, 1.0)
+        r0 = torch.div(side - (torch.floor((hp - 1) / factor) + 1), 2, rounding_mode="floor")
+        c0 = torch.div(side - (torch.floor((wp - 1) / factor) + 1), 2, rounding_mode="floor")
+        r = torch.floor(pixels[..., 0].double() / factor) + r0
+        c = torch.floor(pixels[..., 1].double() / factor) + c0
+        return (r * side + c).long()
     hp, wp = shape
     factor = max(1.0, max(hp, wp) / side)
     r = torch.floor(pixels[..., 0].double() / factor).long()
@@ -150,4 +217,4 @@ def coarse_water(raster: Raster, side: int) -> torch.Tensor:
     return wet / area.clamp_min(1)
 
 
-__all__ = ["Raster", "window_side", "coarse_index", "coarse_water"]
+__all__ = ["Raster", "RasterBank", "window_side", "coarse_index", "coarse_water"]

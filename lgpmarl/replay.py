@@ -25,7 +25,17 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictPrioritizedR
 from torchrl.envs import Transform
 
 from lgpmarl.gp.local import RADIUS
-from lgpmarl.keys import BUDGET_KEY, GAP_KEY, MASK_KEY, MU_KEY, SIGMA_KEY, TRACK_KEY
+from lgpmarl.keys import (
+    BUDGET_KEY,
+    FLEET_KEY,
+    GAP_KEY,
+    LAKE_KEY,
+    MASK_KEY,
+    MU_KEY,
+    SIGMA_KEY,
+    TRACK_KEY,
+)
+from lgpmarl.raster import RasterBank
 
 QUANT = 255.0
 
@@ -96,6 +106,9 @@ class JoinMissionState(Transform):
                 td.set((*prefix, GAP_KEY), dequantise(shared.get("gap")) * self.gap_scale)
             if self.budget:
                 td.set((*prefix, BUDGET_KEY), dequantise(shared.get("budget")))
+            if LAKE_KEY in shared.keys():
+                td.set((*prefix, LAKE_KEY), shared.get(LAKE_KEY).long())
+                td.set((*prefix, FLEET_KEY), shared.get(FLEET_KEY).long())
             td.set((*prefix, "agent"), agent)
         return td
 
@@ -121,14 +134,24 @@ class FleetReplay:
             bootstrap by gamma ** ``steps_to_next_obs``.
         pool: optional map of the per-cell maps (..., n_water) to what is stored (a window policy's
             raster pooling, ``raster.Raster.pool``); the sampled maps are then the pooled ones.
+        bank: the lakes of a run on many lakes (``raster.RasterBank``): each batch is stored with its
+            lake's index (``extend(data, lake=k)``), its maps pooled on that lake's pixels and padded, the
+            distance to the samples scaled by that lake's ``gap_scale``, the fleet's track padded to
+            ``max_agents`` vehicles and its fleet size; ``agents`` is then the smallest fleet flown.
     """
 
     def __init__(self, agents: int, capacity: int, batch_size: int, alpha: float, beta: float, eps: float,
                  device: torch.device | str = "cpu", seed: int = 0, n_steps: int = 1, gamma: float = 0.99,
                  trail: int = 0, coverage: bool = False, budget: bool = False, gap_scale: float = PAPER_GAP,
-                 pool: Callable[[torch.Tensor], torch.Tensor] | None = None):
+                 pool: Callable[[torch.Tensor], torch.Tensor] | None = None, bank: RasterBank | None = None,
+                 max_agents: int | None = None, gap_scales: list[float] | None = None):
         self.agents, self.n_steps, self.gamma, self.trail, self.coverage = agents, n_steps, gamma, trail, coverage
         self.budget, self.gap_scale, self.pool = budget, gap_scale, pool or (lambda maps: maps)
+        self.bank, self.max_agents, self.gap_scales = bank, max_agents or agents, gap_scales
+        if bank is not None:
+            if gap_scales is None or len(gap_scales) != len(bank):
+                raise ValueError("a replay on many lakes needs each lake's gap scale")
+            gap_scale = 1.0  # stored already scaled, each lake by its own
         # A dedicated generator: its state is checkpointed, so a resumed run samples the same batches.
         self.generator = torch.Generator().manual_seed(seed)
         rows = math.ceil(capacity / agents)  # a mission-step's state outlives its agents' transitions
@@ -143,11 +166,15 @@ class FleetReplay:
         )
         self.device = torch.device(device)
 
-    def extend(self, data: TensorDictBase) -> int:
-        """Store a collected batch (B, T) in the collector's layout, time last.
+    def extend(self, data: TensorDictBase, lake: int | None = None) -> int:
+        """Store a collected batch (B, T) in the collector's layout, time last (``lake``: its lake in the bank).
 
         Returns the number of per-agent transitions added.
         """
+        if (lake is None) != (self.bank is None):
+            raise ValueError("a replay on many lakes stores each batch with its lake (extend(data, lake=k)), "
+                             "and only such a replay")
+        self._lake = lake
         data = data.to("cpu")
         if data.ndim == 1:
             data = data[None]
@@ -170,7 +197,7 @@ class FleetReplay:
         next_slot = torch.where(next_end, end_slot[rows, last], state_slot[rows, (last + 1).clamp_max(t_len - 1)])
         data, nxt = data.reshape(-1), nxt.reshape(-1)
         ret, steps = ret.reshape(-1, *ret.shape[-2:]), steps.reshape(-1)
-        m, n = data.shape[0], self.agents
+        m, n = data.shape[0], data.get(("agents", "action")).shape[-1]
         per_agent = lambda x: x.reshape(m, 1).expand(m, n)  # noqa: E731
         done = nxt.get("done").reshape(m, 1, 1).expand(m, n, 1)
         terminated = nxt.get("terminated").reshape(m, 1, 1).expand(m, n, 1)
@@ -191,11 +218,20 @@ class FleetReplay:
 
     def _shared(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
         """What all agents of a mission-step share, compact: the model maps, the tracks (the gaps)."""
-        pool = self.pool
-        shared = dict(mu=quantise(pool(td.get(MU_KEY))), sigma=quantise(pool(td.get(SIGMA_KEY))),
-                      track=td.get(TRACK_KEY)[..., : self.trail + 1, :].to(torch.int16))
+        pool, gap_scale = self.pool, self.gap_scale
+        track = td.get(TRACK_KEY)[..., : self.trail + 1, :].to(torch.int16)
+        if self.bank is not None:
+            k = self._lake
+            pool = lambda maps: self.bank.pad(k, self.bank.rasters[k].pool(maps))  # noqa: E731
+            gap_scale = self.gap_scales[k]
+            fleet = track.shape[-3]
+            track = torch.nn.functional.pad(track, (0, 0, 0, 0, 0, self.max_agents - fleet))
+        shared = dict(mu=quantise(pool(td.get(MU_KEY))), sigma=quantise(pool(td.get(SIGMA_KEY))), track=track)
+        if self.bank is not None:
+            shared[LAKE_KEY] = torch.full((track.shape[0], 1), k, dtype=torch.int16)
+            shared[FLEET_KEY] = torch.full((track.shape[0], 1), fleet, dtype=torch.uint8)
         if self.coverage:  # only the clipped range of the distance to the samples reaches the network
-            shared["gap"] = quantise(pool(td.get(GAP_KEY)) / self.gap_scale)
+            shared["gap"] = quantise(pool(td.get(GAP_KEY)) / gap_scale)
         if self.budget:  # k / max_steps, to 1/255
             shared["budget"] = quantise(td.get(BUDGET_KEY))
         return shared

@@ -20,6 +20,12 @@ def train(*args: str, cwd: Path, check: bool = True) -> subprocess.CompletedProc
     return proc
 
 
+def evaluate(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    """``evaluate.py *args``, its output captured (the caller checks its return code)."""
+    return subprocess.run([sys.executable, str(ROOT / "evaluate.py"), *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=600, env=dict(os.environ, HYDRA_FULL_ERROR="1"))
+
+
 def smoke(tmp_path: Path, name: str, *args: str) -> Path:
     """A csv-logged ``experiment=smoke`` run with ``args`` in ``tmp_path / name``; returns its run dir."""
     run = tmp_path / name

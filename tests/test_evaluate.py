@@ -1,15 +1,13 @@
 """evaluate.py end to end, pairing of missions across planners, and bad input."""
 
 import json
-import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from runs import evaluate
 
 from lgpmarl.config import ModelConfig, ObservationConfig
 from lgpmarl.dqn import make_fleet_policy, make_qnet, make_renderer
@@ -32,11 +30,6 @@ from lgpmarl.metrics import METRIC_KEYS
 from lgpmarl.planners import make_planner
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def evaluate(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(ROOT / "evaluate.py"), *args], cwd=cwd, capture_output=True,
-                          text=True, timeout=600, env=dict(os.environ, HYDRA_FULL_ERROR="1"))
 
 
 def test_every_planner_gets_the_same_missions():

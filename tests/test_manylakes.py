@@ -1,0 +1,154 @@
+"""Training on many generated lakes: named generated maps, the raster bank, the replay of many lakes and
+fleets, each batch's draw, and train.py on benchmark.map=random (it trains, resumes, refuses bad configs)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+from runs import evaluate, smoke, train
+
+from lgpmarl import build, checkpoint, config, lakegen
+from lgpmarl.config import BenchmarkConfig
+from lgpmarl.defaults import WINDOW_M
+from lgpmarl.keys import FLEET_KEY, LAKE_KEY
+from lgpmarl.manylakes import ManyLakesCollector, TrainingLakes, generated
+from lgpmarl.maps import MapError
+from lgpmarl.observation import Renderer, gap_scale, render_window
+from lgpmarl.raster import Raster, RasterBank, window_side
+from lgpmarl.replay import FleetReplay
+
+GENERALIST = ["benchmark.map=random", "benchmark.scale=auto", "observation=window", "model=window",
+              "observation.budget=true", "lakes.count=4"]
+
+
+def test_a_generated_lake_is_a_map_name_at_the_papers_proportions():
+    lake = build.mission_grid(BenchmarkConfig(map="generated:11", scale="auto"))
+    mask = lakegen.generate(11)
+    assert build.scale(BenchmarkConfig(map="generated:11", scale="auto")) == pytest.approx(
+        float(f"{np.sqrt(mask.sum() / 827):.2g}"))
+    assert abs(lake.n_water - 827) < 0.1 * 827  # the paper's lake's water cells, whatever the shape
+    assert lake.step == 2 and build.mission_steps(BenchmarkConfig(map="generated:11", scale="auto")) == 50
+    same_kind = build.chart(BenchmarkConfig(map="generated:islands:11")).mask
+    assert np.array_equal(same_kind, lakegen.generate(11, kind="islands"))
+    for bad in ("generated:", "generated:x", "generated:-3", "generated:pond:3", "generated:1:2:3"):
+        with pytest.raises(MapError, match="generated|kind"):
+            build.chart(BenchmarkConfig(map=bad))
+
+
+def _lakes(*names: str):
+    return [build.mission_grid(BenchmarkConfig(map=name, scale=1.0 if "x" in name else "auto")) for name in names]
+
+
+def test_the_bank_draws_every_lake_as_its_own_raster_does():
+    """One batch of rows on four lakes (one pooled from a finer grid), fleets padded: frames equal to the bit
+    to those each lake's raster draws for its own rows with its own fleet."""
+    lakes = _lakes("generated:0", "58x38", "150x121", "generated:3")
+    rasters = [Raster(lake) for lake in lakes]
+    side = window_side(WINDOW_M, 290.0)
+    bank = RasterBank(rasters, side)
+    g = torch.Generator().manual_seed(0)
+    ids, fleet, agent = torch.tensor([0, 1, 2, 3, 2, 0]), torch.tensor([3, 4, 2, 1, 4, 2]), torch.tensor([0, 1, 1, 0, 3, 1])
+    maps = [[torch.rand(rasters[k].n_pixels, generator=g) for _ in range(3)] for k in ids.tolist()]
+    track = torch.stack([lakes[k].water[torch.randint(lakes[k].n_water, (4, 4), generator=g)] for k in ids.tolist()])
+    budget = torch.rand(len(ids), generator=g)
+    padded = [torch.stack([bank.pad(k, m[i]) for k, m in zip(ids.tolist(), maps, strict=True)]) for i in range(3)]
+    frames = render_window(bank, padded[0], padded[1], track, side, agent, padded[2], budget, ids, fleet)
+    for row, k in enumerate(ids.tolist()):
+        mu, sigma, gap = (m[None] for m in maps[row])
+        own = render_window(rasters[k], mu, sigma, track[row: row + 1, : fleet[row]], side, agent[row: row + 1], gap,
+                            budget[row: row + 1])
+        assert torch.equal(frames[row], own[0]), row
+
+
+def test_the_replay_of_many_lakes_keeps_each_batch_on_its_lake():
+    """Batches of two lakes and fleets of 1 and 3 in one replay: each sampled row renders (bank) as the
+    single-lake learner renders the same state of its own lake."""
+    from lgpmarl.config import ObservationConfig
+    from lgpmarl.env import IPPEnv
+
+    lakes = _lakes("generated:1", "generated:2")
+    obs = ObservationConfig(view="window", budget=True)
+    side = window_side(obs.window_m, obs.pixel_m)
+    bank = RasterBank([Raster(lake) for lake in lakes], side)
+    replay = FleetReplay(1, 2000, 64, 0.6, 0.4, 1e-6, seed=0, trail=obs.trail, coverage=True, budget=True, bank=bank,
+                         max_agents=3, gap_scales=[gap_scale(lake) for lake in lakes])
+    with pytest.raises(ValueError, match="its lake"):
+        replay.extend(torch.zeros(1), lake=None)
+    from lgpmarl.consensus import random_fleet_policy
+
+    for k, agents in ((0, 3), (1, 1)):
+        env = IPPEnv("algae", agents=agents, num_envs=2, lake=lakes[k], max_steps=6, trail=obs.trail, seed=k)
+        replay.extend(env.rollout(6, random_fleet_policy(k, lakes[k].moves), break_when_any_done=False), lake=k)
+    assert len(replay) == 2 * 6 * 3 + 2 * 6 * 1
+    batch = replay.sample()
+    assert set(batch.get(LAKE_KEY)[:, 0].tolist()) == {0, 1}
+    assert torch.equal(batch.get(FLEET_KEY)[:, 0], torch.where(batch.get(LAKE_KEY)[:, 0] == 0, 3, 1))
+    drawn = Renderer(lakes[0], "window", obs.trail, True, observer="agent", budget=True, bank=bank)(batch.clone())
+    for row in range(batch.shape[0]):
+        k, n = int(batch.get(LAKE_KEY)[row, 0]), int(batch.get(FLEET_KEY)[row, 0])
+        one = batch[row: row + 1].clone()
+        p = bank.rasters[k].n_pixels
+        for key in ("model_mu", "model_sigma", "sample_gap"):
+            one.set(key, one.get(key)[:, :p])
+        one.set("track", one.get("track")[:, :n])
+        one.set("sample_gap", one.get("sample_gap") * gap_scale(lakes[k]))  # the single-lake learner scales it
+        single = Renderer(lakes[k], "window", obs.trail, True, observer="agent", budget=True, pooled=True)(one)
+        assert torch.allclose(drawn.get("observation")[row], single.get("observation")[0], atol=1e-6), row
+
+
+def test_each_batch_draws_a_lake_fleet_and_budget_from_the_run_seed_alone():
+    cfg = config.TrainConfig(benchmark=BenchmarkConfig(map="random", scale="auto"),
+                             observation=config.ObservationConfig(view="window", budget=True),
+                             lakes=config.LakesConfig(count=5, agents=[2, 4], budget=[0.5, 1.0]),
+                             algo=config.AlgoConfig(num_envs=2))
+    lakes = TrainingLakes(cfg)
+    draws = [lakes.draw(i) for i in range(60)]
+    assert draws == [TrainingLakes(cfg).draw(i) for i in range(60)]  # a resumed run flies the same batches
+    assert {d.lake for d in draws} == set(range(5)) and {d.agents for d in draws} == {2, 3, 4}
+    assert all(25 <= d.steps <= 50 for d in draws) and len({d.steps for d in draws}) > 5
+    other = dataclasses.replace(cfg, seed=1)
+    assert [TrainingLakes(other).draw(i) for i in range(60)] != draws
+    collector = ManyLakesCollector(lakes, _net(lakes), None, first_batch=3, batches=2)
+    shapes = [(data.shape, data.get(("agents", "action")).shape[-1], collector.lake) for data in collector]
+    assert shapes == [((2, d.steps), d.agents, d.lake) for d in draws[3:5]]
+    held_out = generated(cfg.benchmark, 7)
+    assert held_out.map == "generated:7" and held_out.scale == "auto"
+
+
+def _net(lakes):
+    from lgpmarl import dqn
+
+    renderer = dqn.make_renderer(lakes.lakes[0], lakes.cfg.observation)
+    return dqn.make_qnet(renderer, lakes.cfg.model)
+
+
+def test_a_run_on_many_lakes_trains_and_its_policy_flies_an_unseen_lake(tmp_path):
+    run = smoke(tmp_path, "many", *GENERALIST, "lakes.agents=[1,4]")
+    state = checkpoint.load(run)
+    assert state["counters"]["episodes"] == 8 and state["counters"]["updates"] > 0
+    out = tmp_path / "eval"
+    proc = evaluate("benchmark.map=generated:5", "benchmark.scale=auto", "benchmark.scenario=open", "agents=2",
+                    "planners=[dqn,lmpp]", "episodes=4", f"checkpoint={run}", f"out={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (out / "final.csv").exists()
+
+
+def test_a_killed_run_on_many_lakes_resumes_as_the_uninterrupted_one(tmp_path):
+    common = [*GENERALIST, "experiment.episodes=16", "save_buffer=true", "buffer_every=4"]
+    full = smoke(tmp_path, "full", *common)
+    part = smoke(tmp_path, "part", *common, "experiment.stop_after=8")
+    train(f"resume={part}", f"hydra.run.dir={tmp_path / 'session2'}", cwd=tmp_path)
+    a, b = checkpoint.load(full), checkpoint.load(part)
+    assert a["counters"] == b["counters"]
+    for key, value in a["net"].items():
+        assert torch.equal(value, b["net"][key]), key
+
+
+@pytest.mark.parametrize("override, key", [
+    ("observation=centred", "observation.view"), ("benchmark.scale=1", "benchmark.scale"),
+    ("lakes.agents=[3,2]", "lakes.agents"), ("lakes.validation=[100000]", "lakes.validation"),
+])
+def test_bad_many_lakes_configs_fail_at_start_up(tmp_path, override, key):
+    proc = train("experiment=smoke", *GENERALIST, override, f"hydra.run.dir={tmp_path / 'r'}", cwd=tmp_path, check=False)
+    assert proc.returncode != 0 and key in proc.stderr + proc.stdout
