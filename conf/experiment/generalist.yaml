@@ -8,7 +8,7 @@ defaults:
   - override /model: window
 experiment:
   name: generalist
-  episodes: 20000
+  episodes: 16000
 benchmark:
   map: random
   scale: auto
