@@ -2,6 +2,8 @@
 
     python plan.py policy=policies/algae_paper_n3_mu_s0.pt samples=log.csv out=plan [steps=3]
     python plan.py policy=algae_paper_n3_mu_s0 samples=log.csv out=plan replay=true
+    python plan.py policy=generalist_algae benchmark.map=lake.csv benchmark.map_cell_m=50 budget_steps=50 \
+        samples=log.csv out=plan     # a policy trained on many lakes: on your lake, any fleet size
 
 ``samples``: one row per measurement, ``step,vehicle,row,col,value`` (or ``lat,lon`` for
 ``row,col`` with the map's georeference: the policy's, or ``benchmark.georef=<lat,lon grid>``, or

@@ -449,11 +449,15 @@ def check_georeference(origin: list[float] | None, cell_m: float | None, prefix:
 
 @dataclass
 class GeoreferenceConfig:
-    """plan.py's ``benchmark`` group: the map comes with the policy; only its georeference may be set."""
+    """plan.py's ``benchmark`` group: the map comes with the policy (its georeference may be set), except for a
+    policy trained on many lakes, which is given the lake here."""
 
     origin: list[float] | None = None  # [lat, lon] of cell (0, 0) (default: the policy's benchmark.origin)
     cell_m: float | None = None  # cell size in metres (default: the policy's benchmark.cell_m)
     georef: str | None = None  # the map file's per-cell lat,lon grid (default: the policy's benchmark.georef)
+    map: str | None = None  # a policy trained on many lakes (benchmark.map=random) only: the lake, as train.py's benchmark.map
+    map_cell_m: Any = None  # with map: the file's cell size in metres, as train.py's (a GIS file gives its own)
+    water: int | None = None  # with map: the value that marks water in the file, as train.py's
 
     def __post_init__(self) -> None:
         check_georeference(self.origin, self.cell_m, "benchmark.")
@@ -469,8 +473,11 @@ class PlanConfig:
     steps: int = 1  # moves planned ahead, the model held fixed
     replay: bool = False  # walk the whole log: what the policy would have done at each step beside what was done
     device: str = "cpu"  # cpu | cuda | cuda:i | auto
+    budget_steps: int | None = None  # a policy that reads the budget left (observation.budget=true): the mission's steps in all
     benchmark: GeoreferenceConfig = field(default_factory=lambda: GeoreferenceConfig())  # the policy's map's, overridden
 
     def __post_init__(self) -> None:
         _check(isinstance(self.steps, int) and self.steps >= 1, "steps", self.steps, "an integer >= 1")
+        _check(self.budget_steps is None or (isinstance(self.budget_steps, int) and self.budget_steps >= 1),
+               "budget_steps", self.budget_steps, "null or an integer >= 1")
         _check_device(self.device)

@@ -430,10 +430,11 @@ def trained_differences(trained: dict, cfg) -> list[str]:
     from lgpmarl.config import RANDOM_MAP
 
     bench = trained.get("benchmark", {})
-    keys = ("name", "scenario", "map")
+    any_lake = bench.get("map") == RANDOM_MAP  # trained on many lakes: flown on any, at its own units and budget
+    keys = ("name", "scenario") if any_lake else ("name", "scenario", "map")
     ours = {k: getattr(cfg.benchmark, k) for k in keys}
     theirs = {k: bench.get(k) for k in keys}
-    if bench and bench.get("map") != RANDOM_MAP:  # the resolved units and budget, so a config in metres compares with a migrated one
+    if bench and not any_lake:  # the resolved units and budget, so a config in metres compares with a migrated one
         for key, of in (("cell_m", grid_cell_m), ("move cells", move_cells), ("max_steps", mission_steps)):
             ours[key], theirs[key] = of(cfg.benchmark), of(bench)
     return [f"{'benchmark' if k == 'name' else k} {theirs[k]!r} (evaluated on {ours[k]!r})" for k in ours if theirs[k] is not None and theirs[k] != ours[k]]

@@ -30,7 +30,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from lgpmarl import checkpoint
 from lgpmarl.gp import LocalGPs, to_map
-from lgpmarl.keys import ACTION_KEY, POSITION_KEY, VALUE_KEY
+from lgpmarl.keys import ACTION_KEY, BUDGET_KEY, POSITION_KEY, VALUE_KEY
 from lgpmarl.lake import Lake
 from lgpmarl.maps import Georeference, MapError
 from lgpmarl.navigation import max_agents, move_targets, on_water, resolve_moves
@@ -52,6 +52,7 @@ class PolicyState:
     config: dict
     trail: int
     path: str
+    budget_steps: int | None = None  # the mission's steps in all, for a policy that reads the budget left
 
     @property
     def map_name(self) -> str:
@@ -65,26 +66,40 @@ class PolicyState:
         return LocalGPs(self.lake, 1, kernel_config(gp, self.lake)) if gp else LocalGPs(self.lake, 1)
 
 
-def load_planner(path: str | Path, device: torch.device | str = "cpu") -> PolicyState:
-    """The greedy fleet policy of a checkpoint (a file, a run dir's ``best.pt`` or a shipped policy's name) on its own map."""
+def load_planner(path: str | Path, device: torch.device | str = "cpu", lake_map: dict | None = None,
+                 budget_steps: int | None = None) -> PolicyState:
+    """The greedy fleet policy of a checkpoint (a file, a run dir's ``best.pt`` or a shipped policy's name) on its own
+    map, or for a policy trained on many lakes on ``lake_map`` (``map``, ``map_cell_m``, ``water`` as train.py's
+    ``benchmark`` keys, at ``benchmark.scale=auto``). A policy that reads the budget left needs ``budget_steps``,
+    the mission's steps in all."""
+    from lgpmarl.build import mission_grid
     from lgpmarl.checkpoint import POLICY_DIR
+    from lgpmarl.config import RANDOM_MAP
     from lgpmarl.dqn import fleet_policy
 
     shipped = POLICY_DIR / f"{path}.pt"
     path = shipped if not Path(path).exists() and shipped.is_file() else path
     state = checkpoint.load(checkpoint.policy_file(path), map_location=device)
     cfg = state["config"]
-    bench = cfg.get("benchmark", {})
-    from lgpmarl.build import mission_grid
-
-    lake = mission_grid(bench or {"map": "58x38"}, device)
+    bench = dict(cfg.get("benchmark") or {"map": "58x38"})
+    lake_map = {k: v for k, v in (lake_map or {}).items() if v is not None}
+    if bench["map"] == RANDOM_MAP:
+        if "map" not in lake_map:
+            raise checkpoint.CheckpointError(f"{path} was trained on many lakes and flies on any: name the lake with "
+                                             "benchmark.map=<file> (and benchmark.map_cell_m=<its cell size in metres>)")
+        bench.update(lake_map, scale="auto", zones=None)
+        cfg = {**cfg, "benchmark": bench}
+    elif lake_map:
+        raise checkpoint.CheckpointError(f"{path} flies on the map it was trained on ({bench['map']!r}): drop "
+                                         f"benchmark.{', benchmark.'.join(lake_map)}")
+    lake = mission_grid(bench, device)
     trail = int(cfg["observation"]["trail"])
-    if cfg["observation"].get("budget"):
+    if cfg["observation"].get("budget") and budget_steps is None:
         raise checkpoint.CheckpointError(
             f"{path} reads the mission's remaining budget (observation.budget=true), which a fleet's log "
-            "does not give: plan with a policy trained without it")
+            "does not give: set budget_steps=<the mission's steps in all>, or plan with a policy trained without it")
     policy = fleet_policy(state, lake, torch.device(device), path, bench.get("map"))
-    return PolicyState(policy, lake, cfg, trail, str(path))
+    return PolicyState(policy, lake, cfg, trail, str(path), budget_steps if cfg["observation"].get("budget") else None)
 
 
 # ------------------------------------------------------------------------------------------ the log
@@ -261,7 +276,7 @@ class FleetModel:
     """The mission state a policy sees, rebuilt from a log one step at a time, as a mission builds it."""
 
     def __init__(self, policy: PolicyState, n_vehicles: int):
-        self.lake, self.trail = policy.lake, policy.trail
+        self.lake, self.trail, self.budget_steps = policy.lake, policy.trail, policy.budget_steps
         self.model = policy.new_model()
         self.gap = torch.full((1, self.lake.n_water), float("inf"), device=self.lake.device)
         self.track = torch.zeros(1, n_vehicles, self.trail + 1, 2, dtype=torch.long, device=self.lake.device)
@@ -278,15 +293,20 @@ class FleetModel:
         self.model.observe(cells[None], values[None], reported[None])
         self.steps += 1
 
-    def state(self, track: torch.Tensor | None = None) -> TensorDict:
-        """The policy's input: the model maps, the sample gap and the fleet (at ``track``, default its own)."""
+    def state(self, track: torch.Tensor | None = None, ahead: int = 0) -> TensorDict:
+        """The policy's input: the model maps, the sample gap and the fleet (at ``track``, default its own), and
+        with a mission budget the fraction of it left ``ahead`` planned moves from now."""
         track = self.track if track is None else track
         positions = track[:, :, 0]
         n = positions.shape[1]
         agents = TensorDict(position=positions.clone(), track=track.clone(),
                             action_mask=on_water(self.lake, move_targets(positions, self.lake.moves)), batch_size=(1, n))
-        return TensorDict(agents=agents, model_mu=self.model.mu.clone(), model_sigma=self.model.sigma.clone(),
-                          sample_gap=self.gap.clone(), batch_size=(1,))
+        out = TensorDict(agents=agents, model_mu=self.model.mu.clone(), model_sigma=self.model.sigma.clone(),
+                         sample_gap=self.gap.clone(), batch_size=(1,))
+        if self.budget_steps is not None:  # the env's: 1 at the start; the log's first step is the start
+            moved = max(self.steps - 1, 0) + ahead
+            out.set(BUDGET_KEY, torch.tensor([[max(0.0, 1 - moved / self.budget_steps)]], device=self.lake.device))
+        return out
 
 
 @torch.no_grad()
@@ -299,8 +319,8 @@ def next_moves(policy: PolicyState, fleet: FleetModel, steps: int = 1) -> list[d
     track = fleet.track
     out = []
     with set_exploration_type(ExplorationType.DETERMINISTIC):
-        for _ in range(steps):
-            td = policy.policy(fleet.state(track))
+        for ahead in range(steps):
+            td = policy.policy(fleet.state(track, ahead))
             action = td.get(ACTION_KEY)
             new, valid = resolve_moves(fleet.lake, track[:, :, 0], action)
             out.append({"action": action[0].cpu(), "q_values": td.get(VALUE_KEY)[0].cpu(), "cells": new[0].cpu(),
@@ -457,7 +477,8 @@ def run(cfg) -> str:
     from lgpmarl.runtime import resolve_device
 
     start = time.perf_counter()
-    policy = load_planner(cfg.policy, resolve_device(cfg.device))
+    lake_map = {k: getattr(cfg.benchmark, k) for k in ("map", "map_cell_m", "water")}
+    policy = load_planner(cfg.policy, resolve_device(cfg.device), lake_map, cfg.budget_steps)
     geo = plan_georeference(policy, cfg.benchmark)
     log = read_log(cfg.samples, policy.lake, geo)
     if cfg.replay:

@@ -6,7 +6,7 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from runs import evaluate, smoke, train
+from runs import ROOT, evaluate, smoke, train
 
 from lgpmarl import build, checkpoint, config, lakegen
 from lgpmarl.config import BenchmarkConfig
@@ -18,6 +18,7 @@ from lgpmarl.observation import Renderer, gap_scale, render_window
 from lgpmarl.raster import Raster, RasterBank, window_side
 from lgpmarl.replay import FleetReplay
 
+LAKES = ROOT / "examples" / "lakes"
 GENERALIST = ["benchmark.map=random", "benchmark.scale=auto", "observation=window", "model=window",
               "observation.budget=true", "lakes.count=4"]
 
@@ -123,15 +124,57 @@ def _net(lakes):
     return dqn.make_qnet(renderer, lakes.cfg.model)
 
 
-def test_a_run_on_many_lakes_trains_and_its_policy_flies_an_unseen_lake(tmp_path):
-    run = smoke(tmp_path, "many", *GENERALIST, "lakes.agents=[1,4]")
-    state = checkpoint.load(run)
+@pytest.fixture(scope="module")
+def many_run(tmp_path_factory):
+    """A smoke run on four generated lakes with fleets of 1 to 4."""
+    return smoke(tmp_path_factory.mktemp("many"), "run", *GENERALIST, "lakes.agents=[1,4]")
+
+
+def test_a_run_on_many_lakes_trains_and_its_policy_flies_an_unseen_lake(many_run, tmp_path):
+    state = checkpoint.load(many_run)
     assert state["counters"]["episodes"] == 8 and state["counters"]["updates"] > 0
     out = tmp_path / "eval"
     proc = evaluate("benchmark.map=generated:5", "benchmark.scale=auto", "benchmark.scenario=open", "agents=2",
-                    "planners=[dqn,lmpp]", "episodes=4", f"checkpoint={run}", f"out={out}", cwd=tmp_path)
+                    "planners=[dqn,lmpp]", "episodes=4", f"checkpoint={many_run}", f"out={out}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert (out / "final.csv").exists()
+
+
+def test_the_generalisation_table_and_the_shipped_entry(many_run, tmp_path):
+    from lgpmarl.studies import generalist, policies
+
+    shipped = policies.ship(many_run, folder=tmp_path / "policies")
+    entry = policies.read_index(tmp_path / "policies")["generalist_algae"]
+    assert shipped.name == "generalist_algae.pt" and entry["map"] == "any" and entry["agents"] == "1-4"
+    rows = generalist.main(["--policy", str(shipped), "--lakes", "generated:2", str(LAKES / "ellipse40x30.csv"),
+                            "--agents", "2", "--planners", "lmpp", "--episodes", "3", "--num-envs", "3",
+                            "--out", str(tmp_path / "table")])
+    assert [(r["lake"], r["agents"]) for r in rows] == [("generated:2", 2), (str(LAKES / "ellipse40x30.csv"), 2)]
+    assert all(set(r["baselines"]) == {"LMPP"} and isinstance(r["won"], bool) for r in rows)
+    assert "Won: " in (tmp_path / "table" / "table.md").read_text()
+    with pytest.raises(SystemExit):  # a policy of one lake is the transfer study's
+        generalist.main(["--policy", str(ROOT / "policies" / "algae_paper_n3_mu_s0.pt"), "--episodes", "1"])
+
+
+def test_a_policy_of_many_lakes_plans_on_a_lake_it_is_given(many_run, tmp_path):
+    from lgpmarl import planning
+    from lgpmarl.consensus import random_fleet_policy
+    from lgpmarl.env import IPPEnv
+
+    lake_map = {"map": str(LAKES / "L50x60.csv"), "map_cell_m": 290.0}
+    with pytest.raises(checkpoint.CheckpointError, match="benchmark.map"):
+        planning.load_planner(many_run)
+    with pytest.raises(checkpoint.CheckpointError, match="budget_steps"):
+        planning.load_planner(many_run, lake_map=lake_map)
+    planner = planning.load_planner(many_run, lake_map=lake_map, budget_steps=40)
+    env = IPPEnv("algae", agents=3, num_envs=1, lake=planner.lake, max_steps=4, trail=planner.trail, seed=0)
+    td = env.rollout(4, random_fleet_policy(0, planner.lake.moves), break_when_any_done=False)
+    log = planning.read_log(planning.write_log(tmp_path / "log.csv", *planning.mission_log(td)), planner.lake)
+    fleet = planning.rebuild(planner, log)
+    assert fleet.state().get("budget_left").item() == pytest.approx(1 - 4 / 40)  # four moves after the start
+    assert fleet.state(ahead=2).get("budget_left").item() == pytest.approx(1 - 6 / 40)
+    plan = planning.plan_moves(planner, log, 2)
+    assert len(plan["vehicles"]) == 3 and all(len(v["next"]) == 2 for v in plan["vehicles"])
 
 
 def test_a_killed_run_on_many_lakes_resumes_as_the_uninterrupted_one(tmp_path):

@@ -43,6 +43,8 @@ INDEX = "index.json"
 #: What a grid cell is made of: a policy is picked by these, never by its file name.
 CELL_KEYS = ("benchmark", "scenario", "agents", "reward", "recipe", "seed")
 PAPER_RECIPE = "paper"
+#: The map of a policy trained on many lakes (``benchmark.map=random``) in the index: it flies on any.
+ANY_MAP = "any"
 #: Settings of where and how a run ran, not of what it learned: never listed as ``changes``.
 RUN_KEYS = ("device", "threads", "resume", "save_buffer", "buffer_every", "logger", "experiment.stop_after")
 
@@ -51,6 +53,11 @@ def describe(cfg: dict) -> dict[str, Any]:
     """The cell of a (migrated, see ``checkpoint.migrate``) training config: benchmark, scenario, agents,
     reward, recipe, seed (plus map and budget)."""
     bench = cfg["benchmark"]
+    if bench["map"] == config.RANDOM_MAP:  # trained on many lakes and fleets: flown on any
+        smallest, largest = cfg["lakes"]["agents"]
+        return {"benchmark": bench["name"], "scenario": bench["scenario"], "agents": f"{smallest}-{largest}",
+                "reward": cfg["reward"]["kind"], "recipe": recipe(cfg), "seed": int(cfg["seed"]), "map": ANY_MAP,
+                "max_steps": None}
     return {"benchmark": bench["name"], "scenario": bench["scenario"], "agents": int(cfg["agents"]),
             "reward": cfg["reward"]["kind"], "recipe": recipe(cfg), "seed": int(cfg["seed"]), "map": bench["map"],
             "max_steps": mission_steps(bench)}
@@ -77,7 +84,7 @@ def preset_overrides(cfg: dict) -> list[str]:
     """The ``train.py`` command line of a config's cell and experiment preset, without its other changes."""
     cell = describe(cfg)
     preset = cfg["experiment"]["name"]
-    overrides = [f"benchmark={cell['benchmark']}", f"benchmark.scenario={cell['scenario']}", f"agents={cell['agents']}",
+    overrides = [f"benchmark={cell['benchmark']}", f"benchmark.scenario={cell['scenario']}", f"agents={cfg['agents']}",
                  f"reward={cell['reward']}", f"seed={cell['seed']}"]
     if (ROOT / "conf" / "experiment" / f"{preset}.yaml").is_file():  # else compared with the default preset
         overrides.insert(0, f"experiment={preset}")
@@ -127,7 +134,9 @@ def reindex(folder: Path = POLICY_DIR) -> dict[str, dict]:
 def default_name(cell: dict) -> str:
     """``wqp_paper_n3_mu_s0``; a policy of another map than the paper's names it (``wqp_paper_n3_mu_150x121_s0``),
     and one of another recipe than the paper's too (``algae_paper_n3_mu_seek_s0``), so neither overwrites a
-    grid policy of its cell."""
+    grid policy of its cell; a policy trained on many lakes is ``generalist_<benchmark>``."""
+    if cell.get("map") == ANY_MAP:  # a generalist: generalist_algae, generalist_algae_s1
+        return f"generalist_{cell['benchmark']}" + ("" if cell["seed"] == 0 else f"_s{cell['seed']}")
     where = "" if cell.get("map", config.BenchmarkConfig.map) == config.BenchmarkConfig.map else f"_{Path(cell['map']).stem}"
     how = "" if cell.get("recipe", PAPER_RECIPE) == PAPER_RECIPE else f"_{cell['recipe']}"
     return f"{cell['benchmark']}_{cell['scenario']}_n{cell['agents']}_{cell['reward']}{where}{how}_s{cell['seed']}"
