@@ -79,7 +79,7 @@ class BenchmarkConfig:
 
     name: str = "algae"  # ground truth: "algae" (drifting blooms) or "wqp" (Shekel peaks)
     scenario: str = "paper"  # "paper": the generators behind the paper's tables; "open": anywhere, any stage
-    map: str = "58x38"  # navigation map: a shipped map name; a mask file (text with commas, semicolons, spaces or tabs; .npy; .png); or GIS (.geojson, .gpkg, .shp shoreline polygon in WGS84, .tif mask), needs lgpmarl[gis]
+    map: str = "58x38"  # navigation map: a shipped map name; a mask file (text with commas, semicolons, spaces or tabs; .npy; .png); GIS (.geojson, .gpkg, .shp shoreline polygon in WGS84, .tif mask), needs lgpmarl[gis]; generated:<seed> (a generated lake of 290 m cells); training only: random (many generated lakes, the lakes group)
     scale: Any = 1.0  # factor on every distance of the method (budget, moves, zones, GPs, blooms, views); "auto": the lake's size against the paper's lake
     cell_m: float | None = None  # mission-grid cell size in metres (None: the shipped map's, 290 / 102.4; else the paper's 290 m times the scale)
     map_cell_m: Any = None  # the file's cell size in metres, or [along rows, along cols] (None: the georef's, else cell_m)

@@ -152,6 +152,14 @@ def transfer_table(folder: str) -> str:
     return table(summ["lakes"], Path(summ["policy"]).stem, summ["episodes"], summ["seed"])
 
 
+def generalist_table(folder: str) -> str:
+    """``lgpmarl.studies.generalist``'s table: a policy of many lakes on unseen lakes and fleets beside the baselines."""
+    from lgpmarl.studies.generalist import table
+
+    summ = _json(folder)
+    return table(summ["cells"], Path(summ["policy"]).stem, summ["episodes"], summ["seed"], summ["budget"])
+
+
 def train_every_table(path: str) -> str:
     """``studies.train_every``'s tables: frames/s per ``train_every`` (its ``fps`` file) or the held-out verdict (a folder)."""
     from lgpmarl.studies.train_every import table
@@ -256,7 +264,7 @@ RENDERERS: dict[str, Callable[..., str]] = {
     "headline": headline, "grid": grid_table, "oracle": oracle_table, "resolution": resolution_table,
     "swap": swap_table, "placement": placement_table, "levers": levers_table, "uncertainty": uncertainty_table, "lakes": lakes_table, "tables": tables,
     "bench": bench_table, "spread": spread_table, "transfer": transfer_table, "accuracy": accuracy_table,
-    "train_every": train_every_table, "speed": speed_table,
+    "train_every": train_every_table, "speed": speed_table, "generalist": generalist_table,
 }
 
 
