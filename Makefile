@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large oracle-gp oracle-lattice coverage placement placement-large levers levers-large figures swap bench bench-speed bench-lakes bench-train-every compare-gp resolution report docs clean
+.PHONY: install test test-slow lint train sweep evaluate reproduce reproduce-large oracle oracle-large oracle-gp oracle-lattice coverage placement placement-large levers levers-large figures swap bench bench-speed bench-lakes bench-generalist generalist bench-train-every compare-gp resolution report docs clean
 
 install: $(STAMP)
 
@@ -109,6 +109,12 @@ docs: install  ## the documentation site -> site/ (fails on any warning)
 
 bench-lakes: install  ## large lakes: env cost and memory against water cells, training frames/s 150x121 vs 58x38 -> bench/lakes/
 	$(PY) -m lgpmarl.studies.lakes --eval-missions 300
+
+bench-generalist: install  ## training frames/s on many generated lakes against one 58x38 lake, window view, alternated -> bench/generalist.json
+	$(PY) -m lgpmarl.studies.generalist --speed 3
+
+generalist: install  ## the generalist policies on unseen lakes x fleets beside every baseline -> results/generalist_<benchmark>/
+	$(PY) -m lgpmarl.studies.generalist --policy policies/generalist_algae.pt
 
 bench-train-every: install  ## training frames/s at one gradient step per 10 and per 20 mission-steps, default and window configs, alternated -> bench/train_every/fps.json
 	$(PY) -m lgpmarl.studies.train_every fps --out bench/train_every/fps.json

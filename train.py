@@ -77,10 +77,10 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
               f"{cfg.lakes.first_seed + len(lakes) - 1}, {lakes.bank.n_pixels} window pixels at most), fleets of "
               f"{smallest} to {largest} vehicles, budgets of {low:g} to {high:g} times each lake's; validation on "
               f"held-out lakes {cfg.lakes.validation}")
-        lake = lakes.lakes[0]
+        lake = lakes.lakes[0]  # sizes the network: the window's frames are the same on every lake
         eval_envs = manylakes.validation_envs(cfg, eval_batch(EVAL_BATCH, cfg.experiment.eval_episodes, lake.n_water),
                                               TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed, device)
-        train_env, eval_env = eval_envs[0], eval_envs[0]  # the run's missions come from each batch's draw
+        train_env = None  # each batch's env comes from its draw
         steps, agents, per_batch = lakes.mean_steps, smallest, b * lakes.most_steps * largest
     else:
         lake = build.mission_grid(cfg.benchmark, device, verbose=True)
@@ -96,13 +96,13 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
     # Learning waits for learning_starts missions in the buffer (also after a resume without it).
     warm_transitions = min(cfg.algo.buffer_size, round(cfg.algo.learning_starts * steps * agents))
     total_episodes = -(-cfg.experiment.episodes // b) * b  # whole batches of missions
-    total_frames = round(total_episodes * steps)  # one frame = one mission-step (on many lakes: on average)
+    # One frame = one mission-step; on many lakes the batches' draws give their steps.
+    total_frames = lakes.frames(total_episodes // b) if many_lakes else total_episodes * steps
 
     # Renderer and model, exploration, buffer, loss, target updater, optimiser: one training state.
     renderer = dqn.make_renderer(lake, cfg.observation)
     net = dqn.make_qnet(renderer, cfg.model, device)
     exploration = dqn.make_exploration(cfg.algo, total_frames, cfg.seed)
-    policy = dqn.make_fleet_policy(renderer, net, exploration, cfg.consensus.prefer_new)
     greedies = [dqn.make_fleet_policy(dqn.make_renderer(env.lake, cfg.observation), net,
                                       prefer_new=cfg.consensus.prefer_new) for env in eval_envs]
     if many_lakes:
@@ -137,6 +137,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
         done_batches = counters["episodes"] // b
         collector = manylakes.ManyLakesCollector(lakes, net, exploration, done_batches, total_episodes // b - done_batches)
     else:
+        policy = dqn.make_fleet_policy(renderer, net, exploration, cfg.consensus.prefer_new)
         collector = make_train_collector(cfg, lake, train_env, policy, net, exploration, total_frames, remaining,
                                          counters["episodes"], device)
 
@@ -195,8 +196,9 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
                                                           cfg.experiment.eval_episodes)
                 scalars.update({f"eval/{k}": v for k, v in result.items()})
                 eval_csv.write(counters["episodes"], counters["frames"], result)
-                mu, sigma = (to_map(eval_env.lake, m)[0] for m in final_maps(first.td))
-                fig = mission_figure(first.fields[0], mu, sigma, paths(first.td), eval_env.lake.nav,
+                shown = eval_envs[0].lake  # the first validation lake's first mission
+                mu, sigma = (to_map(shown, m)[0] for m in final_maps(first.td))
+                fig = mission_figure(first.fields[0], mu, sigma, paths(first.td), shown.nav,
                                      f"{counters['episodes']} missions: nSoR {result['nsor']:.3f}")
                 logger.log_figure("eval/mission", fig, counters["frames"], name=f"{counters['episodes']:06d}_missions")
                 counters["final_nsor"], final_se = result["nsor"], result["nsor_se"]

@@ -300,10 +300,10 @@ class LakesConfig:
     validation: list[int] = field(default_factory=lambda: [90_000, 90_001, 90_002])  # held-out lakes of the in-training evaluation (3 vehicles, the lake's budget)
 
     def __post_init__(self) -> None:
-        _check(self.count >= 1, "lakes.count", self.count, ">= 1")
+        _check(1 <= self.count <= 32767, "lakes.count", self.count, "in [1, 32767] (the replay stores a lake's index in 16 bits)")
         _check(self.first_seed >= 0, "lakes.first_seed", self.first_seed, ">= 0")
-        _check(len(self.agents) == 2 and 1 <= self.agents[0] <= self.agents[1], "lakes.agents", self.agents,
-               "[smallest, largest] fleet, 1 <= smallest <= largest")
+        _check(len(self.agents) == 2 and 1 <= self.agents[0] <= self.agents[1] <= 255, "lakes.agents", self.agents,
+               "[smallest, largest] fleet, 1 <= smallest <= largest <= 255")
         _check(len(self.budget) == 2 and 0 < self.budget[0] <= self.budget[1], "lakes.budget", self.budget,
                "[lowest, highest] factor on the lake's budget, 0 < lowest <= highest")
         _check(len(self.validation) >= 1 and all(0 <= v < self.first_seed for v in self.validation),

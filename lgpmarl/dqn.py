@@ -312,6 +312,9 @@ def package_versions() -> dict:
 class TrainingState:
     """Everything a run needs to continue where it stopped, as one ``state_dict`` / ``load_state_dict``.
 
+    ``env`` is the run's training env, whose generator draws its missions; None on many lakes, where each
+    batch's env is seeded from the batch's draw.
+
     Save and resume go through this pair only, so a new piece of state cannot be saved and
     forgotten on load. With the replay buffer (``with_buffer``), a resumed run repeats the
     uninterrupted one bit for bit on the CPU: the missions of the next batch are drawn from the
@@ -319,7 +322,8 @@ class TrainingState:
     """
 
     def __init__(self, config: dict, loss: DQNLoss, net: DuelingQNet, optim: torch.optim.Optimizer,
-                 exploration: RandomValues, replay: FleetReplay, env: IPPEnv, counters: dict, run_id: str | None = None):
+                 exploration: RandomValues, replay: FleetReplay, env: IPPEnv | None, counters: dict,
+                 run_id: str | None = None):
         self.config, self.loss, self.net, self.optim = config, loss, net, optim
         self.exploration, self.replay, self.env, self.counters, self.run_id = exploration, replay, env, counters, run_id
         self.train_seconds = 0.0  # collection and learning, evaluations excluded; metadata, not learning state
@@ -331,13 +335,22 @@ class TrainingState:
             "optim": self.optim.state_dict(), "exploration": self.exploration.state_dict(),
             "counters": dict(self.counters), "run_id": self.run_id,
             "meta": {"commit": code_commit(), "train_seconds": self.train_seconds, "versions": package_versions(),
-                     "lake": {"scale": self.env.lake.scale, "cell_m": self.env.lake.cell_m, "step": self.env.lake.step}},
-            "rng": {"torch": torch.get_rng_state(), "env": self.env.rng_at_reset,
-                    "exploration": self.exploration.generator.get_state(), "replay": self.replay.generator.get_state()},
+                     "lake": self._lake()},
+            "rng": {"torch": torch.get_rng_state(), "exploration": self.exploration.generator.get_state(),
+                    "replay": self.replay.generator.get_state()},
         }
+        if self.env is not None:
+            state["rng"]["env"] = self.env.rng_at_reset
         if with_buffer:
             state["replay"] = self.replay.state_dict()
         return state
+
+    def _lake(self) -> dict | str:
+        """The units of the lake trained on; ``"any"`` on many lakes (no env: each batch draws its own)."""
+        if self.env is None:
+            return "any"
+        lake = self.env.lake
+        return {"scale": lake.scale, "cell_m": lake.cell_m, "step": lake.step}
 
     def load_state_dict(self, state: dict) -> None:
         """Restore a saved state (tensors are moved to the run's device); the buffer only if it was saved."""
@@ -350,7 +363,8 @@ class TrainingState:
         self.run_id = state.get("run_id")
         self.train_seconds = state.get("meta", {}).get("train_seconds", 0.0)
         torch.set_rng_state(state["rng"]["torch"])
-        self.env.rng.set_state(state["rng"]["env"])
+        if self.env is not None:
+            self.env.rng.set_state(state["rng"]["env"])
         self.exploration.generator.set_state(state["rng"]["exploration"])
         self.replay.generator.set_state(state["rng"]["replay"])
         if "replay" in state:

@@ -59,6 +59,8 @@ class TrainingLakes:
         self.benchmarks = [generated(cfg.benchmark, seed) for seed in seeds]
         self.lakes = [build.mission_grid(bench, self.device) for bench in self.benchmarks]
         self.steps = [build.mission_steps(bench) for bench in self.benchmarks]
+        for lake in self.lakes:  # at start-up, not when a batch first draws the lake
+            build.check_fleet(cfg.lakes.agents[1], lake)
         obs = cfg.observation
         self.side = window_side(obs.window_m, obs.pixel_m)
         self.bank = RasterBank([Raster(lake.to("cpu"), obs.pixel_m) for lake in self.lakes], self.side)
@@ -71,6 +73,10 @@ class TrainingLakes:
     def mean_steps(self) -> float:
         """Steps of a mission on average over the lakes at the lake's own budget (a factor of 1)."""
         return float(np.mean(self.steps))
+
+    def frames(self, batches: int) -> int:
+        """Mission-steps of the run's first ``batches`` batches (its exploration and beta schedules' length)."""
+        return self.cfg.algo.num_envs * sum(self.draw(i).steps for i in range(batches))
 
     @property
     def most_steps(self) -> int:
@@ -99,8 +105,8 @@ def mission_env(cfg: TrainConfig, bench: BenchmarkConfig, lake: Lake, agents: in
 
 def validation_envs(cfg: TrainConfig, num_envs: int, seed: int, device: torch.device | str) -> list[IPPEnv]:
     """The in-training evaluation's envs: the held-out lakes ``lakes.validation``, 3 vehicles (or the
-    largest fleet trained, if fewer), each lake's own budget."""
-    agents = min(3, cfg.lakes.agents[1])
+    nearest fleet size trained), each lake's own budget."""
+    agents = min(max(3, cfg.lakes.agents[0]), cfg.lakes.agents[1])
     envs = []
     for lake_seed in cfg.lakes.validation:
         bench = generated(cfg.benchmark, lake_seed)
@@ -141,12 +147,14 @@ class ManyLakesCollector:
             yield data
 
     def shutdown(self) -> None:
-        """Nothing outlives a batch (each batch's collector is shut down after it)."""
+        """The in-process collector's interface (train.py shuts a collector down); each batch's own
+        collector is already shut down after its batch."""
 
 
 def summarise_lakes(envs: list[IPPEnv], policies: list, seed: int, episodes: int):
-    """``evaluation.summarise_missions`` over several lakes, ``episodes`` missions in all (shared out evenly):
-    the mean of each figure over the lakes (the standard error combined), and the first lake's missions."""
+    """``evaluation.summarise_missions`` over several lakes, ``ceil(episodes / lakes)`` missions on each: the
+    mean of each figure over the lakes (the standard error combined), and the first lake's missions. On one
+    lake, that lake's summary."""
     from lgpmarl.evaluation import summarise_missions
 
     each = max(1, -(-episodes // len(envs)))

@@ -252,7 +252,7 @@ class Renderer(TensorDictModuleBase):
         self.lake, self.view, self.trail, self.coverage, self.observer = lake, view, int(trail), bool(coverage), observer
         self.budget, self.reuse, self.pooled = bool(budget), reuse, bool(pooled)
         self.window_m, self.pixel_m = float(window_m), float(pixel_m)
-        self.raster = Raster(lake, pixel_m) if view == "window" else None
+        self.raster = Raster(lake, pixel_m) if view == "window" and bank is None else None
         self.track_key = TRACK_KEY if observer is None else "track"
         self.in_keys = [MU_KEY, SIGMA_KEY, self.track_key] + ([GAP_KEY] if coverage else []) + \
             ([BUDGET_KEY] if budget else []) + ([observer] if observer else []) + \

@@ -153,6 +153,8 @@ class RasterBank:
 
     def pad(self, lake: int, pooled: torch.Tensor) -> torch.Tensor:
         """(..., n_pixels of lake ``lake``) -> (..., ``n_pixels``), zeros after the lake's own."""
+        if pooled.shape[-1] != self.rasters[lake].n_pixels:
+            raise ValueError(f"lake {lake} of the bank has {self.rasters[lake].n_pixels} pixels, got maps of {pooled.shape[-1]}")
         return torch.nn.functional.pad(pooled, (0, self.n_pixels - pooled.shape[-1]))
 
     def pixels(self, cells: torch.Tensor, lakes: torch.Tensor) -> torch.Tensor:

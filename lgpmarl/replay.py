@@ -174,7 +174,6 @@ class FleetReplay:
         if (lake is None) != (self.bank is None):
             raise ValueError("a replay on many lakes stores each batch with its lake (extend(data, lake=k)), "
                              "and only such a replay")
-        self._lake = lake
         data = data.to("cpu")
         if data.ndim == 1:
             data = data[None]
@@ -185,14 +184,16 @@ class FleetReplay:
         rows = torch.arange(b)[:, None]
         # Each transition bootstraps from the state after its window: its flags and masks here, its maps by slot.
         nxt = following.select("done", "terminated", MASK_KEY)[rows, last]
-        state_slot = torch.as_tensor(self.missions.extend(TensorDict(self._shared(data.reshape(-1)), batch_size=[b * t_len])))
+        state_slot = torch.as_tensor(self.missions.extend(TensorDict(self._shared(data.reshape(-1), lake),
+                                                                     batch_size=[b * t_len])))
         state_slot = state_slot.reshape(b, t_len)
         # The state after step t is step t + 1's own unless the mission ended at t or the batch does.
         ended = done_at[..., 0].clone()
         ended[:, -1] = True
         end_slot = torch.zeros(b, t_len, dtype=torch.long)
         nxt_ended = following[ended]
-        end_slot[ended] = torch.as_tensor(self.ends.extend(TensorDict(self._shared(nxt_ended), batch_size=nxt_ended.shape)))
+        end_slot[ended] = torch.as_tensor(self.ends.extend(TensorDict(self._shared(nxt_ended, lake),
+                                                                      batch_size=nxt_ended.shape)))
         next_end = ended[rows, last]
         next_slot = torch.where(next_end, end_slot[rows, last], state_slot[rows, (last + 1).clamp_max(t_len - 1)])
         data, nxt = data.reshape(-1), nxt.reshape(-1)
@@ -216,15 +217,18 @@ class FleetReplay:
         self.buffer.extend(agent_td)
         return agent_td.shape[0]
 
-    def _shared(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
-        """What all agents of a mission-step share, compact: the model maps, the tracks (the gaps)."""
+    def _shared(self, td: TensorDictBase, lake: int | None = None) -> dict[str, torch.Tensor]:
+        """What all agents of a mission-step share, compact: the model maps, the tracks (the gaps); on many lakes,
+        pooled on lake ``lake``'s pixels, with its index and the fleet's size."""
         pool, gap_scale = self.pool, self.gap_scale
         track = td.get(TRACK_KEY)[..., : self.trail + 1, :].to(torch.int16)
         if self.bank is not None:
-            k = self._lake
+            k = lake
             pool = lambda maps: self.bank.pad(k, self.bank.rasters[k].pool(maps))  # noqa: E731
             gap_scale = self.gap_scales[k]
             fleet = track.shape[-3]
+            if fleet > self.max_agents:
+                raise ValueError(f"a batch of {fleet} vehicles in a replay padded to {self.max_agents}")
             track = torch.nn.functional.pad(track, (0, 0, 0, 0, 0, self.max_agents - fleet))
         shared = dict(mu=quantise(pool(td.get(MU_KEY))), sigma=quantise(pool(td.get(SIGMA_KEY))), track=track)
         if self.bank is not None:

@@ -3,6 +3,7 @@
     python -m lgpmarl.studies.generalist --policy policies/generalist_algae.pt \
         [--lakes generated:0 ... examples/lakes/L50x60.csv 58x38] [--agents 2 3 4] [--episodes 300] \
         [--seed 0] [--out results/generalist_algae]
+    python -m lgpmarl.studies.generalist --speed 3     # training frames/s: many lakes against one, paired
 
 Each lake x fleet size is one cell: evaluate.py's held-out missions (stream ``--seed``) on that lake at
 ``benchmark.scale=auto`` (a mask file's cells taken as 290 m; a shipped map of the paper's lake at scale 1,
@@ -18,6 +19,7 @@ import argparse
 import json
 from pathlib import Path
 
+from lgpmarl import gis
 from lgpmarl.checkpoint import load
 from lgpmarl.config import RANDOM_MAP, BenchmarkConfig, EvalConfig
 from lgpmarl.evaluation import evaluate, paired_test, policy_label
@@ -30,16 +32,19 @@ from lgpmarl.runtime import apply_threads
 DEFAULT_LAKES = (*(f"{PREFIX}{seed}" for seed in range(6)), "examples/lakes/ellipse40x30.csv",
                  "examples/lakes/L50x60.csv", "58x38", "150x121")
 BASELINES = ("lmpp", "rwpp", "pso", "rhp")
+#: The cell size given to a mask file (the examples' lakes are of the paper's 290 m cells).
+MASK_CELL_M = 290.0
 #: A cell is won below this p-value.
 ALPHA = 0.05
 
 
-def lake_benchmark(trained: dict, lake: str, budget: float = 1.0) -> BenchmarkConfig:
-    """The benchmark of a cell: ``lake`` in the trained benchmark and scenario, at ``budget`` times its budget."""
+def lake_benchmark(trained: dict, lake: str, budget: float = 1.0, scenario: str | None = None) -> BenchmarkConfig:
+    """The benchmark of a cell: ``lake`` in the trained benchmark and scenario (or ``scenario``), at ``budget`` times
+    its budget."""
     bench = trained["benchmark"]
-    shipped = lake in SHIPPED_CELL_M
-    return BenchmarkConfig(name=bench["name"], scenario=bench["scenario"], map=lake, scale="auto",
-                           map_cell_m=None if shipped or lake.startswith(PREFIX) else 290.0,
+    sized = lake in SHIPPED_CELL_M or lake.startswith(PREFIX) or lake.lower().endswith(gis.SUFFIXES)
+    return BenchmarkConfig(name=bench["name"], scenario=scenario or bench["scenario"], map=lake, scale="auto",
+                           map_cell_m=None if sized else MASK_CELL_M,
                            budget_km=bench["budget_km"] * budget)
 
 
@@ -71,41 +76,93 @@ def table(rows: list[dict], source: str, episodes: int, seed: int, budget: float
     return "\n".join(lines) + "\n"
 
 
+#: Both sides of the training-speed pair: the generalist's inputs on many lakes against one 58x38 lake.
+MANY_LAKES = ["benchmark.map=random", "benchmark.scale=auto", "benchmark.scenario=open", "observation=window",
+              "model=window", "observation.budget=true"]
+ONE_LAKE = ["benchmark.scenario=open", "observation=window", "model=window", "observation.budget=true"]
+
+
+def training_pair(repeats: int, episodes: int = 96) -> dict:
+    """Training frames/s (learning on, ``experiment=quick``'s learner) on many generated lakes against the 58x38
+    window run with the same inputs, alternated ``repeats`` times, with each side's peak resident memory."""
+    from lgpmarl.studies.lakes import train_run
+
+    runs: dict[str, list[dict]] = {"many lakes": [], "58x38 window": []}
+    for _ in range(repeats):
+        runs["many lakes"].append(train_run(MANY_LAKES, "train_many_lakes", episodes=episodes))
+        runs["58x38 window"].append(train_run(ONE_LAKE, "train_58x38_window", episodes=episodes))
+    out = {name: {"frames_per_s": sum(r["frames_per_s"] for r in rows) / len(rows),
+                  "runs_frames_per_s": [r["frames_per_s"] for r in rows], "peak_gb": max(r["peak_gb"] for r in rows)}
+           for name, rows in runs.items()}
+    pairs = [a["frames_per_s"] / b["frames_per_s"] for a, b in zip(runs["many lakes"], runs["58x38 window"], strict=True)]
+    return out | {"ratio": out["many lakes"]["frames_per_s"] / out["58x38 window"]["frames_per_s"], "pairs": pairs,
+                  "episodes": episodes}
+
+
+def pair_table(r: dict) -> str:
+    runs = lambda v: " / ".join(f"{x:.0f}" for x in v)  # noqa: E731
+    lines = [f"| training run ({r['episodes']} missions, learning on) | frames/s (runs) | peak resident |",
+             "|---|---:|---:|"]
+    for name in ("many lakes", "58x38 window"):
+        lines.append(f"| {name} | {r[name]['frames_per_s']:.0f} ({runs(r[name]['runs_frames_per_s'])}) | "
+                     f"{r[name]['peak_gb']:.2f} GB |")
+    pairs = ", ".join(f"{x:.2f}x" for x in r["pairs"])
+    return "\n".join(lines) + f"\n\nMany lakes / 58x38 window: {r['ratio']:.2f}x the frames/s (pairs {pairs}).\n"
+
+
 def main(argv: list[str] | None = None) -> list[dict]:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--policy", type=Path, required=True, help="a policy trained on many lakes (benchmark.map=random)")
+    p.add_argument("--policy", type=Path, help="a policy trained on many lakes (benchmark.map=random)")
     p.add_argument("--lakes", nargs="+", default=list(DEFAULT_LAKES))
     p.add_argument("--agents", type=int, nargs="+", default=[2, 3, 4])
     p.add_argument("--planners", nargs="+", default=list(BASELINES), choices=BASELINES, help="the baselines")
     p.add_argument("--budget", type=float, default=1.0, help="times each lake's budget (2: beyond the trained range)")
+    p.add_argument("--scenario", choices=("open", "paper"), default=None, help="default: the policy's")
     p.add_argument("--episodes", type=int, default=300)
     p.add_argument("--num-envs", type=int, default=25)
     p.add_argument("--seed", type=int, default=0, help="held-out mission stream")
     p.add_argument("--device", default="auto")
     p.add_argument("--threads", type=int, default=0, help="CPU threads (0: one per core)")
-    p.add_argument("--out", type=Path, default=None, help="default: results/generalist_<benchmark>")
+    p.add_argument("--out", type=Path, default=None, help="the table's folder (default: results/generalist_<benchmark>)")
+    p.add_argument("--speed", type=int, default=0, metavar="REPEATS",
+                   help="instead: training frames/s on many lakes against one 58x38 lake, alternated -> bench/generalist.json")
     a = p.parse_args(argv)
+    if a.speed:
+        r = training_pair(a.speed)
+        path = Path(__file__).resolve().parents[2] / "bench" / "generalist.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(r, indent=2))
+        print(pair_table(r) + f"wrote {path}")
+        return [r]
     if a.episodes < 1:
         p.error("--episodes must be >= 1")
+    if a.policy is None:
+        p.error("--policy is required (or --speed)")
     apply_threads(a.threads)
     trained = load(a.policy)["config"]
     if trained["benchmark"]["map"] != RANDOM_MAP:
         p.error(f"--policy {a.policy} was trained on map {trained['benchmark']['map']!r}, not on many lakes "
                 "(benchmark.map=random); python -m lgpmarl.studies.transfer compares such a policy on other lakes")
+    first, count = trained["lakes"]["first_seed"], trained["lakes"]["count"]
+    seen = [lake for lake in a.lakes if lake.startswith(PREFIX) and lake.split(":")[-1].isdigit()
+            and first <= int(lake.split(":")[-1]) < first + count]
+    if seen:
+        p.error(f"{', '.join(seen)}: trained on (the policy's lakes are seeds {first} to {first + count - 1})")
     out = a.out or Path(f"results/generalist_{trained['benchmark']['name']}")
     label = policy_label()  # the one checkpoint of each evaluation
     rows = []
     for lake in a.lakes:
         for agents in a.agents:
             cell = out / f"{Path(lake.replace(':', '_')).stem}_n{agents}"
-            cfg = EvalConfig(benchmark=lake_benchmark(trained, lake, a.budget), agents=agents,
+            cfg = EvalConfig(benchmark=lake_benchmark(trained, lake, a.budget, a.scenario), agents=agents,
                              planners=["dqn", *a.planners], checkpoint=[str(a.policy)], episodes=a.episodes,
                              num_envs=a.num_envs, seed=a.seed, device=a.device, out=str(cell))
             summ = evaluate(cfg, pictures=False)
             rows.append(cell_row(lake, agents, summ, label))
             out.mkdir(parents=True, exist_ok=True)  # saved cell by cell: a late failure keeps the cells done
             (out / "summary.json").write_text(json.dumps({"policy": str(a.policy), "episodes": a.episodes, "seed": a.seed,
-                                                          "budget": a.budget, "cells": rows}, indent=2))
+                                                          "budget": a.budget, "scenario": cfg.benchmark.scenario,
+                                                          "cells": rows}, indent=2))
             (out / "table.md").write_text(table(rows, a.policy.stem, a.episodes, a.seed, a.budget))
     print(table(rows, a.policy.stem, a.episodes, a.seed, a.budget))
     return rows

@@ -160,6 +160,13 @@ def generalist_table(folder: str) -> str:
     return table(summ["cells"], Path(summ["policy"]).stem, summ["episodes"], summ["seed"], summ["budget"])
 
 
+def generalist_speed_table(path: str = "bench/generalist.json") -> str:
+    """``lgpmarl.studies.generalist --speed``'s pair: training frames/s on many lakes against one."""
+    from lgpmarl.studies.generalist import pair_table
+
+    return pair_table(_json(path))
+
+
 def train_every_table(path: str) -> str:
     """``studies.train_every``'s tables: frames/s per ``train_every`` (its ``fps`` file) or the held-out verdict (a folder)."""
     from lgpmarl.studies.train_every import table
@@ -265,6 +272,7 @@ RENDERERS: dict[str, Callable[..., str]] = {
     "swap": swap_table, "placement": placement_table, "levers": levers_table, "uncertainty": uncertainty_table, "lakes": lakes_table, "tables": tables,
     "bench": bench_table, "spread": spread_table, "transfer": transfer_table, "accuracy": accuracy_table,
     "train_every": train_every_table, "speed": speed_table, "generalist": generalist_table,
+    "generalist_speed": generalist_speed_table,
 }
 
 
