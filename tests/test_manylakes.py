@@ -188,10 +188,39 @@ def test_a_killed_run_on_many_lakes_resumes_as_the_uninterrupted_one(tmp_path):
         assert torch.equal(value, b["net"][key]), key
 
 
-@pytest.mark.parametrize("override, key", [
-    ("observation=centred", "observation.view"), ("benchmark.scale=1", "benchmark.scale"),
-    ("lakes.agents=[3,2]", "lakes.agents"), ("lakes.validation=[100000]", "lakes.validation"),
+@pytest.mark.parametrize("change, key", [
+    ({"observation": config.ObservationConfig(view="centred")}, "observation.view"),
+    ({"benchmark": BenchmarkConfig(map="random", scale=1.0)}, "benchmark.scale"),
+    ({"algo": config.AlgoConfig(workers=2)}, "algo.workers"),
 ])
-def test_bad_many_lakes_configs_fail_at_start_up(tmp_path, override, key):
-    proc = train("experiment=smoke", *GENERALIST, override, f"hydra.run.dir={tmp_path / 'r'}", cwd=tmp_path, check=False)
-    assert proc.returncode != 0 and key in proc.stderr + proc.stdout
+def test_bad_many_lakes_configs_are_refused(change, key):
+    keys = {"benchmark": BenchmarkConfig(map="random", scale="auto"),
+            "observation": config.ObservationConfig(view="window", budget=True)} | change
+    with pytest.raises(config.ConfigError, match=key):
+        config.TrainConfig(**keys)
+
+
+@pytest.mark.parametrize("keys, key", [
+    ({"agents": [3, 2]}, "lakes.agents"), ({"agents": [1, 300]}, "lakes.agents"),
+    ({"validation": [100000]}, "lakes.validation"), ({"count": 40000}, "lakes.count"),
+])
+def test_bad_lakes_values_are_refused(keys, key):
+    with pytest.raises(config.ConfigError, match=key):
+        config.LakesConfig(**keys)
+
+
+def test_a_bad_many_lakes_run_fails_at_start_up_naming_the_key(tmp_path):
+    proc = train("experiment=smoke", *GENERALIST, "observation=centred", f"hydra.run.dir={tmp_path / 'r'}",
+                 cwd=tmp_path, check=False)
+    assert proc.returncode != 0 and "observation.view" in proc.stderr + proc.stdout
+
+
+def test_the_learning_curve_keeps_one_evaluation_per_step_and_the_best(tmp_path):
+    from lgpmarl.studies.generalist import curve_table
+
+    path = tmp_path / "eval.csv"
+    path.write_text("missions,frames,nsor,return,collisions\n" + "".join(
+        f"{m},0,{v},0,0\n" for m, v in ((208, 0.6), (1008, 0.4), (1200, 0.2), (2000, 0.3), (2208, 0.25))))
+    rows = [line.split(" | ") for line in curve_table(path, 1000).splitlines()[2:]]
+    assert [r[0].strip("| ") for r in rows] == ["208", "1008", "2000", "2208", "1200"]
+    assert rows[-1][1] == "0.200 (best) |"

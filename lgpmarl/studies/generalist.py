@@ -76,6 +76,26 @@ def table(rows: list[dict], source: str, episodes: int, seed: int, budget: float
     return "\n".join(lines) + "\n"
 
 
+def curve_table(eval_csv: Path, every: int = 2000) -> str:
+    """A run's in-training evaluations on its held-out validation lakes (its ``eval.csv``), every ``every``
+    missions and the best, as markdown."""
+    import csv
+
+    with open(eval_csv) as fh:
+        rows = [(int(r["missions"]), float(r["nsor"])) for r in csv.DictReader(fh)]
+    best = min(rows, key=lambda r: r[1])
+    kept, mark = [], 0
+    for row in rows:  # the first evaluation at or past each multiple of ``every``, and the last
+        if row[0] >= mark or row == rows[-1]:
+            kept.append(row)
+            mark = (row[0] // every + 1) * every
+    lines = ["| missions trained | nSoR on the validation lakes |", "|---:|---:|"]
+    lines += [f"| {m} | {v:.3f}{' (best)' if (m, v) == best else ''} |" for m, v in kept]
+    if best not in kept:
+        lines.append(f"| {best[0]} | {best[1]:.3f} (best) |")
+    return "\n".join(lines) + "\n"
+
+
 #: Both sides of the training-speed pair: the generalist's inputs on many lakes against one 58x38 lake.
 MANY_LAKES = ["benchmark.map=random", "benchmark.scale=auto", "benchmark.scenario=open", "observation=window",
               "model=window", "observation.budget=true"]

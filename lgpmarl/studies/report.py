@@ -167,6 +167,13 @@ def generalist_speed_table(path: str = "bench/generalist.json") -> str:
     return pair_table(_json(path))
 
 
+def generalist_curve(path: str, every: str = "2000") -> str:
+    """A generalist's in-training evaluations on its held-out lakes (its shipped ``.eval.csv``)."""
+    from lgpmarl.studies.generalist import curve_table
+
+    return curve_table(ROOT / path, int(every))
+
+
 def train_every_table(path: str) -> str:
     """``studies.train_every``'s tables: frames/s per ``train_every`` (its ``fps`` file) or the held-out verdict (a folder)."""
     from lgpmarl.studies.train_every import table
@@ -272,7 +279,7 @@ RENDERERS: dict[str, Callable[..., str]] = {
     "swap": swap_table, "placement": placement_table, "levers": levers_table, "uncertainty": uncertainty_table, "lakes": lakes_table, "tables": tables,
     "bench": bench_table, "spread": spread_table, "transfer": transfer_table, "accuracy": accuracy_table,
     "train_every": train_every_table, "speed": speed_table, "generalist": generalist_table,
-    "generalist_speed": generalist_speed_table,
+    "generalist_speed": generalist_speed_table, "generalist_curve": generalist_curve,
 }
 
 
