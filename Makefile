@@ -111,7 +111,7 @@ bench-lakes: install  ## large lakes: env cost and memory against water cells, t
 	$(PY) -m lgpmarl.studies.lakes --eval-missions 300
 
 bench-generalist: install  ## training frames/s on many generated lakes against one 58x38 lake, window view, alternated -> bench/generalist.json
-	$(PY) -m lgpmarl.studies.generalist --speed 3
+	$(PY) -m lgpmarl.studies.generalist --speed 2
 
 generalist: install  ## the generalist policies on unseen lakes x fleets beside every baseline -> results/generalist_<benchmark>/
 	$(PY) -m lgpmarl.studies.generalist --policy policies/generalist_algae.pt
