@@ -33,6 +33,7 @@ nav:
       - Path or model?: results/swap.md
       - The same lake at two resolutions: results/resolution.md
       - A policy trained on 6 636 water cells: results/large-lakes.md
+      - One policy for any lake and any fleet: results/generalist.md
       - The authors' environment: results/authors.md
       - Model accuracy: results/accuracy.md
       - Model comparisons: results/gp-compare.md

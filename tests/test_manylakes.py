@@ -148,10 +148,13 @@ def test_the_generalisation_table_and_the_shipped_entry(many_run, tmp_path):
     assert shipped.name == "generalist_algae.pt" and entry["map"] == "any" and entry["agents"] == "1-4"
     rows = generalist.main(["--policy", str(shipped), "--lakes", "generated:2", str(LAKES / "ellipse40x30.csv"),
                             "--agents", "2", "--planners", "lmpp", "--episodes", "3", "--num-envs", "3",
-                            "--out", str(tmp_path / "table")])
+                            "--prefer-new", "--out", str(tmp_path / "table")])
     assert [(r["lake"], r["agents"]) for r in rows] == [("generated:2", 2), (str(LAKES / "ellipse40x30.csv"), 2)]
     assert all(set(r["baselines"]) == {"LMPP"} and isinstance(r["won"], bool) for r in rows)
-    assert "Won: " in (tmp_path / "table" / "table.md").read_text()
+    written = (tmp_path / "table" / "table.md").read_text()
+    assert "Won: " in written and "every planner under the consensus" in written
+    with pytest.raises(SystemExit):  # a lake it trained on is no test of generalisation
+        generalist.main(["--policy", str(shipped), "--lakes", "generated:100001", "--episodes", "1"])
     with pytest.raises(SystemExit):  # a policy of one lake is the transfer study's
         generalist.main(["--policy", str(ROOT / "policies" / "algae_paper_n3_mu_s0.pt"), "--episodes", "1"])
 

@@ -59,12 +59,14 @@ def cell_row(lake: str, agents: int, summ: dict, label: str) -> dict:
             "won": won}
 
 
-def table(rows: list[dict], source: str, episodes: int, seed: int, budget: float) -> str:
+def table(rows: list[dict], source: str, episodes: int, seed: int, budget: float, prefer_new: bool = False) -> str:
     names = list(rows[0]["baselines"])
+    consensus = ("every planner under the consensus that takes an unsampled cell within one move" if prefer_new else
+                 "the policy under the consensus it was trained with, the baselines under the paper's")
     head = (f"nSoR at 100 % of {'the' if budget == 1 else f'{budget:g} times the'} budget, mean over {episodes} "
             f"held-out missions (evaluation seed {seed}): `{source}` on lakes and fleets it never trained on, beside "
             f"each baseline; p: Wilcoxon signed-rank against the baseline, paired by mission; a cell is won when it is "
-            f"below every baseline with p < {ALPHA:g}.")
+            f"below every baseline with p < {ALPHA:g}; {consensus}.")
     lines = [head, "", "| lake | vehicles | water cells | policy | " + " | ".join(names) + " | won |",
              "|---|---:|---:|---:|" + "---:|" * len(names) + "---|"]
     for r in rows:
@@ -138,6 +140,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
     p.add_argument("--planners", nargs="+", default=list(BASELINES), choices=BASELINES, help="the baselines")
     p.add_argument("--budget", type=float, default=1.0, help="times each lake's budget (2: beyond the trained range)")
     p.add_argument("--scenario", choices=("open", "paper"), default=None, help="default: the policy's")
+    p.add_argument("--prefer-new", action="store_true",
+                   help="every planner under the consensus that takes an unsampled cell within one move (default: "
+                        "the policy as it was trained, the baselines without it)")
     p.add_argument("--episodes", type=int, default=300)
     p.add_argument("--num-envs", type=int, default=25)
     p.add_argument("--seed", type=int, default=0, help="held-out mission stream")
@@ -176,15 +181,16 @@ def main(argv: list[str] | None = None) -> list[dict]:
             cell = out / f"{Path(lake.replace(':', '_')).stem}_n{agents}"
             cfg = EvalConfig(benchmark=lake_benchmark(trained, lake, a.budget, a.scenario), agents=agents,
                              planners=["dqn", *a.planners], checkpoint=[str(a.policy)], episodes=a.episodes,
-                             num_envs=a.num_envs, seed=a.seed, device=a.device, out=str(cell))
+                             num_envs=a.num_envs, seed=a.seed, device=a.device, out=str(cell),
+                             prefer_new=True if a.prefer_new else None)
             summ = evaluate(cfg, pictures=False)
             rows.append(cell_row(lake, agents, summ, label))
             out.mkdir(parents=True, exist_ok=True)  # saved cell by cell: a late failure keeps the cells done
             (out / "summary.json").write_text(json.dumps({"policy": str(a.policy), "episodes": a.episodes, "seed": a.seed,
                                                           "budget": a.budget, "scenario": cfg.benchmark.scenario,
-                                                          "cells": rows}, indent=2))
-            (out / "table.md").write_text(table(rows, a.policy.stem, a.episodes, a.seed, a.budget))
-    print(table(rows, a.policy.stem, a.episodes, a.seed, a.budget))
+                                                          "prefer_new": a.prefer_new, "cells": rows}, indent=2))
+            (out / "table.md").write_text(table(rows, a.policy.stem, a.episodes, a.seed, a.budget, a.prefer_new))
+    print(table(rows, a.policy.stem, a.episodes, a.seed, a.budget, a.prefer_new))
     return rows
 
 

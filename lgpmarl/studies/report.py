@@ -157,7 +157,8 @@ def generalist_table(folder: str) -> str:
     from lgpmarl.studies.generalist import table
 
     summ = _json(folder)
-    return table(summ["cells"], Path(summ["policy"]).stem, summ["episodes"], summ["seed"], summ["budget"])
+    return table(summ["cells"], Path(summ["policy"]).stem, summ["episodes"], summ["seed"], summ["budget"],
+                 summ.get("prefer_new", False))
 
 
 def generalist_speed_table(path: str = "bench/generalist.json") -> str:
