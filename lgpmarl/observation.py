@@ -150,32 +150,48 @@ def render_window(
     """
     bank = lakes is not None
     track = raster.pixels(track, lakes) if bank else raster.pixels(track)
-    positions = track[:, :, 0]
     m, n, length = track.shape[:3]
-    dev = positions.device
-    if agent is None:
+    dev = track.device
+    if agent is None:  # a row per agent of each mission
         mission = torch.arange(m, device=dev).repeat_interleave(n)
         observer = torch.arange(n, device=dev).repeat(m)
-    else:
+        per_row = lambda t: t[mission]  # noqa: E731
+    else:  # a row per mission, seen by its agent: its tensors are the rows' as they come
         mission, observer = torch.arange(m, device=dev), agent.long()
-    o, size, half = mission.shape[0], side * side, side // 2
+        per_row = lambda t: t  # noqa: E731
+    o, size, half = observer.shape[0], side * side, side // 2
     maps = [mu.float().clamp(0, 1), sigma.float().clamp(0, 1)] + ([gap.float().clamp(0, 1)] if gap is not None else [])
+    map_channels = (0, 1, 5)[: len(maps)]
+    channels = PAPER_CHANNELS + len(maps) - 2 + int(budget is not None)
+    positions = per_row(track[:, :, 0])  # (O, N, 2) the fleet's pixels
+    path = track[mission, observer]  # (O, L+1, 2) the observer's pixels, now first
     others = (torch.arange(n, device=dev) != observer[:, None]).float()  # (O, N)
     if fleet is not None:
-        others = others * (torch.arange(n, device=dev) < fleet[mission, None])
+        others = others * (torch.arange(n, device=dev) < per_row(fleet)[:, None])
     fade = (1.0 - torch.arange(length, device=dev) / length).expand(o, -1)
-    channels = PAPER_CHANNELS + len(maps) - 2 + int(budget is not None)
 
-    # The window: raster pixels relative to the agent's; the ones outside it go to a spare last slot.
-    me = positions[mission, observer]  # (O, 2)
+    # The frames, channels-last (see ``render``), are the first O * size pixel rows of ``pixels``; a
+    # last, spare row takes what falls outside the window, so every view is drawn in place.
+    pixels = torch.zeros(o * size + 1, 2 * channels, device=dev)
+    frame = pixels[:-1].view(o, size, 2 * channels)
+    row = torch.arange(o, device=dev)[:, None] * size  # (O, 1) each row's first pixel row
 
-    def local(pixels: torch.Tensor) -> torch.Tensor:  # (O, K, 2) -> (O, K) flat window index
-        d = pixels - me[:, None] + half
+    # The window: raster pixels relative to the agent's.
+    me = path[:, 0]
+
+    def local(at: torch.Tensor) -> torch.Tensor:  # (O, K, 2) raster pixels -> (O, K) pixel rows
+        d = at - me[:, None] + half
         inside = ((d >= 0) & (d < side)).all(-1)
-        return torch.where(inside, d[..., 0] * side + d[..., 1], size)
+        return torch.where(inside, row + d[..., 0] * side + d[..., 1], o * size).flatten()
 
-    # Both views are drawn pixel-major, (O, pixels, C), so the frames come out channels-last (see ``render``).
-    near = torch.zeros(o, size + 1, channels, device=dev).transpose(1, 2)
+    def draw(channel: int, at: torch.Tensor, values: torch.Tensor, how: str | None = None) -> None:
+        if how is None:
+            pixels[:, channel].scatter_(0, at, values.flatten())
+        elif how == "sum":
+            pixels[:, channel].scatter_add_(0, at, values.flatten())
+        else:
+            pixels[:, channel].scatter_reduce_(0, at, values.flatten(), how)
+
     if bank:
         own = lakes[mission]
         water_pixels, water_fraction, raster_shape = raster.water[own], raster.water_fraction[own], raster.shape[own]
@@ -183,39 +199,36 @@ def render_window(
         water_pixels, water_fraction = raster.water[None].expand(o, -1, -1), raster.water_fraction.float().expand(o, -1)
         raster_shape = raster.shape
     water = local(water_pixels)
-    for ch, values in zip((0, 1, 5), maps, strict=False):
-        near[:, ch].scatter_(1, water, values[mission])
-    near[:, 2].scatter_add_(1, local(positions[mission]), others)
-    near[:, 3].scatter_reduce_(1, local(track[mission, observer]), fade, "amax")
-    near[:, 4].scatter_(1, water, water_fraction)
+    for ch, values in zip(map_channels, maps, strict=True):
+        draw(ch, water, per_row(values))
+    draw(2, local(positions), others, "sum")
+    draw(3, local(path), fade, "amax")
+    draw(4, water, water_fraction)
 
     # The whole lake: per-mission means over the merged pixels, then each observer's fleet and path.
     if bank:  # each mission's own merge; padded pixels go to a spare last slot
         where, count, wet_fraction = raster.where[lakes], raster.count[lakes], raster.wet[lakes]
-        merged = torch.zeros(m, size + 1, channels, device=dev).transpose(1, 2)
-        for ch, values in zip((0, 1, 5), maps, strict=False):
-            merged[:, ch].scatter_add_(1, where, values)
-        lake = merged[..., :size] / count[:, None].clamp_min(1)
-        lake[:, 4] = wet_fraction
+        for ch, values in zip(map_channels, maps, strict=True):
+            merged = torch.zeros(m, size + 1, device=dev).scatter_add_(1, where, values)
+            frame[:, :, channels + ch] = per_row(merged[:, :size] / count.clamp_min(1))
+        wet = per_row(count) > 0
+        frame[:, :, channels + 4] = per_row(wet_fraction)
     else:
         where, count, wet_fraction = raster.whole_lake(side)
-        lake = torch.zeros(m, size, channels, device=dev).transpose(1, 2)
-        for ch, values in zip((0, 1, 5), maps, strict=False):
-            lake[:, ch].index_add_(1, where, values)
-        lake /= count.clamp_min(1)
-        lake[:, 4] = wet_fraction
-    far = lake[mission]
-    far[:, 2].scatter_add_(1, coarse_index(raster_shape, positions[mission], side), others)
-    far[:, 3].scatter_reduce_(1, coarse_index(raster_shape, track[mission, observer], side), fade, "amax")
-    if budget is not None:
-        wet = ((count[mission] if bank else count) > 0).float()
-        near[:, -1] = budget[mission].float().clamp(0, 1)[:, None] * (near[:, 4] > 0)
-        far[:, -1] = budget[mission].float().clamp(0, 1)[:, None] * wet
-    frame = torch.empty(o, size, 2 * channels, device=dev).transpose(1, 2)
-    frame[:, :channels] = near[..., :size]
-    frame[:, channels:] = far
+        for ch, values in zip(map_channels, maps, strict=True):
+            merged = torch.zeros(m, size, device=dev).index_add_(1, where, values)
+            frame[:, :, channels + ch] = per_row(merged / count.clamp_min(1))
+        wet = count > 0
+        frame[:, :, channels + 4] = wet_fraction
+    coarse = lambda at: (row + coarse_index(raster_shape, at, side)).flatten()  # noqa: E731
+    draw(channels + 2, coarse(positions), others, "sum")
+    draw(channels + 3, coarse(path), fade, "amax")
+    if budget is not None:  # over the lake's water in both views
+        left = per_row(budget.float().clamp(0, 1))[:, None]
+        draw(channels - 1, water, left * (water_fraction > 0))
+        frame[:, :, -1] = left * wet
     shape = (m, n) if agent is None else (m,)
-    return frame.reshape(*shape, 2 * channels, side, side)
+    return frame.transpose(1, 2).reshape(*shape, 2 * channels, side, side)
 
 
 class Renderer(TensorDictModuleBase):

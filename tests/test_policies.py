@@ -157,13 +157,14 @@ def test_the_index_states_each_policys_changes(folder):
 
 @pytest.mark.parametrize("folder", FOLDERS, ids=lambda f: f.name)
 def test_the_paper_reproduction_and_the_best_recipe_are_folders_of_their_own(folder):
-    """policies/ holds the paper's recipe only and policies/seek/ the seek recipe only, as their files say."""
+    """policies/ holds the paper's recipe only and policies/seek/ the seek recipe only, as their files say; a
+    generalist (map "any", in no cell of the grid) sits in policies/ with the recipe it was trained with."""
     entries = {name: e for (f, name), e in SHIPPED.items() if f == folder}
     for entry in entries.values():
         assert entry["recipe"] == policies.recipe(checkpoint.load(folder / entry["file"])["config"]), entry["file"]
     wanted = {policies.POLICY_DIR: {"paper"}, policies.SEEK_DIR: {"seek"}}.get(folder)
     if wanted:
-        assert {e["recipe"] for e in entries.values()} == wanted
+        assert {e["recipe"] for e in entries.values() if e["map"] != "any"} == wanted
 
 
 @pytest.mark.parametrize("folder, name", sorted(SHIPPED), ids=lambda x: getattr(x, "name", x))
