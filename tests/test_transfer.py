@@ -21,14 +21,14 @@ def test_a_window_policy_flies_on_another_lake_beside_one_trained_there(tmp_path
     rows = transfer.main(["--policy", str(source), "--lake", str(there), "--episodes", "3", "--num-envs", "3",
                           "--threads", "1", "--out", str(out)])
     (r,) = rows
-    assert r["lake"] == "ellipse40x30" and r["cell_m"] == 290 and r["water_cells"] > 100
+    assert r["lake"] == "ellipse40x30 (open)" and r["cell_m"] == 290 and r["water_cells"] > 100
     assert len(r["trained_there"]) == len(r["transferred"]) == 3
     assert r["gap"] == pytest.approx((r["transferred"][2] - r["trained_there"][2]) / r["trained_there"][2])
     assert r["best_baseline"] in ("EG-PSO", "LMPP")
     assert json.loads((out / "summary.json").read_text())["lakes"] == rows
-    assert "| ellipse40x30 |" in (out / "table.md").read_text()
+    assert "| ellipse40x30 (open) |" in (out / "table.md").read_text()
     # Both flew the trained-there lake's missions: its folder holds both and the baselines.
-    summary = json.loads((out / "ellipse40x30_wqp" / "summary.json").read_text())
+    summary = json.loads((out / "ellipse40x30_wqp_open" / "summary.json").read_text())
     assert len([label for label in summary["planners"] if label.startswith("D-DQL")]) == 2
 
     with pytest.raises(SystemExit):  # a centred policy is tied to its map

@@ -83,14 +83,15 @@ def main(argv: list[str] | None = None) -> list[dict]:
     for there in a.lake:
         trained = load(there)["config"]
         bench = trained["benchmark"]
-        out = a.out / f"{lake_name(bench)}_{bench['name']}"
+        scenario = bench.get("scenario", "paper")
+        out = a.out / f"{lake_name(bench)}_{bench['name']}_{scenario}"  # one lake may come in both scenarios
         cfg = EvalConfig(benchmark=BenchmarkConfig(**bench), agents=a.agents or int(trained["agents"]),
                          planners=["dqn", "lmpp", "pso"], checkpoint=[str(there), str(a.policy)], episodes=a.episodes,
                          num_envs=a.num_envs, seed=a.seed, device=a.device, out=str(out))
         summ = evaluate(cfg)
         names = checkpoint_labels([str(there), str(a.policy)])
         here, moved = (policy_label(names[str(path)]) for path in (there, a.policy))
-        rows.append(row(lake_name(bench), summ["lake"]["water_cells"], summ["lake"]["cell_m"], summ, here, moved))
+        rows.append(row(f"{lake_name(bench)} ({scenario})", summ["lake"]["water_cells"], summ["lake"]["cell_m"], summ, here, moved))
         a.out.mkdir(parents=True, exist_ok=True)
         (a.out / "summary.json").write_text(json.dumps({"policy": str(a.policy), "episodes": a.episodes,
                                                         "seed": a.seed, "lakes": rows}, indent=2))
