@@ -130,6 +130,7 @@ def many_run(tmp_path_factory):
     return smoke(tmp_path_factory.mktemp("many"), "run", *GENERALIST, "lakes.agents=[1,4]")
 
 
+@pytest.mark.slow  # trains on many lakes (make test-slow)
 def test_a_run_on_many_lakes_trains_and_its_policy_flies_an_unseen_lake(many_run, tmp_path):
     state = checkpoint.load(many_run)
     assert state["counters"]["episodes"] == 8 and state["counters"]["updates"] > 0
@@ -140,6 +141,7 @@ def test_a_run_on_many_lakes_trains_and_its_policy_flies_an_unseen_lake(many_run
     assert (out / "final.csv").exists()
 
 
+@pytest.mark.slow  # trains on many lakes (make test-slow)
 def test_the_generalisation_table_and_the_shipped_entry(many_run, tmp_path):
     from lgpmarl.studies import generalist, policies
 
@@ -159,6 +161,7 @@ def test_the_generalisation_table_and_the_shipped_entry(many_run, tmp_path):
         generalist.main(["--policy", str(ROOT / "policies" / "algae_paper_n3_mu_s0.pt"), "--episodes", "1"])
 
 
+@pytest.mark.slow  # trains on many lakes (make test-slow)
 def test_a_policy_of_many_lakes_plans_on_a_lake_it_is_given(many_run, tmp_path):
     from lgpmarl import planning
     from lgpmarl.consensus import random_fleet_policy
@@ -180,6 +183,7 @@ def test_a_policy_of_many_lakes_plans_on_a_lake_it_is_given(many_run, tmp_path):
     assert len(plan["vehicles"]) == 3 and all(len(v["next"]) == 2 for v in plan["vehicles"])
 
 
+@pytest.mark.slow  # trains on many lakes (make test-slow)
 def test_a_killed_run_on_many_lakes_resumes_as_the_uninterrupted_one(tmp_path):
     common = [*GENERALIST, "experiment.episodes=16", "save_buffer=true", "buffer_every=4"]
     full = smoke(tmp_path, "full", *common)

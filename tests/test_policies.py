@@ -150,7 +150,7 @@ def test_the_index_states_each_policys_changes(folder):
     assert {name: e["changes"] for name, e in entries.items()} == dict(zip(entries, computed, strict=True))
     if folder == policies.POLICY_DIR:  # the grid's: the preset; a large lake's: its map and the window view
         for entry, changed in zip(entries.values(), computed, strict=True):
-            allowed = {"gp.optimizer"} if entry["map"] == "58x38" else {
+            allowed = {"gp.optimizer"} if entry["map"] == "58x38" else {"experiment.episodes"} if entry["map"] == "any" else {
                 "gp.optimizer", "benchmark.map", "observation.view", "model.name", "model.convs"}
             assert set(changed) <= allowed and changed.get("gp.optimizer", "adam") == "adam", (entry["file"], changed)
 
@@ -169,18 +169,22 @@ def test_the_paper_reproduction_and_the_best_recipe_are_folders_of_their_own(fol
 
 @pytest.mark.parametrize("folder, name", sorted(SHIPPED), ids=lambda x: getattr(x, "name", x))
 def test_every_shipped_policy_loads_and_flies(folder, name):
-    """Each policy in policies/ (and policies/ablations/) loads on its own map and runs a short mission safely."""
+    """Each policy in policies/ (and policies/ablations/) loads on its own map and runs a short mission safely;
+    a generalist (map "any") on a generated lake it never trained on."""
     entry = SHIPPED[folder, name]
     state = checkpoint.load(folder / entry["file"])
     saved = state["config"]
-    env = saved_env({**saved, "benchmark": {**saved["benchmark"], "max_steps": 5}}, 2)  # a short mission
+    bench = {**saved["benchmark"], "max_steps": 5}  # a short mission
+    if entry["map"] == "any":
+        bench = {**bench, "map": "generated:0", "scale": "auto", "zones": None}
+    env = saved_env({**saved, "benchmark": bench}, 2)
     assert env.model.kernel == kernel_config(saved["gp"], env.lake)  # its own GP settings (fusion included)
     # Trained when distances were pixels: converted to metres and back, its settings are exactly the pixels.
     kernel = env.model.kernel
     if entry["map"] == "58x38":
         assert (kernel.lengthscale, kernel.lengthscale_bounds, kernel.spacing, kernel.offset) == (10.0, (0.5, 10.0), 7, 3)
         assert (env.lake.step, env.lake.cell_m, mission_steps(saved["benchmark"])) == (2, 290.0, 50)
-    else:  # trained in metres on its own grid
+    elif entry["map"] != "any":  # trained in metres on its own grid
         assert mission_steps(saved["benchmark"]) == entry["max_steps"]
     policy, cfg = policy_from_state(state, env, name)
     assert cfg["seed"] == entry["seed"]
