@@ -132,7 +132,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
         print(f"run already complete ({counters['episodes']} missions)")
         return counters["best_nsor"]
     progress = Progress(total_episodes, counters["episodes"], enabled=cfg.logger.progress)
-    eval_csv = EvalCSV(run_dir / "eval.csv")
+    eval_csv = EvalCSV(run_dir / "eval.csv", sorted(set(manylakes.validation_fleets(cfg))) if many_lakes else [])
     if many_lakes:
         done_batches = counters["episodes"] // b
         collector = manylakes.ManyLakesCollector(lakes, net, exploration, done_batches, total_episodes // b - done_batches)
@@ -205,6 +205,8 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
                 if result["nsor"] < counters["best_nsor"]:
                     counters["best_nsor"] = result["nsor"]
                     save("best.pt")
+                if cfg.experiment.keep_evaluated:
+                    save(f"eval_{counters['episodes']:06d}.pt")
                 progress.evaluation(counters["episodes"], result["nsor"], counters["best_nsor"])
                 del first
                 release_free_heap()  # the evaluation's GP and map blocks: the training loop does not reuse them
@@ -224,9 +226,10 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
         collector.shutdown()  # the worker processes, also when the run fails
     progress.close()
     logger.close()
+    validated = len(eval_envs) * -(-cfg.experiment.eval_episodes // len(eval_envs))  # summarise_lakes' missions
     print(f"run dir: {run_dir}\n"
           f"eval nSoR after {counters['episodes']} missions: {counters['final_nsor']:.3f} +- {final_se:.3f} "
-          f"(standard error over its {cfg.experiment.eval_episodes} validation missions); best "
+          f"(standard error over its {validated} validation missions); best "
           f"{counters['best_nsor']:.3f}, kept in checkpoints/best.pt: the lowest of every evaluation on those same "
           f"missions, so lower than on missions it was not picked on (evaluate.py flies held-out ones)\n"
           f"evaluate it: python evaluate.py benchmark={cfg.benchmark.name} "
@@ -291,16 +294,18 @@ class EvalCSV:
 
     COLUMNS = ("missions", "frames", "nsor", "return", "collisions")
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, fleets: list[int] = ()):
+        """``fleets``: the validation's fleet sizes when there are several, each with its ``nsor_n<k>`` column."""
         self.path = path
+        self.columns = self.COLUMNS + tuple(f"nsor_n{n}" for n in (fleets if len(fleets) > 1 else ()))
 
     def write(self, missions: int, frames: int, result: dict) -> None:
         new = not self.path.exists()
         with open(self.path, "a", newline="") as fh:
             out = csv.writer(fh)
             if new:
-                out.writerow(self.COLUMNS)
-            out.writerow([missions, frames, *(f"{result[k]:.6g}" for k in self.COLUMNS[2:])])
+                out.writerow(self.columns)
+            out.writerow([missions, frames, *(f"{result[k]:.6g}" for k in self.columns[2:])])
 
 
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")

@@ -268,6 +268,7 @@ class ExperimentConfig:
     episodes: int = 10_000  # training missions
     eval_every: int = 200  # evaluate every this many training missions
     eval_episodes: int = 50  # held-out missions per evaluation
+    keep_evaluated: bool = False  # also keep each evaluated network as checkpoints/eval_<missions>.pt (without the buffer)
     stop_after: int | None = None  # end this session after this many missions; resume=<run dir> continues
 
     def __post_init__(self) -> None:
@@ -297,7 +298,8 @@ class LakesConfig:
     first_seed: int = 100_000  # the first training lake's seed
     agents: list[int] = field(default_factory=lambda: [1, 5])  # fleet sizes drawn per batch (inclusive range)
     budget: list[float] = field(default_factory=lambda: [0.5, 1.5])  # budget drawn per batch, times the lake's
-    validation: list[int] = field(default_factory=lambda: [90_000, 90_001, 90_002])  # held-out lakes of the in-training evaluation (3 vehicles, the lake's budget)
+    validation: list[int] = field(default_factory=lambda: [90_000, 90_001, 90_002])  # held-out lakes of the in-training evaluation (each lake's budget)
+    validation_agents: list[int] = field(default_factory=lambda: [3])  # fleet sizes flown on every validation lake (each brought into lakes.agents)
 
     def __post_init__(self) -> None:
         _check(1 <= self.count <= 32767, "lakes.count", self.count, "in [1, 32767] (the replay stores a lake's index in 16 bits)")
@@ -308,6 +310,8 @@ class LakesConfig:
                "[lowest, highest] factor on the lake's budget, 0 < lowest <= highest")
         _check(len(self.validation) >= 1 and all(0 <= v < self.first_seed for v in self.validation),
                "lakes.validation", self.validation, f"one or more seeds in [0, lakes.first_seed = {self.first_seed})")
+        _check(len(self.validation_agents) >= 1 and all(1 <= n <= 255 for n in self.validation_agents),
+               "lakes.validation_agents", self.validation_agents, "one or more fleet sizes in [1, 255]")
 
 
 @dataclass

@@ -103,14 +103,21 @@ def mission_env(cfg: TrainConfig, bench: BenchmarkConfig, lake: Lake, agents: in
     return build.config_env(parts, lake, num_envs=num_envs, seed=seed)
 
 
+def validation_fleets(cfg: TrainConfig) -> list[int]:
+    """The fleet sizes of the in-training evaluation: ``lakes.validation_agents``, each brought into the
+    trained range ``lakes.agents``, in order and once each."""
+    smallest, largest = cfg.lakes.agents
+    return list(dict.fromkeys(min(max(n, smallest), largest) for n in cfg.lakes.validation_agents))
+
+
 def validation_envs(cfg: TrainConfig, num_envs: int, seed: int, device: torch.device | str) -> list[IPPEnv]:
-    """The in-training evaluation's envs: the held-out lakes ``lakes.validation``, 3 vehicles (or the
-    nearest fleet size trained), each lake's own budget."""
-    agents = min(max(3, cfg.lakes.agents[0]), cfg.lakes.agents[1])
+    """The in-training evaluation's envs: every held-out lake of ``lakes.validation`` with every fleet
+    of ``validation_fleets``, each lake's own budget (lake by lake, fleets within a lake)."""
     envs = []
     for lake_seed in cfg.lakes.validation:
         bench = generated(cfg.benchmark, lake_seed)
-        envs.append(mission_env(cfg, bench, build.mission_grid(bench, device), agents, num_envs, seed))
+        grid = build.mission_grid(bench, device)
+        envs += [mission_env(cfg, bench, grid, agents, num_envs, seed) for agents in validation_fleets(cfg)]
     return envs
 
 
@@ -152,9 +159,10 @@ class ManyLakesCollector:
 
 
 def summarise_lakes(envs: list[IPPEnv], policies: list, seed: int, episodes: int):
-    """``evaluation.summarise_missions`` over several lakes, ``ceil(episodes / lakes)`` missions on each: the
-    mean of each figure over the lakes (the standard error combined), and the first lake's missions. On one
-    lake, that lake's summary."""
+    """``evaluation.summarise_missions`` over several envs, ``ceil(episodes / envs)`` missions on each: the
+    mean of each figure over the envs (the standard error combined), with ``nsor_n<k>``, the mean nSoR of
+    the envs of ``k`` vehicles, when their fleets differ; and the first env's missions. On one env, that
+    env's summary."""
     from lgpmarl.evaluation import summarise_missions
 
     each = max(1, -(-episodes // len(envs)))
@@ -167,7 +175,11 @@ def summarise_lakes(envs: list[IPPEnv], policies: list, seed: int, episodes: int
     combined = {k: float(np.mean([r[k] for r in results])) for k in keys}
     if "nsor_se" in combined:
         combined["nsor_se"] = float(np.sqrt(np.sum([r["nsor_se"] ** 2 for r in results])) / len(results))
+    fleets = sorted({env.n_agents for env in envs})
+    if len(fleets) > 1:
+        for n in fleets:
+            combined[f"nsor_n{n}"] = float(np.mean([r["nsor"] for r, env in zip(results, envs, strict=True) if env.n_agents == n]))
     return combined, first
 
 
-__all__ = ["TrainingLakes", "ManyLakesCollector", "Draw", "generated", "validation_envs", "summarise_lakes"]
+__all__ = ["TrainingLakes", "ManyLakesCollector", "Draw", "generated", "validation_fleets", "validation_envs", "summarise_lakes"]

@@ -222,7 +222,8 @@ def main() -> None:
     s = sub.add_parser("ship", help="copy a run's policy into policies/ and index it")
     s.add_argument("run", type=Path)
     s.add_argument("--name", default=None)
-    s.add_argument("--which", default="best.pt", choices=["best.pt", "last.pt"])
+    s.add_argument("--which", default="best.pt",
+                   help="the run's checkpoint to ship: best.pt, last.pt or, with experiment.keep_evaluated, eval_<missions>.pt")
     s.add_argument("--commit", default=None, help="the commit it was trained at, if the run did not record it")
     s.add_argument("--folder", type=Path, default=POLICY_DIR)
     ls = sub.add_parser("list", help="the indexed policies")
