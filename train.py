@@ -76,7 +76,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
         print(f"training on {len(lakes)} generated lakes (seeds {cfg.lakes.first_seed} to "
               f"{cfg.lakes.first_seed + len(lakes) - 1}, {lakes.bank.n_pixels} window pixels at most), fleets of "
               f"{smallest} to {largest} vehicles, budgets of {low:g} to {high:g} times each lake's; validation on "
-              f"held-out lakes {cfg.lakes.validation}")
+              f"held-out lakes {cfg.lakes.validation} with {manylakes.validation_fleets(cfg)} vehicles")
         lake = lakes.lakes[0]  # sizes the network: the window's frames are the same on every lake
         eval_envs = manylakes.validation_envs(cfg, eval_batch(EVAL_BATCH, cfg.experiment.eval_episodes, lake.n_water),
                                               TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed, device)

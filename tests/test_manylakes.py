@@ -12,7 +12,7 @@ from lgpmarl import build, checkpoint, config, lakegen
 from lgpmarl.config import BenchmarkConfig
 from lgpmarl.defaults import WINDOW_M
 from lgpmarl.keys import FLEET_KEY, LAKE_KEY
-from lgpmarl.manylakes import ManyLakesCollector, TrainingLakes, generated
+from lgpmarl.manylakes import ManyLakesCollector, TrainingLakes, generated, validation_fleets
 from lgpmarl.maps import MapError
 from lgpmarl.observation import Renderer, gap_scale, render_window
 from lgpmarl.raster import Raster, RasterBank, window_side
@@ -126,8 +126,10 @@ def _net(lakes):
 
 @pytest.fixture(scope="module")
 def many_run(tmp_path_factory):
-    """A smoke run on four generated lakes with fleets of 1 to 4."""
-    return smoke(tmp_path_factory.mktemp("many"), "run", *GENERALIST, "lakes.agents=[1,4]")
+    """A smoke run on four generated lakes with fleets of 1 to 4, validated with 1 and 3 vehicles and keeping
+    every evaluated network."""
+    return smoke(tmp_path_factory.mktemp("many"), "run", *GENERALIST, "lakes.agents=[1,4]",
+                 "lakes.validation_agents=[1,3]", "experiment.keep_evaluated=true")
 
 
 @pytest.mark.slow  # trains on many lakes (make test-slow)
@@ -139,6 +141,23 @@ def test_a_run_on_many_lakes_trains_and_its_policy_flies_an_unseen_lake(many_run
                     "planners=[dqn,lmpp]", "episodes=4", f"checkpoint={many_run}", f"out={out}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert (out / "final.csv").exists()
+
+
+@pytest.mark.slow  # trains on many lakes (make test-slow)
+def test_a_validation_of_two_fleets_logs_each_and_keeps_each_evaluated_network(many_run, tmp_path):
+    import csv
+
+    from lgpmarl.studies import policies
+
+    with open(many_run / "eval.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [int(r["missions"]) for r in rows] == [4, 8]
+    for row in rows:  # the mean over the validation's envs: three lakes with each fleet
+        assert float(row["nsor"]) == pytest.approx((float(row["nsor_n1"]) + float(row["nsor_n3"])) / 2, abs=1e-5)
+    kept = checkpoint.load(many_run / "checkpoints" / "eval_000004.pt")
+    assert kept["counters"]["episodes"] == 4 and "replay" not in kept
+    shipped = policies.ship(many_run, folder=tmp_path / "policies", which="eval_000004.pt")
+    assert checkpoint.load(shipped)["meta"]["missions_trained"] == 4
 
 
 @pytest.mark.slow  # trains on many lakes (make test-slow)
@@ -210,10 +229,27 @@ def test_bad_many_lakes_configs_are_refused(change, key):
 @pytest.mark.parametrize("keys, key", [
     ({"agents": [3, 2]}, "lakes.agents"), ({"agents": [1, 300]}, "lakes.agents"),
     ({"validation": [100000]}, "lakes.validation"), ({"count": 40000}, "lakes.count"),
+    ({"validation_agents": []}, "lakes.validation_agents"), ({"validation_agents": [0]}, "lakes.validation_agents"),
 ])
 def test_bad_lakes_values_are_refused(keys, key):
     with pytest.raises(config.ConfigError, match=key):
         config.LakesConfig(**keys)
+
+
+@pytest.mark.parametrize("fleets, flown", [([3], [3]), ([2, 3, 4], [2, 3, 4]), ([6, 1, 4], [4, 2])])
+def test_the_validation_flies_its_fleets_within_the_trained_range(fleets, flown):
+    cfg = config.TrainConfig(lakes=config.LakesConfig(agents=[2, 4], validation_agents=fleets))
+    assert validation_fleets(cfg) == flown
+
+
+def test_the_evaluations_file_has_a_column_per_validation_fleet(tmp_path):
+    from train import EvalCSV
+
+    result = {"nsor": 0.25, "return": 1.0, "collisions": 0, "nsor_n2": 0.3, "nsor_n4": 0.2}
+    EvalCSV(tmp_path / "one.csv").write(8, 80, result)
+    EvalCSV(tmp_path / "two.csv", [2, 4]).write(8, 80, result)
+    assert (tmp_path / "one.csv").read_text().splitlines() == ["missions,frames,nsor,return,collisions", "8,80,0.25,1,0"]
+    assert (tmp_path / "two.csv").read_text().splitlines()[1] == "8,80,0.25,1,0,0.3,0.2"
 
 
 def test_a_bad_many_lakes_run_fails_at_start_up_naming_the_key(tmp_path):

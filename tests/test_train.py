@@ -92,6 +92,7 @@ def test_resume_continues_counters_and_schedules_exactly(tmp_path):
     assert episodes == [4.0, 8.0, 12.0]  # the log continues where the killed session stopped
 
 
+@pytest.mark.slow  # launches worker processes, each importing torch (make test-slow)
 def test_collector_workers_train_stop_and_resume(tmp_path):
     """algo.workers=2: two collector processes of two missions each; a stopped run resumes with them
     and ends with the uninterrupted run's counters."""
@@ -282,6 +283,7 @@ def test_gpytorch_backend_trains(tmp_path):
     assert cfg["gp"]["backend"] == "gpytorch" and cfg["benchmark"]["scenario"] == "open"
 
 
+@pytest.mark.slow  # launches worker processes, each importing torch (make test-slow)
 def test_joblib_multirun(tmp_path):
     train("-m", "hydra/launcher=joblib_local", "experiment=smoke", "logger=csv", "experiment.episodes=4",
           "agents=1,2", f"hydra.sweep.dir={tmp_path / 'sweep'}", cwd=tmp_path)
@@ -289,6 +291,7 @@ def test_joblib_multirun(tmp_path):
     assert len(done) == 2
 
 
+@pytest.mark.slow  # launches worker processes, each importing torch (make test-slow)
 def test_submitit_local_launcher(tmp_path):
     """The SLURM launcher's code path through submitit's local executor (no cluster here)."""
     train("-m", "hydra/launcher=submitit_local_cpu", "experiment=smoke", "logger=csv", "experiment.episodes=4",
