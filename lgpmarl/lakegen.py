@@ -140,8 +140,9 @@ def generate(seed: int, shape: tuple[int, int] = (58, 38), kind: str | None = No
                    f"in {ATTEMPTS} draws (a rougher shore or a larger map may help)")
 
 
-def from_name(name: str) -> tuple[np.ndarray, str]:
-    """The mask of a map named ``generated:<seed>`` or ``generated:<kind>:<seed>``, and how it was made."""
+def parse_name(name: str) -> tuple[str | None, int]:
+    """The kind (``None``: the seed's own) and seed of a map named ``generated:<seed>`` or
+    ``generated:<kind>:<seed>``."""
     parts = name[len(PREFIX):].split(":") if name.startswith(PREFIX) else []
     if not 1 <= len(parts) <= 2 or not parts[-1].lstrip("-").isdigit():
         raise MapError(f"a generated lake is named {PREFIX}<seed> or {PREFIX}<kind>:<seed> (kinds: {', '.join(KINDS)}), "
@@ -149,6 +150,12 @@ def from_name(name: str) -> tuple[np.ndarray, str]:
     seed, kind = int(parts[-1]), (parts[0] if len(parts) == 2 else None)
     if seed < 0:
         raise MapError(f"a generated lake's seed is >= 0, got {name!r}")
+    return kind, seed
+
+
+def from_name(name: str) -> tuple[np.ndarray, str]:
+    """The mask of a map named ``generated:<seed>`` or ``generated:<kind>:<seed>``, and how it was made."""
+    kind, seed = parse_name(name)
     mask = generate(seed, FRAME, kind)
     return mask, f"generated {kind or kind_of(seed)} lake {seed} on {FRAME[0]}x{FRAME[1]} cells of 290 m"
 

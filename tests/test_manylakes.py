@@ -258,6 +258,18 @@ def test_a_bad_many_lakes_run_fails_at_start_up_naming_the_key(tmp_path):
     assert proc.returncode != 0 and "observation.view" in proc.stderr + proc.stdout
 
 
+def test_the_study_knows_the_lakes_a_policy_trained_on():
+    from lgpmarl.studies.generalist import trained_on
+
+    assert lakegen.parse_name("generated:12") == (None, 12) and lakegen.parse_name("generated:arms:3") == ("arms", 3)
+    assert trained_on("generated:100001", 100_000, 4) and not trained_on("generated:100004", 100_000, 4)
+    other = next(k for k in lakegen.KINDS if k != lakegen.kind_of(100_001))  # the seed, drawn as another kind
+    assert trained_on(f"generated:{lakegen.kind_of(100_001)}:100001", 100_000, 4)
+    assert not trained_on(f"generated:{other}:100001", 100_000, 4)
+    with pytest.raises(MapError, match="generated:<seed>"):
+        trained_on("generated:x", 100_000, 4)
+
+
 def test_the_learning_curve_keeps_one_evaluation_per_step_and_the_best(tmp_path):
     from lgpmarl.studies.generalist import curve_table
 

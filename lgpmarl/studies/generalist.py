@@ -24,7 +24,8 @@ from lgpmarl.checkpoint import load
 from lgpmarl.config import RANDOM_MAP, BenchmarkConfig, EvalConfig
 from lgpmarl.evaluation import evaluate, paired_test, policy_label
 from lgpmarl.lake import SHIPPED_CELL_M
-from lgpmarl.lakegen import PREFIX
+from lgpmarl.lakegen import PREFIX, kind_of, parse_name
+from lgpmarl.maps import MapError
 from lgpmarl.runtime import apply_threads
 
 #: The unseen lakes of the default table: six held-out generated lakes (one of each kind), two lakes of
@@ -132,6 +133,13 @@ def pair_table(r: dict) -> str:
     return "\n".join(lines) + f"\n\nMany lakes / 58x38 window: {r['ratio']:.2f}x the frames/s (pairs {pairs}).\n"
 
 
+def trained_on(lake: str, first_seed: int, count: int) -> bool:
+    """Whether generated lake ``lake`` is one of the training lakes ``generated:<first_seed>`` to
+    ``generated:<first_seed + count - 1>`` (each of its seed's own kind)."""
+    kind, seed = parse_name(lake)
+    return first_seed <= seed < first_seed + count and kind in (None, kind_of(seed))
+
+
 def main(argv: list[str] | None = None) -> list[dict]:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--policy", type=Path, help="a policy trained on many lakes (benchmark.map=random)")
@@ -169,8 +177,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
         p.error(f"--policy {a.policy} was trained on map {trained['benchmark']['map']!r}, not on many lakes "
                 "(benchmark.map=random); python -m lgpmarl.studies.transfer compares such a policy on other lakes")
     first, count = trained["lakes"]["first_seed"], trained["lakes"]["count"]
-    seen = [lake for lake in a.lakes if lake.startswith(PREFIX) and lake.split(":")[-1].isdigit()
-            and first <= int(lake.split(":")[-1]) < first + count]
+    try:
+        seen = [lake for lake in a.lakes if lake.startswith(PREFIX) and trained_on(lake, first, count)]
+    except MapError as err:
+        p.error(str(err))
     if seen:
         p.error(f"{', '.join(seen)}: trained on (the policy's lakes are seeds {first} to {first + count - 1})")
     out = a.out or Path(f"results/generalist_{trained['benchmark']['name']}")
