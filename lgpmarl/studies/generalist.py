@@ -16,6 +16,7 @@ Generated lakes of seeds below the policy's ``lakes.first_seed`` were never trai
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 from pathlib import Path
 
@@ -107,13 +108,14 @@ ONE_LAKE = ["benchmark.scenario=open", "observation=window", "model=window", "ob
 
 def training_pair(repeats: int, episodes: int = 96) -> dict:
     """Training frames/s (learning on, ``experiment=quick``'s learner) on many generated lakes against the 58x38
-    window run with the same inputs, alternated ``repeats`` times, with each side's peak resident memory."""
+    window run with the same inputs, alternated ``repeats`` times (``speed.alternated``: either side first by turns),
+    with each side's peak resident memory."""
     from lgpmarl.studies.lakes import train_run
+    from lgpmarl.studies.speed import alternated
 
-    runs: dict[str, list[dict]] = {"many lakes": [], "58x38 window": []}
-    for _ in range(repeats):
-        runs["many lakes"].append(train_run(MANY_LAKES, "train_many_lakes", episodes=episodes))
-        runs["58x38 window"].append(train_run(ONE_LAKE, "train_58x38_window", episodes=episodes))
+    runs = alternated({"many lakes": functools.partial(train_run, MANY_LAKES, "train_many_lakes", episodes=episodes),
+                       "58x38 window": functools.partial(train_run, ONE_LAKE, "train_58x38_window", episodes=episodes)},
+                      repeats)
     out = {name: {"frames_per_s": sum(r["frames_per_s"] for r in rows) / len(rows),
                   "runs_frames_per_s": [r["frames_per_s"] for r in rows], "peak_gb": max(r["peak_gb"] for r in rows)}
            for name, rows in runs.items()}
