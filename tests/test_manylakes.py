@@ -161,6 +161,25 @@ def test_a_validation_of_two_fleets_logs_each_and_keeps_each_evaluated_network(m
 
 
 @pytest.mark.slow  # trains on many lakes (make test-slow)
+def test_the_curve_on_training_lakes_repeats_the_runs_own_validation(many_run, tmp_path):
+    import csv
+
+    from lgpmarl.studies import generalist_curve
+
+    result = generalist_curve.main([str(many_run), "--every", "4", "--lakes", "2", "--out", str(tmp_path)])
+    with open(many_run / "eval.csv") as fh:
+        logged = {int(r["missions"]): float(r["nsor"]) for r in csv.DictReader(fh)}
+    assert [r["missions"] for r in result["rows"]] == [4, 8]
+    for row in result["rows"]:  # the held-out lakes flown again give the run's own evaluation
+        assert row["held-out"] == pytest.approx(logged[row["missions"]], abs=1e-5)
+        assert 0 < row["training"] < 2
+    assert result["lakes"]["training"] == [100_000, 100_001]
+    assert (tmp_path / "curve.json").is_file()
+    with pytest.raises(SystemExit):  # a run that kept no networks
+        generalist_curve.main([str(tmp_path), "--out", str(tmp_path / "x")])
+
+
+@pytest.mark.slow  # trains on many lakes (make test-slow)
 def test_the_generalisation_table_and_the_shipped_entry(many_run, tmp_path):
     from lgpmarl.studies import generalist, policies
 
