@@ -80,6 +80,16 @@ def table(rows: list[dict], source: str, episodes: int, seed: int, budget: float
     return "\n".join(lines) + "\n"
 
 
+def every_so_often(missions: list[int], every: int) -> list[int]:
+    """Of increasing ``missions``, the first at or past each multiple of ``every``, and the last."""
+    kept, mark = [], 0
+    for m in missions:
+        if m >= mark or m == missions[-1]:
+            kept.append(m)
+            mark = (m // every + 1) * every
+    return kept
+
+
 def curve_table(eval_csv: Path, every: int = 2000) -> str:
     """A run's in-training evaluations on its held-out validation lakes (its ``eval.csv``), every ``every``
     missions and the best, as markdown."""
@@ -88,11 +98,8 @@ def curve_table(eval_csv: Path, every: int = 2000) -> str:
     with open(eval_csv) as fh:
         rows = [(int(r["missions"]), float(r["nsor"])) for r in csv.DictReader(fh)]
     best = min(rows, key=lambda r: r[1])
-    kept, mark = [], 0
-    for row in rows:  # the first evaluation at or past each multiple of ``every``, and the last
-        if row[0] >= mark or row == rows[-1]:
-            kept.append(row)
-            mark = (row[0] // every + 1) * every
+    steps = every_so_often([m for m, _ in rows], every)
+    kept = [row for row in rows if row[0] in steps]
     lines = ["| missions trained | nSoR on the validation lakes |", "|---:|---:|"]
     lines += [f"| {m} | {v:.3f}{' (best)' if (m, v) == best else ''} |" for m, v in kept]
     if best not in kept:

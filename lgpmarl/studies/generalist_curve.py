@@ -21,6 +21,7 @@ from omegaconf import OmegaConf
 
 from lgpmarl import build, checkpoint, config
 from lgpmarl.evaluation import SEED_STRIDE, TRAIN_EVAL_SEED, eval_batch
+from lgpmarl.studies.generalist import every_so_often
 
 KEPT = re.compile(r"eval_(\d+)\.pt")
 
@@ -30,12 +31,7 @@ def kept_networks(run: Path, every: int) -> dict[int, Path]:
     files = {int(m.group(1)): f for f in (run / "checkpoints").glob("eval_*.pt") if (m := KEPT.fullmatch(f.name))}
     if not files:
         raise checkpoint.CheckpointError(f"{run} kept no evaluated networks: train it with experiment.keep_evaluated=true")
-    chosen, mark = {}, 0
-    for missions in sorted(files):
-        if missions >= mark or missions == max(files):
-            chosen[missions] = files[missions]
-            mark = (missions // every + 1) * every
-    return chosen
+    return {missions: files[missions] for missions in every_so_often(sorted(files), every)}
 
 
 def protocol_envs(cfg: config.TrainConfig, lake_seeds: list[int], device: str) -> list:

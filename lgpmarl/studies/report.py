@@ -175,6 +175,13 @@ def generalist_curve(path: str, every: str = "2000") -> str:
     return curve_table(ROOT / path, int(every))
 
 
+def generalist_train_curve(path: str) -> str:
+    """``studies.generalist_curve``'s table: a run's kept networks on its training lakes and on held-out ones."""
+    from lgpmarl.studies.generalist_curve import table
+
+    return table(_json(path + "/curve.json"))
+
+
 def train_every_table(path: str) -> str:
     """``studies.train_every``'s tables: frames/s per ``train_every`` (its ``fps`` file) or the held-out verdict (a folder)."""
     from lgpmarl.studies.train_every import table
@@ -281,6 +288,7 @@ RENDERERS: dict[str, Callable[..., str]] = {
     "bench": bench_table, "spread": spread_table, "transfer": transfer_table, "accuracy": accuracy_table,
     "train_every": train_every_table, "speed": speed_table, "generalist": generalist_table,
     "generalist_speed": generalist_speed_table, "generalist_curve": generalist_curve,
+    "generalist_train_curve": generalist_train_curve,
 }
 
 
