@@ -141,6 +141,12 @@ def test_the_index_lists_every_shipped_file(folder):
     assert files == {e["file"] for (f, _), e in SHIPPED.items() if f == folder}
 
 
+#: What a shipped generalist may change of its preset: its length, and how its best checkpoint is picked (the
+#: validation's fleets, missions and interval, the networks kept); the training draws are the preset's.
+GENERALIST_CHANGES = {"experiment.episodes", "experiment.eval_every", "experiment.eval_episodes",
+                      "experiment.keep_evaluated", "lakes.validation_agents"}
+
+
 @pytest.mark.parametrize("folder", FOLDERS, ids=lambda f: f.name)
 def test_the_index_states_each_policys_changes(folder):
     """The committed entries' ``changes`` are their files' (grid policies: the preset as it stands, but for
@@ -150,7 +156,7 @@ def test_the_index_states_each_policys_changes(folder):
     assert {name: e["changes"] for name, e in entries.items()} == dict(zip(entries, computed, strict=True))
     if folder == policies.POLICY_DIR:  # the grid's: the preset; a large lake's: its map and the window view
         for entry, changed in zip(entries.values(), computed, strict=True):
-            allowed = {"gp.optimizer"} if entry["map"] == "58x38" else {"experiment.episodes"} if entry["map"] == "any" else {
+            allowed = {"gp.optimizer"} if entry["map"] == "58x38" else GENERALIST_CHANGES if entry["map"] == "any" else {
                 "gp.optimizer", "benchmark.map", "observation.view", "model.name", "model.convs"}
             assert set(changed) <= allowed and changed.get("gp.optimizer", "adam") == "adam", (entry["file"], changed)
 
