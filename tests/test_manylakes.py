@@ -289,6 +289,23 @@ def test_the_study_knows_the_lakes_a_policy_trained_on():
         trained_on("generated:x", 100_000, 4)
 
 
+def test_the_bound_table_sets_each_cell_beside_its_best_baseline_and_the_references():
+    from lgpmarl.studies.generalist import bound_table
+
+    def study(name, policy, won):
+        return {"policy": name, "cells": [{"lake": "generated:0", "agents": 2, "policy": policy, "won": won,
+                                           "baselines": {"LMPP": 0.2, "RHP": 0.05}}]}
+    ref = {"wqp_n2": {"lake/local": {"mean": 0.04}, "truth/local": {"mean": 0.035}}}
+    rows = bound_table([study("a.pt", 0.045, True), study("b.pt", 0.06, False)], {"generated:0": ref}, "wqp").splitlines()
+    assert rows[0].startswith("| lake | vehicles | a | b | best baseline |")
+    assert rows[2] == "| generated:0 | 2 | 0.045 | 0.060 (lost) | RHP 0.050 | 0.040 | 0.035 |"
+    assert bound_table([study("a.pt", 0.045, True)], {}, "wqp").splitlines()[2].endswith("| - | - |")
+    with pytest.raises(ValueError, match="cells differ"):
+        other = study("b.pt", 0.06, False)
+        other["cells"][0]["agents"] = 4
+        bound_table([study("a.pt", 0.045, True), other], {}, "wqp")
+
+
 def test_the_learning_curve_keeps_one_evaluation_per_step_and_the_best(tmp_path):
     from lgpmarl.studies.generalist import curve_table
 

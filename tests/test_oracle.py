@@ -7,6 +7,7 @@ import json
 import pytest
 import torch
 
+from lgpmarl import build
 from lgpmarl.config import BenchmarkConfig
 from lgpmarl.evaluation import SEED_STRIDE, TEST_SEED
 from lgpmarl.fields import make_fields
@@ -127,3 +128,17 @@ def test_local_gp_variants_are_rows_of_their_own(tmp_path) -> None:
 def test_a_bad_local_gp_variant_is_refused(tmp_path, bad) -> None:
     with pytest.raises(SystemExit):
         oracle.main(["--gp", bad, "--out", str(tmp_path / "oracle")])
+
+
+def test_a_generated_lake_at_scale_auto_is_the_generalisation_studys_grid(tmp_path) -> None:
+    """``--scale auto`` places the samples on the grid the generalisation study flies (lake_benchmark's)."""
+    from lgpmarl.studies.generalist import lake_benchmark
+
+    res = oracle.main(["--map", "generated:3", "--scale", "auto", "--benchmark", "wqp", "--scenario", "open",
+                       "--agents", "1", "--episodes", "2", "--models", "local", "--out", str(tmp_path / "oracle")])
+    trained = {"benchmark": {"name": "wqp", "scenario": "open", "budget_km": 29.0}}
+    lake = build.mission_grid(lake_benchmark(trained, "generated:3"))
+    row = res["wqp_n1"]
+    assert row["water_cells"] == lake.n_water and row["samples"] == build.mission_steps(lake_benchmark(trained, "generated:3")) + 1
+    with pytest.raises(SystemExit):
+        oracle.main(["--scale", "big", "--out", str(tmp_path / "bad")])

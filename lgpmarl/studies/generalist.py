@@ -80,6 +80,26 @@ def table(rows: list[dict], source: str, episodes: int, seed: int, budget: float
     return "\n".join(lines) + "\n"
 
 
+def bound_table(studies: list[dict], oracle: dict[str, dict], benchmark: str) -> str:
+    """Each cell of one or more generalisation ``studies`` (their ``summary.json``, the same lakes and fleets),
+    beside its best baseline and the path-free references of ``studies.oracle`` on the same missions
+    (``oracle``: lake -> that lake's oracle ``summary.json``): an even survey of the lake and one of where the
+    field is, each of as many distinct samples as the mission's budget allows."""
+    names = [Path(s["policy"]).stem for s in studies]
+    lines = ["| lake | vehicles | " + " | ".join(names) + " | best baseline | even survey | survey knowing the field |",
+             "|---|---:|" + "---:|" * len(names) + "---|---:|---:|"]
+    for cells in zip(*(s["cells"] for s in studies), strict=True):
+        lake, agents = cells[0]["lake"], cells[0]["agents"]
+        if any((c["lake"], c["agents"]) != (lake, agents) for c in cells):
+            raise ValueError(f"the studies' cells differ: {[(c['lake'], c['agents']) for c in cells]}")
+        best = min(cells[0]["baselines"].items(), key=lambda kv: kv[1])
+        ref = oracle.get(lake, {}).get(f"{benchmark}_n{agents}")
+        refs = " | ".join(f"{ref[f'{place}/local']['mean']:.3f}" if ref else "-" for place in ("lake", "truth"))
+        policy = " | ".join(f"{c['policy']:.3f}{'' if c['won'] else ' (lost)'}" for c in cells)
+        lines.append(f"| {lake} | {agents} | {policy} | {best[0]} {best[1]:.3f} | {refs} |")
+    return "\n".join(lines) + "\n"
+
+
 def every_so_often(missions: list[int], every: int) -> list[int]:
     """Of increasing ``missions``, the first at or past each multiple of ``every``, and the last."""
     kept, mark = [], 0

@@ -150,10 +150,10 @@ def grid_reference(grid: dict, cell: str) -> dict:
 
 def run(benchmark: str, scenario: str, agents: list[int], episodes: int, seed: int, max_steps: int | None,
         grid: dict, map_name: str = "58x38", fit: str = SHIPPED_FIT, models: tuple[str, ...] = MODELS,
-        variants: tuple[dict[str, object], ...] = ({},)) -> dict:
+        variants: tuple[dict[str, object], ...] = ({},), scale: float | str = 1.0) -> dict:
     """Per cell (and per local-GP variant of ``variants``, after the first: ``<cell> <variant>``), the final
     nSoR of each placement in each of ``models``, beside the grid's numbers."""
-    bench = BenchmarkConfig(name=benchmark, scenario=scenario, map=map_name, max_steps=max_steps)
+    bench = BenchmarkConfig(name=benchmark, scenario=scenario, map=map_name, max_steps=max_steps, scale=scale)
     lake = build.mission_grid(bench)
     max_steps = build.mission_steps(bench)
     fields = held_out_fields(bench, lake, episodes, seed)
@@ -220,7 +220,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0, help="evaluation seed (the held-out stream)")
     ap.add_argument("--max-steps", type=int, default=None, help="steps per mission (default: the map's budget)")
-    ap.add_argument("--map", default="58x38", help="a shipped map: its grid, budget and held-out missions")
+    ap.add_argument("--map", default="58x38", help="a map (benchmark.map): its grid, budget and held-out missions")
+    ap.add_argument("--scale", default="1", help="benchmark.scale: a number, or auto (a generated lake at the paper's "
+                                                 "proportions, as the generalisation study flies it)")
     ap.add_argument("--grid", type=Path, default=None,
                     help="a grid folder flown on the same missions to read D-DQL's numbers from (default: results/grid "
                          "when it was)")
@@ -238,6 +240,7 @@ def main(argv: list[str] | None = None) -> dict:
                          "give the oracle run's own --map, --episodes, --seed and --scenario")
     args = ap.parse_args(argv)
     try:
+        args.scale = args.scale if args.scale == "auto" else float(args.scale)
         variants = tuple(parse_variant(v) for v in args.gp)
         for v in variants:
             GPConfig(**v)
@@ -267,7 +270,7 @@ def main(argv: list[str] | None = None) -> dict:
         results = {}
         for b in args.benchmark:
             results.update(run(b, args.scenario, args.agents, args.episodes, args.seed, args.max_steps, grid, args.map,
-                               args.fit, tuple(args.models), variants))
+                               args.fit, tuple(args.models), variants, args.scale))
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "summary.json").write_text(json.dumps(results, indent=1))
     table = markdown(results, args.episodes, args.seed, args.scenario)

@@ -175,6 +175,16 @@ def generalist_curve(path: str, every: str = "2000") -> str:
     return curve_table(ROOT / path, int(every))
 
 
+def generalist_bound(benchmark: str, oracle: str, *folders: str) -> str:
+    """Generalisation studies' cells beside the path-free references of ``studies.oracle`` (``oracle``/<lake>/)."""
+    from lgpmarl.studies.generalist import bound_table
+
+    studies = [_json(f) for f in folders]
+    lakes = {c["lake"] for c in studies[0]["cells"]}
+    refs = {lake: _json(f"{oracle}/{lake.replace(':', '_')}") for lake in lakes if (ROOT / oracle / lake.replace(":", "_")).is_dir()}
+    return bound_table(studies, refs, benchmark)
+
+
 def generalist_train_curve(path: str) -> str:
     """``studies.generalist_curve``'s table: a run's kept networks on its training lakes and on held-out ones."""
     from lgpmarl.studies.generalist_curve import table
@@ -288,7 +298,7 @@ RENDERERS: dict[str, Callable[..., str]] = {
     "bench": bench_table, "spread": spread_table, "transfer": transfer_table, "accuracy": accuracy_table,
     "train_every": train_every_table, "speed": speed_table, "generalist": generalist_table,
     "generalist_speed": generalist_speed_table, "generalist_curve": generalist_curve,
-    "generalist_train_curve": generalist_train_curve,
+    "generalist_train_curve": generalist_train_curve, "generalist_bound": generalist_bound,
 }
 
 
