@@ -110,11 +110,13 @@ def validation_fleets(cfg: TrainConfig) -> list[int]:
     return list(dict.fromkeys(min(max(n, smallest), largest) for n in cfg.lakes.validation_agents))
 
 
-def validation_envs(cfg: TrainConfig, num_envs: int, seed: int, device: torch.device | str) -> list[IPPEnv]:
-    """The in-training evaluation's envs: every held-out lake of ``lakes.validation`` with every fleet
-    of ``validation_fleets``, each lake's own budget (lake by lake, fleets within a lake)."""
+def validation_envs(cfg: TrainConfig, num_envs: int, seed: int, device: torch.device | str,
+                    lake_seeds: list[int] | None = None) -> list[IPPEnv]:
+    """The in-training evaluation's envs: every held-out lake of ``lakes.validation`` (or of ``lake_seeds``:
+    the same protocol on other generated lakes) with every fleet of ``validation_fleets``, each lake's own
+    budget (lake by lake, fleets within a lake)."""
     envs = []
-    for lake_seed in cfg.lakes.validation:
+    for lake_seed in cfg.lakes.validation if lake_seeds is None else lake_seeds:
         bench = generated(cfg.benchmark, lake_seed)
         grid = build.mission_grid(bench, device)
         envs += [mission_env(cfg, bench, grid, agents, num_envs, seed) for agents in validation_fleets(cfg)]

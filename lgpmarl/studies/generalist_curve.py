@@ -19,8 +19,8 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
-from lgpmarl import build, checkpoint, config
-from lgpmarl.evaluation import SEED_STRIDE, TRAIN_EVAL_SEED, eval_batch
+from lgpmarl import checkpoint, config
+from lgpmarl.evaluation import SEED_STRIDE, TRAIN_EVAL_SEED
 from lgpmarl.studies.generalist import every_so_often
 
 KEPT = re.compile(r"eval_(\d+)\.pt")
@@ -34,24 +34,10 @@ def kept_networks(run: Path, every: int) -> dict[int, Path]:
     return {missions: files[missions] for missions in every_so_often(sorted(files), every)}
 
 
-def protocol_envs(cfg: config.TrainConfig, lake_seeds: list[int], device: str) -> list:
-    """The in-training validation's envs (``manylakes.validation_envs``) on the generated lakes ``lake_seeds``."""
-    from lgpmarl.manylakes import generated, mission_env, validation_fleets
-
-    seed = TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed
-    envs = []
-    for lake_seed in lake_seeds:
-        bench = generated(cfg.benchmark, lake_seed)
-        grid = build.mission_grid(bench, device)
-        batch = eval_batch(config.EvalConfig.num_envs, cfg.experiment.eval_episodes, grid.n_water)
-        envs += [mission_env(cfg, bench, grid, agents, batch, seed) for agents in validation_fleets(cfg)]
-    return envs
-
-
 def curve(run: Path, every: int = 2000, training_lakes: int = 3, device: str = "cpu") -> dict:
     """nSoR of each kept network (``kept_networks``) on the validation lakes and on ``training_lakes`` training lakes."""
     from lgpmarl.dqn import policy_from_state
-    from lgpmarl.manylakes import summarise_lakes
+    from lgpmarl.manylakes import summarise_lakes, validation_envs
 
     kept = kept_networks(run, every)
     saved = checkpoint.load(next(iter(kept.values())))["config"]
@@ -60,8 +46,9 @@ def curve(run: Path, every: int = 2000, training_lakes: int = 3, device: str = "
         raise config.ConfigError(f"{run} was trained on map {cfg.benchmark.map!r}, not on many lakes (benchmark.map=random)")
     sets = {"held-out": list(cfg.lakes.validation),
             "training": [cfg.lakes.first_seed + k for k in range(min(training_lakes, cfg.lakes.count))]}
-    envs = {name: protocol_envs(cfg, seeds, device) for name, seeds in sets.items()}
     seed = TRAIN_EVAL_SEED + SEED_STRIDE * cfg.seed
+    batch = config.EvalConfig.num_envs  # missions stepped at once: the results do not depend on it
+    envs = {name: validation_envs(cfg, batch, seed, device, seeds) for name, seeds in sets.items()}
     rows = []
     for missions, path in kept.items():
         state = checkpoint.load(path, map_location=device)
