@@ -132,7 +132,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
         print(f"run already complete ({counters['episodes']} missions)")
         return counters["best_nsor"]
     progress = Progress(total_episodes, counters["episodes"], enabled=cfg.logger.progress)
-    eval_csv = EvalCSV(run_dir / "eval.csv", sorted(set(manylakes.validation_fleets(cfg))) if many_lakes else [])
+    eval_csv = EvalCSV(run_dir / "eval.csv", sorted(manylakes.validation_fleets(cfg)) if many_lakes else [])
     if many_lakes:
         done_batches = counters["episodes"] // b
         collector = manylakes.ManyLakesCollector(lakes, net, exploration, done_batches, total_episodes // b - done_batches)
@@ -226,7 +226,7 @@ def run(raw_cfg: DictConfig, run_dir: Path) -> float:
         collector.shutdown()  # the worker processes, also when the run fails
     progress.close()
     logger.close()
-    validated = len(eval_envs) * -(-cfg.experiment.eval_episodes // len(eval_envs))  # summarise_lakes' missions
+    validated = len(eval_envs) * manylakes.missions_per_env(cfg.experiment.eval_episodes, len(eval_envs))
     print(f"run dir: {run_dir}\n"
           f"eval nSoR after {counters['episodes']} missions: {counters['final_nsor']:.3f} +- {final_se:.3f} "
           f"(standard error over its {validated} validation missions); best "

@@ -160,6 +160,11 @@ class ManyLakesCollector:
         collector is already shut down after its batch."""
 
 
+def missions_per_env(episodes: int, envs: int) -> int:
+    """Missions ``summarise_lakes`` flies on each of ``envs`` envs for ``episodes`` in all (at least one each)."""
+    return max(1, -(-episodes // envs))
+
+
 def summarise_lakes(envs: list[IPPEnv], policies: list, seed: int, episodes: int):
     """``evaluation.summarise_missions`` over several envs, ``ceil(episodes / envs)`` missions on each: the
     mean of each figure over the envs (the standard error combined), with ``nsor_n<k>``, the mean nSoR of
@@ -167,7 +172,7 @@ def summarise_lakes(envs: list[IPPEnv], policies: list, seed: int, episodes: int
     env's summary."""
     from lgpmarl.evaluation import summarise_missions
 
-    each = max(1, -(-episodes // len(envs)))
+    each = missions_per_env(episodes, len(envs))
     results, first = [], None
     for env, policy in zip(envs, policies, strict=True):
         result, missions = summarise_missions(env, policy, seed, each)
@@ -184,4 +189,4 @@ def summarise_lakes(envs: list[IPPEnv], policies: list, seed: int, episodes: int
     return combined, first
 
 
-__all__ = ["TrainingLakes", "ManyLakesCollector", "Draw", "generated", "validation_fleets", "validation_envs", "summarise_lakes"]
+__all__ = ["TrainingLakes", "ManyLakesCollector", "Draw", "generated", "validation_fleets", "validation_envs", "missions_per_env", "summarise_lakes"]
